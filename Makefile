@@ -1,0 +1,40 @@
+# Two entry points for users: `make demo` and `make test`. Both set up .venv from nothing (idempotent).
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+DEPS   := $(VENV)/.deps-installed
+PKG    := $(VENV)/.pkg-installed
+SOURCES := $(shell find crane_sc crane_sim crane_estimator config launch -type f \( -name '*.py' -o -name '*.yaml' \) 2>/dev/null) setup.py setup.cfg package.xml
+
+# DDS traffic stays on this machine.
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export AMENT_PREFIX_PATH := $(abspath $(VENV))
+
+.PHONY: install demo test bench clean
+
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+
+$(DEPS): requirements.txt | $(PY)
+	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	touch $@
+
+# Non-editable install: tests and demos run the installed package, data files (config/, launch/,
+# the ament index marker) included, so a green run means the install works.
+$(PKG): $(DEPS) $(SOURCES)
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation --force-reinstall .
+	touch $@
+
+install: $(PKG)
+
+demo: install
+	$(VENV)/bin/crane-sc demo
+
+test: install
+	cd test && ../$(VENV)/bin/python -m pytest -q -p no:cacheprovider
+
+bench: install
+	$(PY) bench/run.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info

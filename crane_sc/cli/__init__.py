@@ -1,0 +1,1 @@
+"""Command-line tools (offline, no ROS): ``crane-sc feedforward|reproduce|simulate``."""

@@ -1,0 +1,3 @@
+def main(argv=None):
+    print("crane-sc")
+    return 0

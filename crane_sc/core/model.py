@@ -1,0 +1,123 @@
+"""Planar overhead-crane model with first-order velocity actuators (Sect. 2 of the paper).
+
+Generalized coordinates (Eq. 1) y = [s, l, phi], v = y', inputs u = [u_s, u_l] (Eq. 2). z points down.
+
+Eq. 7, written as M(y) v' + k(y, v) = q(y) + B u (Eq. 5):
+
+    [[tau_s, 0, 0], [0, tau_l, 0], [cos(phi), 0, l]] v' + [s', l', 2 phi' l'] = [0, 0, -g sin(phi)] + [I2; 0] u
+
+Output (Eq. 8): z = h(y) = [x2, z2] = [s + l sin(phi), l cos(phi)].
+
+Redundant coordinates (Eq. 12-14) y_r = [s, l, x2, z2]:
+    x2'' = 2 (x2 - s) lambda,  z2'' = g + 2 z2 lambda,  z2^2 + (x2 - s)^2 - l^2 = 0,
+with the rope force F_S = -2 m lambda l (> 0 for a hanging load, lambda < 0).
+
+Scalar functions use ``math`` on purpose: these are evaluated once per control step on 3-vectors, where
+numpy's per-call overhead would dominate.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .params import CraneParams
+
+__all__ = [
+    "mass_matrix", "forces", "accelerations", "output", "output_jacobian", "output_jacobian_dot",
+    "null_space", "load_state", "rope_force_from_lambda", "lambda_from_load_acceleration",
+    "generalized_from_load", "rope_force", "swing_rhs",
+]
+
+
+def mass_matrix(y, p: CraneParams) -> np.ndarray:
+    """M(y) of Eq. 7 (not symmetric because of the actuator models, but non-singular for l > 0)."""
+    return np.array([[p.tau_s, 0.0, 0.0], [0.0, p.tau_l, 0.0], [math.cos(y[2]), 0.0, y[1]]])
+
+
+def forces(y, v, p: CraneParams) -> np.ndarray:
+    """q - k of Eq. 7: [-s', -l', -g sin(phi) - 2 phi' l']."""
+    return np.array([-v[0], -v[1], -p.g * math.sin(y[2]) - 2.0 * v[2] * v[1]])
+
+
+def accelerations(y, v, u, p: CraneParams):
+    """v' = M^-1 (q - k + B u) of Eq. 7, solved in closed form. Returns a tuple (s'', l'', phi'')."""
+    dds = (u[0] - v[0]) / p.tau_s
+    ddl = (u[1] - v[1]) / p.tau_l
+    ddphi = (-p.g * math.sin(y[2]) - 2.0 * v[2] * v[1] - math.cos(y[2]) * dds) / y[1]
+    return dds, ddl, ddphi
+
+
+def swing_rhs(y, v, dds, p: CraneParams) -> float:
+    """phi'' from the third row of Eq. 7 for a given trolley acceleration s''."""
+    return (-p.g * math.sin(y[2]) - 2.0 * v[2] * v[1] - math.cos(y[2]) * dds) / y[1]
+
+
+def output(y):
+    """Load position z = h(y) = (x2, z2) of Eq. 8 (z down)."""
+    return y[0] + y[1] * math.sin(y[2]), y[1] * math.cos(y[2])
+
+
+def output_jacobian(y) -> np.ndarray:
+    """C = dh/dy of Eq. 21."""
+    sp, cp = math.sin(y[2]), math.cos(y[2])
+    return np.array([[1.0, sp, y[1] * cp], [0.0, cp, -y[1] * sp]])
+
+
+def output_jacobian_dot(y, v) -> np.ndarray:
+    """C' = d/dt (dh/dy), so that z'' = C v' + C' v."""
+    sp, cp = math.sin(y[2]), math.cos(y[2])
+    l, dl, dphi = y[1], v[1], v[2]
+    return np.array([[0.0, cp * dphi, dl * cp - l * sp * dphi],
+                     [0.0, -sp * dphi, -dl * sp - l * cp * dphi]])
+
+
+def null_space(y) -> np.ndarray:
+    """D with C D = 0 (Eq. 22): D = [-l, l sin(phi), cos(phi)] (its scale is free)."""
+    return np.array([-y[1], y[1] * math.sin(y[2]), math.cos(y[2])])
+
+
+def load_state(y, v):
+    """Load position and velocity (x2, z2, x2', z2') from the generalized state (Eq. 8 and its derivative)."""
+    sp, cp = math.sin(y[2]), math.cos(y[2])
+    return (y[0] + y[1] * sp, y[1] * cp,
+            v[0] + v[1] * sp + y[1] * cp * v[2], v[1] * cp - y[1] * sp * v[2])
+
+
+def rope_force_from_lambda(lam: float, l: float, p: CraneParams) -> float:
+    """Rope force F_S = -2 m lambda l in N (Eq. 13, 14)."""
+    return -2.0 * p.load_mass * lam * l
+
+
+def lambda_from_load_acceleration(z2: float, ddz2: float, p: CraneParams) -> float:
+    """Lagrange multiplier from the vertical load equation of Eq. 13: z2'' = g + 2 z2 lambda."""
+    return (ddz2 - p.g) / (2.0 * z2)
+
+
+def rope_force(y, v, u, p: CraneParams) -> float:
+    """Rope force F_S in N from the generalized state and input (load acceleration along the rope).
+
+    The load acceleration follows from Eq. 7 and Eq. 8; F_S = m sqrt(x2''^2 + (g - z2'')^2) with the sign of
+    (g - z2'') - the rope can only pull, so a negative value flags an infeasible (slack-rope) state.
+    """
+    dds, ddl, ddphi = accelerations(y, v, u, p)
+    sp, cp = math.sin(y[2]), math.cos(y[2])
+    l, dl, dphi = y[1], v[1], v[2]
+    ddx2 = dds + ddl * sp + 2.0 * dl * cp * dphi + l * (cp * ddphi - sp * dphi * dphi)
+    ddz2 = ddl * cp - 2.0 * dl * sp * dphi - l * (sp * ddphi + cp * dphi * dphi)
+    # Along the rope direction e = (sin phi, cos phi) pointing from trolley to load: m a.e = m g cos phi - F_S
+    return p.load_mass * (p.g * cp - (ddx2 * sp + ddz2 * cp))
+
+
+def generalized_from_load(x2, z2, dx2, dz2, s, ds):
+    """Generalized state (y, v) from load position/velocity and trolley position/velocity (Eq. 8, 12).
+
+    This is the post-processing that the RC formulations need to hand y_d, v_d to the feedback (Sect. 3.2).
+    """
+    dx = x2 - s
+    l = math.hypot(dx, z2)
+    phi = math.atan2(dx, z2)
+    ddx = dx2 - ds
+    dl = (dx * ddx + z2 * dz2) / l
+    dphi = (ddx * z2 - dx * dz2) / (l * l)
+    return (s, l, phi), (ds, dl, dphi)

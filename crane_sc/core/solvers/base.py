@@ -1,0 +1,187 @@
+"""Implicit-Euler / Newton machinery shared by all servo-constraint formulations (Sect. 4 of the paper).
+
+Every formulation collects its DAE in F(x_{k+1}; x_k, z_d(t_{k+1}), dt) = 0 (Eq. 31-33) with the unknowns
+x = [v, y, u, lambda] (Eq. 34) and an analytic Jacobian J_F = dF/dx (Eq. 36). Each step starts Newton from
+the previous solution x_k; ``newton_max = 1`` is the linear implicit Euler scheme the paper runs in real time,
+larger values iterate until ||F||_max < tol (Eq. 35).
+
+Time alignment: the input u_{k+1} found at t_{k+1} acts like the input over [t_k, t_{k+1}) of a plant (it is
+a backward difference). A real-time caller therefore solves one step ahead and applies u_{k+1} from t_k on
+(zero-order hold); applying it one step late costs an order of magnitude in tracking accuracy.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..flatness import flat_state
+from ..params import CraneParams
+
+__all__ = ["SolverError", "SolverDivergedError", "StepResult", "FeedforwardSolution", "ServoConstraintSolver"]
+
+
+class SolverError(RuntimeError):
+    """The servo-constraint solution cannot be trusted; the caller must stop the crane safely."""
+
+
+class SolverDivergedError(SolverError):
+    """Newton diverged, the result is not finite, or the discrete scheme is unstable for this motion."""
+
+
+@dataclass
+class StepResult:
+    """Solution of one step at time t (SI units)."""
+
+    t: float             #: time t_{k+1} of the solution point in s
+    u: tuple             #: feedforward input (u_s, u_l) in m/s
+    y: tuple             #: desired generalized coordinates (s, l, phi) in m, m, rad
+    v: tuple             #: desired generalized velocities (s', l', phi')
+    rope_force: float    #: rope force F_S in N
+    iterations: int      #: Newton iterations used
+    residual: float      #: ||F||_max after the last iteration (Eq. 35)
+
+
+@dataclass
+class FeedforwardSolution:
+    """A whole trajectory solved offline; row k is the solution point at t_k (row 0: consistent start)."""
+
+    t: np.ndarray           #: (N,) s
+    u: np.ndarray           #: (N, 2) m/s
+    y: np.ndarray           #: (N, 3)
+    v: np.ndarray           #: (N, 3)
+    rope_force: np.ndarray  #: (N,) N
+    iterations: np.ndarray  #: (N,) int
+    residual: np.ndarray    #: (N,)
+    formulation: str
+    dt: float
+
+    def zoh_input(self, t: float) -> tuple:
+        """The input to hold at time t: u_{k+1} over [t_k, t_{k+1}) (see module docstring)."""
+        k = int(math.floor((t - self.t[0]) / self.dt + 1e-9)) + 1
+        k = min(max(k, 1), len(self.t) - 1)
+        return tuple(self.u[k])
+
+
+class ServoConstraintSolver:
+    """Base class: one implicit-Euler step at a time, or a whole trajectory.
+
+    Subclasses define ``name``, ``n`` (number of unknowns), ``_residual(x, F)``, ``_jacobian(x, J)`` and
+    ``_pack``/``_unpack`` between the physical state and x. The per-step data the residual needs
+    (previous solution, reference, dt) is in ``self._xk``, ``self._ref`` and ``self.dt``.
+    """
+
+    name = "base"
+    n = 0
+
+    def __init__(self, params: CraneParams, dt: float, newton_max: int = 1, tol: float = 1e-9,
+                 max_swing: float = 1.2):
+        if not isinstance(params, CraneParams):
+            raise TypeError("params must be a CraneParams")
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and 0.0 < dt <= 1.0):
+            raise ValueError(f"step size dt must be in (0, 1] s, got {dt!r}")
+        if isinstance(newton_max, bool) or not isinstance(newton_max, int) or not 1 <= newton_max <= 100:
+            raise ValueError(f"newton_max must be an integer in [1, 100], got {newton_max!r}")
+        if not (math.isfinite(tol) and tol > 0.0):
+            raise ValueError(f"Newton tolerance must be positive, got {tol!r}")
+        self.p, self.dt, self.newton_max, self.tol = params, float(dt), newton_max, float(tol)
+        self.max_swing = float(max_swing)  # rad; a desired swing beyond this is taken as divergence
+        self._x = np.zeros(self.n)
+        self._xk = np.zeros(self.n)
+        self._F = np.zeros(self.n)
+        self._J = np.zeros((self.n, self.n))
+        self._ref = None
+        self.t = None
+        self._init_jacobian(self._J)
+
+    # ----------------------------------------------------------------------------------------- set-up
+    def _init_jacobian(self, J) -> None:
+        """Fill the constant entries of J once (the per-step entries are set by ``_jacobian``)."""
+
+    def reset(self, t: float, ref) -> StepResult:
+        """Start at time t from the consistent state of the reference sample ``ref`` (5, 2).
+
+        The consistent initial values come from the flat parameterisation (exact for any reference state,
+        at rest or moving), so a re-planned trajectory can be picked up without a transient.
+        """
+        ref = np.asarray(ref, dtype=float)
+        if ref.shape != (5, 2) or not np.all(np.isfinite(ref)):
+            raise ValueError(f"reference must be a finite (5, 2) array, got shape {ref.shape}")
+        fs = flat_state(ref, self.p)
+        self._ref = ref.tolist()
+        self._pack(fs, self._x)
+        self.t = float(t)
+        return self._result(0, 0.0)
+
+    # ------------------------------------------------------------------------------------------ step
+    def step(self, ref) -> StepResult:
+        """Advance one step dt to t + dt, enforcing the reference sample ``ref`` = z_d(t + dt) (5, 2)."""
+        if self.t is None:
+            raise SolverError("solver not initialised: call reset() first")
+        ref_l = ref.tolist() if isinstance(ref, np.ndarray) else [list(r) for r in ref]
+        if len(ref_l) != 5 or any(len(r) != 2 for r in ref_l):
+            raise ValueError("reference sample must have shape (5, 2)")
+        if not all(math.isfinite(c) for r in ref_l for c in r):
+            raise ValueError("reference sample contains NaN or inf")
+        self._ref = ref_l
+        self._xk[:] = self._x
+        self._check_stable()
+        x, F, J = self._x, self._F, self._J
+        it = 0
+        self._residual(x, F)
+        res = float(np.max(np.abs(F)))
+        while it < self.newton_max and not res < self.tol:
+            self._jacobian(x, J)
+            try:
+                dx = np.linalg.solve(J, F)
+            except np.linalg.LinAlgError as exc:
+                self._x[:] = self._xk
+                raise SolverDivergedError(f"{self.name}: singular Newton matrix at t = {self.t + self.dt:.4f} s") from exc
+            x -= dx
+            it += 1
+            self._residual(x, F)
+            res = float(np.max(np.abs(F)))
+        if not (math.isfinite(res) and np.all(np.isfinite(x))):
+            self._x[:] = self._xk
+            raise SolverDivergedError(f"{self.name}: non-finite solution at t = {self.t + self.dt:.4f} s")
+        self.t += self.dt
+        result = self._result(it, res)
+        if not abs(result.y[2]) < self.max_swing or not result.y[1] > 0.0:
+            self._x[:] = self._xk
+            self.t -= self.dt
+            raise SolverDivergedError(
+                f"{self.name}: diverged at t = {self.t + self.dt:.4f} s (desired swing {result.y[2]:.3g} rad, "
+                f"rope length {result.y[1]:.3g} m)")
+        return result
+
+    def _check_stable(self) -> None:
+        """Hook for a-priori instability guards of a formulation (see GC5)."""
+
+    # ------------------------------------------------------------------------------------- offline
+    def solve(self, trajectory, t_end: float | None = None, t0: float = 0.0) -> FeedforwardSolution:
+        """Solve ``trajectory`` (anything with ``sample(t)`` and ``tf``) from t0 to t_end (default tf)."""
+        t_end = trajectory.tf if t_end is None else t_end
+        n_steps = int(round((t_end - t0) / self.dt))
+        rows = [self.reset(t0, trajectory.sample(t0))]
+        for k in range(1, n_steps + 1):
+            rows.append(self.step(trajectory.sample(t0 + k * self.dt)))
+        return FeedforwardSolution(
+            t=t0 + self.dt * np.arange(n_steps + 1), u=np.array([r.u for r in rows]),
+            y=np.array([r.y for r in rows]), v=np.array([r.v for r in rows]),
+            rope_force=np.array([r.rope_force for r in rows]),
+            iterations=np.array([r.iterations for r in rows]),
+            residual=np.array([r.residual for r in rows]), formulation=self.name, dt=self.dt)
+
+    # ------------------------------------------------------------------------------- subclass API
+    def _pack(self, fs, x) -> None:
+        raise NotImplementedError
+
+    def _result(self, iterations: int, residual: float) -> StepResult:
+        raise NotImplementedError
+
+    def _residual(self, x, F) -> None:
+        raise NotImplementedError
+
+    def _jacobian(self, x, J) -> None:
+        raise NotImplementedError

@@ -1,0 +1,10 @@
+"""Test-wide set-up: DDS stays on loopback, each pytest run has its own ROS domain and log folder."""
+import os
+import tempfile
+
+# Before anything imports rclpy: loopback discovery, a domain of our own (two runs at once must not see each
+# other), logs in a temporary folder.
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.pop("ROS_LOCALHOST_ONLY", None)
+os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 101))
+os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="crane_sc_roslog_"))
