@@ -76,7 +76,7 @@ class ServoConstraintSolver:
     n = 0
 
     def __init__(self, params: CraneParams, dt: float, newton_max: int = 1, tol: float = 1e-9,
-                 max_swing: float = 1.2):
+                 max_swing: float = 1.2, max_speed: float = 20.0):
         if not isinstance(params, CraneParams):
             raise TypeError("params must be a CraneParams")
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and 0.0 < dt <= 1.0):
@@ -86,7 +86,9 @@ class ServoConstraintSolver:
         if not (math.isfinite(tol) and tol > 0.0):
             raise ValueError(f"Newton tolerance must be positive, got {tol!r}")
         self.p, self.dt, self.newton_max, self.tol = params, float(dt), newton_max, float(tol)
-        self.max_swing = float(max_swing)  # rad; a desired swing beyond this is taken as divergence
+        # Plausibility bounds: a desired swing (rad) or a desired speed / input (m/s) beyond these is no crane
+        # motion but a diverged scheme or a jump in the reference; it is refused, never returned.
+        self.max_swing, self.max_speed = float(max_swing), float(max_speed)
         self._x = np.zeros(self.n)
         self._xk = np.zeros(self.n)
         self._F = np.zeros(self.n)
@@ -147,12 +149,14 @@ class ServoConstraintSolver:
             raise SolverDivergedError(f"{self.name}: non-finite solution at t = {self.t + self.dt:.4f} s")
         self.t += self.dt
         result = self._result(it, res)
-        if not abs(result.y[2]) < self.max_swing or not result.y[1] > 0.0:
+        speed = max(abs(result.u[0]), abs(result.u[1]), abs(result.v[0]), abs(result.v[1]))
+        if not (abs(result.y[2]) < self.max_swing and result.y[1] > 0.0 and speed < self.max_speed):
             self._x[:] = self._xk
             self.t -= self.dt
             raise SolverDivergedError(
-                f"{self.name}: diverged at t = {self.t + self.dt:.4f} s (desired swing {result.y[2]:.3g} rad, "
-                f"rope length {result.y[1]:.3g} m)")
+                f"{self.name}: implausible solution at t = {self.t + self.dt:.4f} s (desired swing "
+                f"{result.y[2]:.3g} rad, rope length {result.y[1]:.3g} m, speed {speed:.3g} m/s): the scheme "
+                f"diverged or the reference jumped")
         return result
 
     def _check_stable(self) -> None:

@@ -1,0 +1,89 @@
+"""Argument parsing shared by the ``crane-sc`` sub-commands: trajectories, crane parameters, output paths."""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+
+from ..core.params import CraneParams, Limits
+from ..core.trajectory import PAPER_TRAJECTORIES, line, paper_trajectory, semicircle
+
+__all__ = ["CLIError", "point", "positive", "add_trajectory_args", "trajectory_from_args", "ensure_dir"]
+
+TRAJECTORY_CHOICES = ("line", "semicircle", *sorted(PAPER_TRAJECTORIES))
+
+
+class CLIError(Exception):
+    """A user error: printed as one line without a traceback, exit code 2."""
+
+
+def point(text: str):
+    """'X,Z' -> (x, z) in m."""
+    try:
+        x, z = (float(c) for c in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,Z in metres (e.g. 15,4), got {text!r}") from None
+    if not (math.isfinite(x) and math.isfinite(z)):
+        raise argparse.ArgumentTypeError(f"point must be finite, got {text!r}")
+    return x, z
+
+
+def positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0.0):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return v
+
+
+def add_trajectory_args(ap: argparse.ArgumentParser, default: str = "paper1") -> None:
+    g = ap.add_argument_group("trajectory")
+    g.add_argument("--trajectory", choices=TRAJECTORY_CHOICES, default=default,
+                   help="paper1|paper2|paper3 are the paper's trajectories (Sect. 6); line and semicircle take "
+                        "--p0/--pf/--radius/--tf (default: %(default)s)")
+    g.add_argument("--p0", type=point, help="start load position X,Z in m (z down)")
+    g.add_argument("--pf", type=point, help="goal load position X,Z in m (line)")
+    g.add_argument("--radius", type=positive, help="semicircle radius in m (semicircle goes over the top)")
+    g.add_argument("--tf", type=positive, help="transition time in s (default: the paper's, or as fast as the "
+                                                  "limits allow with --min-time)")
+    g.add_argument("--min-time", action="store_true",
+                   help="choose the shortest transition time the kinematic limits allow")
+    g.add_argument("--rail", type=point, metavar="S_MIN,S_MAX", default=Limits().s,
+                   help="trolley rail range in m (default %(default)s; Table 2 says 0,13 but the paper's own "
+                        "trajectories 1 and 2 reach 15 m)")
+
+
+def trajectory_from_args(args, params: CraneParams, limits: Limits, dt: float):
+    """Build the trajectory the arguments describe (min-time tf if asked)."""
+    from ..core.feasibility import min_transition_time
+
+    kind = args.trajectory
+    if kind in PAPER_TRAJECTORIES:
+        if args.p0 or args.pf or args.radius:
+            raise CLIError(f"--p0/--pf/--radius do not apply to {kind}; use --trajectory line|semicircle")
+        make = lambda tf: paper_trajectory(kind, tf)  # noqa: E731
+        default_tf = PAPER_TRAJECTORIES[kind]["tf"]
+    elif kind == "line":
+        if args.p0 is None or args.pf is None:
+            raise CLIError("--trajectory line needs --p0 X,Z and --pf X,Z")
+        make = lambda tf: line(args.p0, args.pf, tf)  # noqa: E731
+        default_tf = None
+    else:
+        if args.p0 is None or args.radius is None:
+            raise CLIError("--trajectory semicircle needs --p0 X,Z and --radius R")
+        make = lambda tf: semicircle(args.p0, args.radius, tf)  # noqa: E731
+        default_tf = None
+    if args.min_time:
+        tf, _ = min_transition_time(make, params, limits, dt)
+    else:
+        tf = args.tf or default_tf
+        if tf is None:
+            raise CLIError(f"--trajectory {kind} needs --tf T (or --min-time)")
+    return make(tf)
+
+
+def ensure_dir(path: str) -> str:
+    os.makedirs(path, exist_ok=True)
+    return path

@@ -1,0 +1,166 @@
+"""Feasibility of a planned load trajectory against the kinematic limits (Table 2) and F_S > 0 (Sect. 3.2).
+
+The check samples the trajectory and evaluates the exact flat parameterisation (crane_sc.core.flatness): the
+desired generalized state, its derivatives, the feedforward input and the rope force follow from z_d(t) in closed
+form, so no integration is needed to know in advance whether the crane can do what is asked. ``check_solution``
+applies the same limits to a servo-constraint solution instead.
+
+``min_transition_time`` answers "as fast as allowed": the shortest tf for which the trajectory is feasible.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .flatness import flat_state
+from .params import CraneParams, Limits
+
+__all__ = ["Violation", "FeasibilityReport", "InfeasibleTrajectoryError", "check_trajectory", "check_solution",
+           "min_transition_time"]
+
+
+class InfeasibleTrajectoryError(ValueError):
+    """A trajectory or goal that violates a limit; ``report`` says which, where and by how much."""
+
+    def __init__(self, report: "FeasibilityReport", message: str | None = None):
+        super().__init__(message or str(report))
+        self.report = report
+
+
+@dataclass(frozen=True)
+class Violation:
+    """The worst violation of one limit: quantity, limit range, worst value, when, and by how much."""
+
+    quantity: str
+    unit: str
+    bounds: tuple
+    value: float
+    t: float
+    excess: float
+
+    def __str__(self) -> str:
+        lo, hi = self.bounds
+        return (f"{self.quantity} = {self.value:.4g} {self.unit} at t = {self.t:.2f} s outside "
+                f"[{lo:.4g}, {hi:.4g}] {self.unit} by {self.excess:.4g} {self.unit}")
+
+
+@dataclass
+class FeasibilityReport:
+    """Result of a feasibility check; ``ok`` is True when no limit is violated."""
+
+    violations: list = field(default_factory=list)
+    peaks: dict = field(default_factory=dict)  #: quantity -> (min, max) reached
+
+    @property
+    def ok(self) -> bool:
+        return not self.violations
+
+    def __str__(self) -> str:
+        if self.ok:
+            return "feasible: all kinematic limits and F_S > 0 hold"
+        return "infeasible: " + "; ".join(str(v) for v in self.violations)
+
+
+# quantity name, unit, how to get the (lo, hi) limit from Limits
+_LIMITS = (
+    ("s", "m", lambda L: L.s), ("l", "m", lambda L: L.l), ("phi", "rad", lambda L: L.phi),
+    ("ds", "m/s", lambda L: L.ds), ("dl", "m/s", lambda L: L.dl), ("dphi", "rad/s", lambda L: L.dphi),
+    ("u_s", "m/s", lambda L: L.ds), ("u_l", "m/s", lambda L: L.dl),
+    ("dds", "m/s^2", lambda L: (-L.accel[0], L.accel[0])), ("ddl", "m/s^2", lambda L: (-L.accel[1], L.accel[1])),
+    ("rope_force", "N", lambda L: (L.min_rope_force, math.inf)),
+)
+
+
+def _evaluate(t, series: dict, limits: Limits) -> FeasibilityReport:
+    report = FeasibilityReport()
+    for name, unit, get in _LIMITS:
+        if name not in series:
+            continue
+        vals = np.asarray(series[name], dtype=float)
+        lo, hi = get(limits)
+        report.peaks[name] = (float(np.min(vals)), float(np.max(vals)))
+        over = np.maximum(vals - hi, lo - vals)
+        if name == "rope_force":
+            over = np.where(vals <= lo, np.maximum(lo - vals, 1e-12), over)  # F_S > min is strict
+        if not np.all(np.isfinite(vals)):
+            k = int(np.argmax(~np.isfinite(vals)))
+            report.violations.append(Violation(name, unit, (lo, hi), float(vals[k]), float(t[k]), math.inf))
+        elif np.max(over) > 0.0:
+            k = int(np.argmax(over))
+            report.violations.append(Violation(name, unit, (lo, hi), float(vals[k]), float(t[k]), float(over[k])))
+    return report
+
+
+def check_trajectory(trajectory, params: CraneParams, limits: Limits, dt: float = 0.01) -> FeasibilityReport:
+    """Check a trajectory (``sample(t)``, ``tf``) against ``limits``, sampled every ``dt`` s from 0 to tf."""
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise ValueError(f"sampling step dt must be positive, got {dt!r}")
+    n = max(int(math.ceil(trajectory.tf / dt)), 1)
+    t = np.linspace(0.0, trajectory.tf, n + 1)
+    cols = {k: np.empty(n + 1) for k in ("s", "l", "phi", "ds", "dl", "dphi", "u_s", "u_l", "dds", "ddl",
+                                         "rope_force")}
+    for i, ti in enumerate(t):
+        ref = trajectory.sample(ti)
+        if ref[0, 1] <= 0.0:
+            raise InfeasibleTrajectoryError(FeasibilityReport([Violation(
+                "z2", "m", (0.0, math.inf), float(ref[0, 1]), float(ti), float(-ref[0, 1]))]),
+                f"the load must hang below the trolley (z2 > 0, z down); z2 = {ref[0, 1]:.3g} m at t = {ti:.2f} s")
+        try:
+            fs = flat_state(ref, params)
+        except ValueError:
+            # slack rope: vertical acceleration >= g
+            for c in cols.values():
+                c[i] = math.nan
+            cols["rope_force"][i] = -1.0
+            continue
+        (cols["s"][i], cols["l"][i], cols["phi"][i]) = fs.y
+        (cols["ds"][i], cols["dl"][i], cols["dphi"][i]) = fs.v
+        (cols["dds"][i], cols["ddl"][i]) = fs.dv[:2]
+        (cols["u_s"][i], cols["u_l"][i]) = fs.u
+        cols["rope_force"][i] = fs.rope_force
+    return _evaluate(t, cols, limits)
+
+
+def check_solution(solution, limits: Limits) -> FeasibilityReport:
+    """Apply the same limits to a servo-constraint FeedforwardSolution (as the paper's F_S > 0 check)."""
+    y, v, u = solution.y, solution.v, solution.u
+    dv = np.vstack([np.zeros((1, 3)), np.diff(v, axis=0) / solution.dt])
+    series = {"s": y[:, 0], "l": y[:, 1], "phi": y[:, 2], "ds": v[:, 0], "dl": v[:, 1], "dphi": v[:, 2],
+              "u_s": u[:, 0], "u_l": u[:, 1], "dds": dv[:, 0], "ddl": dv[:, 1], "rope_force": solution.rope_force}
+    return _evaluate(solution.t, series, limits)
+
+
+def min_transition_time(make_trajectory, params: CraneParams, limits: Limits, dt: float = 0.01,
+                        tf_min: float = 0.1, tf_max: float = 600.0, resolution: float = 0.05):
+    """Shortest transition time tf (s) for which ``make_trajectory(tf)`` is feasible, and its report.
+
+    Velocities, accelerations, swing and the deviation of the trolley from below the load all shrink as tf
+    grows, so feasibility is monotone in tf for the paths built here and bisection applies. The result is rounded
+    up to a multiple of ``dt`` (at least ``resolution`` s accuracy). A path that is infeasible even at ``tf_max``
+    (e.g. the goal lies outside the rail or rope range) raises InfeasibleTrajectoryError with that report.
+    """
+    if not (0.0 < tf_min < tf_max):
+        raise ValueError("need 0 < tf_min < tf_max")
+    hi = max(tf_min, 1.0)
+    rep_hi = check_trajectory(make_trajectory(hi), params, limits, dt)
+    while not rep_hi.ok:
+        if hi >= tf_max:
+            raise InfeasibleTrajectoryError(rep_hi, f"no transition time up to {tf_max:g} s is feasible: {rep_hi}")
+        hi = min(2.0 * hi, tf_max)
+        rep_hi = check_trajectory(make_trajectory(hi), params, limits, dt)
+    lo = tf_min
+    if check_trajectory(make_trajectory(lo), params, limits, dt).ok:
+        hi = lo
+    while hi - lo > resolution:
+        mid = 0.5 * (lo + hi)
+        rep = check_trajectory(make_trajectory(mid), params, limits, dt)
+        if rep.ok:
+            hi, rep_hi = mid, rep
+        else:
+            lo = mid
+    tf = round(math.ceil(hi / dt - 1e-9) * dt, 9)
+    if tf != hi:
+        rep_hi = check_trajectory(make_trajectory(tf), params, limits, dt)
+    return tf, rep_hi
