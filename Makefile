@@ -31,7 +31,7 @@ demo: install
 	$(VENV)/bin/crane-sc demo
 
 test: install
-	cd test && ../$(VENV)/bin/python -m pytest -q -p no:cacheprovider
+	cd test && CRANE_SC_REQUIRE_INSTALLED=1 ../$(VENV)/bin/python -m pytest -q -p no:cacheprovider
 
 bench: install
 	$(PY) bench/run.py
