@@ -1,0 +1,169 @@
+"""LQR feedback around the servo-constraint feedforward (Sect. 5, Eq. 37-39).
+
+Linearisation of Eq. 7 around the rest state at the end of the trajectory (s_f, l_f, phi = 0, v = 0, u = 0)
+with the state x = [s, l, phi, s', l', phi'] and the input u = [u_s, u_l]:
+
+    s''   = (u_s - s') / tau_s
+    l''   = (u_l - l') / tau_l
+    phi'' = (-g phi - s'') / l_f                       (cos phi ~ 1, the term 2 phi' l' is of second order)
+
+    A = [[0, 0,       0,            1,         0, 0],      B = [[0,                 0        ],
+         [0, 0,       0,            0,         1, 0],           [0,                 0        ],
+         [0, 0,       0,            0,         0, 1],           [0,                 0        ],
+         [0, 0,       0,           -1/tau_s,   0, 0],           [1/tau_s,           0        ],
+         [0, 0,       0,            0,  -1/tau_l, 0],           [0,                 1/tau_l  ],
+         [0, 0, -g/l_f,  1/(tau_s l_f),        0, 0]]           [-1/(tau_s l_f),    0        ]]
+
+A and B depend on l_f, tau_s, tau_l and g only (not on s_f), so :meth:`LQRController.set_operating_point`
+takes the final rope length alone. The gain K minimises Eq. 37 (``control.lqr``; Table 3: Q = 1000 I6,
+R = 100 I2) and is used for the whole trajectory, as in the paper.
+
+Sign convention (ours; the paper's Eq. 38 writes u_LQR = K [y~; v~] with its own sign): with the errors of
+Eq. 39, y~ = y - y_d and v~ = v - v_d,
+
+    u = u_d + u_LQR,    u_LQR = -K [y~; v~],
+
+i.e. K is python-control's gain for u = -K x. The sum is limited by :class:`CommandLimiter`.
+"""
+from __future__ import annotations
+
+import math
+
+import control
+import numpy as np
+
+from ..params import CraneParams, Limits
+from .saturation import CommandLimiter, ControllerConfigError, check_dt, check_vector
+
+__all__ = ["LQRController", "linearize_rest", "lqr_gain", "DEFAULT_Q", "DEFAULT_R"]
+
+#: Table 3 state weight (SI units of x: m, m, rad, m/s, m/s, rad/s).
+DEFAULT_Q = 1000.0 * np.eye(6)
+#: Table 3 input weight (u in m/s).
+DEFAULT_R = 100.0 * np.eye(2)
+
+
+def linearize_rest(l_f: float, p: CraneParams) -> tuple:
+    """A (6, 6) and B (6, 2) of Eq. 7 linearised at rest with rope length ``l_f`` in m (module docstring)."""
+    if isinstance(l_f, bool) or not isinstance(l_f, (int, float)) or not math.isfinite(l_f) or l_f <= 0.0:
+        raise ControllerConfigError(f"operating-point rope length l_f must be a positive finite length in m, "
+                                    f"got {l_f!r}")
+    A = np.zeros((6, 6))
+    B = np.zeros((6, 2))
+    A[0, 3] = A[1, 4] = A[2, 5] = 1.0
+    A[3, 3] = -1.0 / p.tau_s
+    A[4, 4] = -1.0 / p.tau_l
+    A[5, 2] = -p.g / l_f
+    A[5, 3] = 1.0 / (p.tau_s * l_f)
+    B[3, 0] = 1.0 / p.tau_s
+    B[4, 1] = 1.0 / p.tau_l
+    B[5, 0] = -1.0 / (p.tau_s * l_f)
+    return A, B
+
+
+def _weight(M, n: int, name: str, definite: bool) -> np.ndarray:
+    try:
+        M = np.array(M, dtype=float, ndmin=2)
+    except (TypeError, ValueError) as exc:
+        raise ControllerConfigError(f"{name} must be a numeric ({n}, {n}) matrix") from exc
+    if M.shape != (n, n):
+        raise ControllerConfigError(f"{name} must have shape ({n}, {n}), got {M.shape}")
+    if not np.all(np.isfinite(M)):
+        raise ControllerConfigError(f"{name} contains NaN or inf")
+    if not np.allclose(M, M.T, rtol=1e-12, atol=1e-12 * max(1.0, float(np.max(np.abs(M))))):
+        raise ControllerConfigError(f"{name} must be symmetric")
+    eig_min = float(np.min(np.linalg.eigvalsh(M)))
+    scale = max(1.0, float(np.max(np.abs(M))))
+    if definite and not eig_min > 1e-12 * scale:
+        raise ControllerConfigError(f"{name} must be positive definite (smallest eigenvalue {eig_min:.3g})")
+    if not definite and eig_min < -1e-12 * scale:
+        raise ControllerConfigError(f"{name} must be positive semidefinite (smallest eigenvalue {eig_min:.3g})")
+    return M
+
+
+def lqr_gain(A, B, Q, R) -> np.ndarray:
+    """Gain K (2, 6) of ``control.lqr`` for u = -K x, after checking Q (PSD) and R (PD).
+
+    Raises :class:`ControllerConfigError` if the weights are unusable, the Riccati equation has no
+    stabilising solution, or A - B K is not Hurwitz.
+    """
+    n, m = B.shape
+    Q = _weight(Q, n, "Q", definite=False)
+    R = _weight(R, m, "R", definite=True)
+    try:
+        K, _, E = control.lqr(A, B, Q, R)
+    except (ValueError, TypeError, np.linalg.LinAlgError, ArithmeticError) as exc:
+        raise ControllerConfigError(f"LQR design failed: {exc}") from exc
+    K = np.asarray(K, dtype=float)
+    if not np.all(np.isfinite(K)) or not np.all(np.real(E) < 0.0):
+        raise ControllerConfigError("LQR design gave no stabilising gain (closed loop not Hurwitz)")
+    return K
+
+
+class LQRController:
+    """u = u_d - K [y - y_d; v - v_d] (Eq. 38, 39), velocity- and rate-limited.
+
+    Parameters
+    ----------
+    params : CraneParams
+        tau_s, tau_l (s) and g (m/s^2) of the linearisation.
+    limits : Limits
+        Output limits (``ds``, ``dl`` in m/s, ``accel`` in m/s^2) and the default operating point
+        (rope length ``limits.l`` midpoint, m) until :meth:`set_operating_point` is called.
+    dt : float
+        Control period in s (for the rate limit).
+    Q, R : array_like, optional
+        Weights of Eq. 37, (6, 6) positive semidefinite and (2, 2) positive definite; Table 3 by default.
+    rate_limit : bool
+        Limit the command change per period to ``limits.accel * dt``.
+    l_f : float, optional
+        Initial operating-point rope length in m.
+    """
+
+    def __init__(self, params: CraneParams, limits: Limits, dt: float, Q=None, R=None, rate_limit: bool = True,
+                 l_f: float | None = None):
+        if not isinstance(params, CraneParams):
+            raise ControllerConfigError("params must be a crane_sc.core.params.CraneParams")
+        self.p = params
+        self.dt = check_dt(dt)
+        self.limiter = CommandLimiter(limits, self.dt, rate_limit=rate_limit)
+        self.Q = _weight(DEFAULT_Q if Q is None else Q, 6, "Q", definite=False)
+        self.R = _weight(DEFAULT_R if R is None else R, 2, "R", definite=True)
+        self.K = np.zeros((2, 6))
+        self._K = ((0.0,) * 6, (0.0,) * 6)
+        self.l_f = None
+        self.set_operating_point(0.5 * (limits.l[0] + limits.l[1]) if l_f is None else l_f)
+        #: last feedback part u_LQR (m/s) before limiting, for diagnostics
+        self.last_feedback = (0.0, 0.0)
+
+    def set_operating_point(self, l_f: float) -> np.ndarray:
+        """Re-linearise at rest with rope length ``l_f`` (m) and recompute K; returns K (2, 6).
+
+        On failure the previous gain stays in force and :class:`ControllerConfigError` is raised.
+        """
+        A, B = linearize_rest(l_f, self.p)
+        K = lqr_gain(A, B, self.Q, self.R)
+        self.K, self.l_f = K, float(l_f)
+        self._K = (tuple(float(c) for c in K[0]), tuple(float(c) for c in K[1]))
+        return K
+
+    def reset(self, u_prev=(0.0, 0.0)) -> None:
+        """Forget the previous command; the rate limit starts from ``u_prev`` (m/s)."""
+        self.limiter.reset(u_prev)
+        self.last_feedback = (0.0, 0.0)
+
+    def command(self, y, v, y_d, v_d, u_d=(0.0, 0.0)) -> tuple:
+        """Command (u_s, u_l) in m/s from the estimate (y, v), the desired state (y_d, v_d) and u_d (m/s).
+
+        Raises :class:`ControllerInputError` (a ValueError) on malformed or non-finite inputs.
+        """
+        y = check_vector(y, 3, "y")
+        v = check_vector(v, 3, "v")
+        y_d = check_vector(y_d, 3, "y_d")
+        v_d = check_vector(v_d, 3, "v_d")
+        u_d = check_vector((0.0, 0.0) if u_d is None else u_d, 2, "u_d")
+        e = (y[0] - y_d[0], y[1] - y_d[1], y[2] - y_d[2], v[0] - v_d[0], v[1] - v_d[1], v[2] - v_d[2])
+        k0, k1 = self._K
+        fb = (-sum(k * x for k, x in zip(k0, e)), -sum(k * x for k, x in zip(k1, e)))
+        self.last_feedback = fb
+        return self.limiter.apply(u_d[0] + fb[0], u_d[1] + fb[1])

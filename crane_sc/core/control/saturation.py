@@ -1,0 +1,120 @@
+"""Shared pieces of the feedback laws of Sect. 5: error types, input checks and the output limiter.
+
+Both controllers (LQR, Eq. 37-39, and SMC, Eq. 40-49) end in the same :class:`CommandLimiter`: the velocity
+command u = (u_s, u_l) in m/s is clipped to the velocity ranges of :class:`~crane_sc.core.params.Limits`
+(``ds``, ``dl``) and, optionally, its change per control period to ``Limits.accel * dt`` (a rate limit, so
+that the drives are never asked for more than the admissible acceleration).
+
+Non-finite numbers never leave a controller: every input is checked and a :class:`ControllerInputError`
+(a ``ValueError``) is raised instead, so that the caller can stop the crane.
+"""
+from __future__ import annotations
+
+import math
+
+from ..params import Limits
+
+__all__ = ["ControllerError", "ControllerConfigError", "ControllerInputError", "ControllerSingularError",
+           "CommandLimiter", "check_vector", "check_dt"]
+
+
+class ControllerError(ValueError):
+    """Base class of all feedback-controller errors."""
+
+
+class ControllerConfigError(ControllerError):
+    """A tuning or configuration value (Q, R, Theta, Lambda, kappa, Phi, dt, limits) is unusable."""
+
+
+class ControllerInputError(ControllerError):
+    """A state, reference or feedforward input passed to ``command`` is malformed or not finite."""
+
+
+class ControllerSingularError(ControllerError):
+    """The control law cannot be evaluated at this state (e.g. the SMC matrix M_s is singular)."""
+
+
+def check_vector(x, n: int, name: str) -> tuple:
+    """Return ``x`` as a tuple of ``n`` finite Python floats, or raise :class:`ControllerInputError`.
+
+    Accepts any sequence (tuple, list, 1-D numpy array); cheap enough for 100 Hz use.
+    """
+    try:
+        if len(x) != n:
+            raise ControllerInputError(f"{name} must have {n} entries, got {len(x)}")
+        out = tuple(float(c) for c in x)
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, ControllerInputError):
+            raise
+        raise ControllerInputError(f"{name} must be a sequence of {n} numbers, got {x!r}") from exc
+    for c in out:
+        if not math.isfinite(c):
+            raise ControllerInputError(f"{name} contains a non-finite value: {out!r}")
+    return out
+
+
+def check_dt(dt) -> float:
+    """Control period in s: finite and in (0, 1] s, else :class:`ControllerConfigError`."""
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not math.isfinite(dt) or not 0.0 < dt <= 1.0:
+        raise ControllerConfigError(f"control period dt must be in (0, 1] s, got {dt!r}")
+    return float(dt)
+
+
+class CommandLimiter:
+    """Velocity and rate limiter of the command u = (u_s, u_l) in m/s.
+
+    Parameters
+    ----------
+    limits : Limits
+        ``limits.ds`` and ``limits.dl`` (m/s) bound u_s and u_l; ``limits.accel`` (m/s^2) bounds the change
+        per period when ``rate_limit`` is on.
+    dt : float
+        Control period in s.
+    rate_limit : bool
+        Limit |u_k - u_{k-1}| <= accel * dt (per joint), relative to the previous *emitted* command.
+    """
+
+    def __init__(self, limits: Limits, dt: float, rate_limit: bool = True):
+        if not isinstance(limits, Limits):
+            raise ControllerConfigError("limits must be a crane_sc.core.params.Limits")
+        self.dt = check_dt(dt)
+        self.rate_limit = bool(rate_limit)
+        self._lo = (float(limits.ds[0]), float(limits.dl[0]))
+        self._hi = (float(limits.ds[1]), float(limits.dl[1]))
+        self._du = (float(limits.accel[0]) * self.dt, float(limits.accel[1]) * self.dt)
+        self._prev = (0.0, 0.0)
+        #: True if the last call clipped at least one component (diagnostics).
+        self.saturated = False
+
+    def reset(self, u_prev=(0.0, 0.0)) -> None:
+        """Set the previous command (m/s) the rate limit refers to, e.g. the drives' current command."""
+        self._prev = check_vector(u_prev, 2, "u_prev")
+        self.saturated = False
+
+    @property
+    def previous(self) -> tuple:
+        """The last emitted command (u_s, u_l) in m/s."""
+        return self._prev
+
+    def apply(self, u_s: float, u_l: float) -> tuple:
+        """Limit a raw command; returns the emitted (u_s, u_l) in m/s and remembers it."""
+        if not (math.isfinite(u_s) and math.isfinite(u_l)):
+            raise ControllerInputError(f"raw command is not finite: ({u_s!r}, {u_l!r})")
+        out = [u_s, u_l]
+        clipped = False
+        for i in (0, 1):
+            c = out[i]
+            lo, hi = self._lo[i], self._hi[i]
+            if self.rate_limit:
+                # The rate window is intersected with the velocity range, so a previous command outside the
+                # range (reset from a faster drive) still converges into it.
+                lo = max(lo, min(hi, self._prev[i] - self._du[i]))
+                hi = min(hi, max(self._lo[i], self._prev[i] + self._du[i]))
+            if c < lo:
+                c, clipped = lo, True
+            elif c > hi:
+                c, clipped = hi, True
+            out[i] = c
+        self.saturated = clipped
+        self._prev = (out[0], out[1])
+        return self._prev
