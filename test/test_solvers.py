@@ -57,23 +57,20 @@ def test_analytic_jacobian_matches_finite_differences(formulation):
     s.reset(0.0, traj.sample(0.0))
     for k in range(1, 200):
         s.step(traj.sample(0.01 * k))
-    s._xk[:] = s._x
+    s._xk = list(s._x)
     s._ref = traj.sample(2.0).tolist()
     rng = np.random.default_rng(1)
-    x = s._x + 1e-3 * rng.standard_normal(s.n)
+    x = np.array(s._x) + 1e-3 * rng.standard_normal(s.n)
     J = np.zeros((s.n, s.n))
     s._init_jacobian(J)
-    s._jacobian(x, J)
-    F0, F1 = np.zeros(s.n), np.zeros(s.n)
+    s._jacobian(x.tolist(), J)
     Jfd = np.zeros_like(J)
     for j in range(s.n):
         h = 1e-7 * max(1.0, abs(x[j]))
         xp, xm = x.copy(), x.copy()
         xp[j] += h
         xm[j] -= h
-        s._residual(xp, F0)
-        s._residual(xm, F1)
-        Jfd[:, j] = (F0 - F1) / (2 * h)
+        Jfd[:, j] = (np.array(s._residual(xp.tolist())) - np.array(s._residual(xm.tolist()))) / (2 * h)
     assert np.allclose(J, Jfd, rtol=1e-6, atol=1e-5 * np.abs(Jfd).max())
 
 

@@ -67,9 +67,11 @@ class FeedforwardSolution:
 class ServoConstraintSolver:
     """Base class: one implicit-Euler step at a time, or a whole trajectory.
 
-    Subclasses define ``name``, ``n`` (number of unknowns), ``_residual(x, F)``, ``_jacobian(x, J)`` and
-    ``_pack``/``_unpack`` between the physical state and x. The per-step data the residual needs
-    (previous solution, reference, dt) is in ``self._xk``, ``self._ref`` and ``self.dt``.
+    Subclasses define ``name``, ``n`` (number of unknowns), ``_residual(x) -> F``, ``_jacobian(x, J)``,
+    ``_pack(flat_state) -> x`` and ``_result``. The per-step data the residual needs (previous solution,
+    reference, dt) is in ``self._xk``, ``self._ref`` and ``self.dt``. x, x_k and F are plain Python lists of
+    floats: element-wise arithmetic on numpy scalars costs several times more at these sizes, and only the
+    Newton matrix J (a preallocated array) goes to LAPACK.
     """
 
     name = "base"
@@ -89,9 +91,8 @@ class ServoConstraintSolver:
         # Plausibility bounds: a desired swing (rad) or a desired speed / input (m/s) beyond these is no crane
         # motion but a diverged scheme or a jump in the reference; it is refused, never returned.
         self.max_swing, self.max_speed = float(max_swing), float(max_speed)
-        self._x = np.zeros(self.n)
-        self._xk = np.zeros(self.n)
-        self._F = np.zeros(self.n)
+        self._x = [0.0] * self.n
+        self._xk = [0.0] * self.n
         self._J = np.zeros((self.n, self.n))
         self._ref = None
         self.t = None
@@ -112,7 +113,7 @@ class ServoConstraintSolver:
             raise ValueError(f"reference must be a finite (5, 2) array, got shape {ref.shape}")
         fs = flat_state(ref, self.p)
         self._ref = ref.tolist()
-        self._pack(fs, self._x)
+        self._x = [float(c) for c in self._pack(fs)]
         self.t = float(t)
         return self._result(0, 0.0)
 
@@ -127,31 +128,31 @@ class ServoConstraintSolver:
         if not all(math.isfinite(c) for r in ref_l for c in r):
             raise ValueError("reference sample contains NaN or inf")
         self._ref = ref_l
-        self._xk[:] = self._x
+        self._xk = xk = self._x
         self._check_stable()
-        x, F, J = self._x, self._F, self._J
+        J, solve, tol = self._J, np.linalg.solve, self.tol
+        x = xk
         it = 0
-        self._residual(x, F)
-        res = float(np.max(np.abs(F)))
-        while it < self.newton_max and not res < self.tol:
+        F = self._residual(x)
+        res = max(map(abs, F))
+        while it < self.newton_max and not res < tol:
             self._jacobian(x, J)
             try:
-                dx = np.linalg.solve(J, F)
+                dx = solve(J, F).tolist()
             except np.linalg.LinAlgError as exc:
-                self._x[:] = self._xk
                 raise SolverDivergedError(f"{self.name}: singular Newton matrix at t = {self.t + self.dt:.4f} s") from exc
-            x -= dx
+            x = [a - b for a, b in zip(x, dx)]
             it += 1
-            self._residual(x, F)
-            res = float(np.max(np.abs(F)))
-        if not (math.isfinite(res) and np.all(np.isfinite(x))):
-            self._x[:] = self._xk
+            F = self._residual(x)
+            res = max(map(abs, F))
+        if not (math.isfinite(res) and all(map(math.isfinite, x))):
             raise SolverDivergedError(f"{self.name}: non-finite solution at t = {self.t + self.dt:.4f} s")
+        self._x = x
         self.t += self.dt
         result = self._result(it, res)
         speed = max(abs(result.u[0]), abs(result.u[1]), abs(result.v[0]), abs(result.v[1]))
         if not (abs(result.y[2]) < self.max_swing and result.y[1] > 0.0 and speed < self.max_speed):
-            self._x[:] = self._xk
+            self._x = xk
             self.t -= self.dt
             raise SolverDivergedError(
                 f"{self.name}: implausible solution at t = {self.t + self.dt:.4f} s (desired swing "
@@ -178,13 +179,13 @@ class ServoConstraintSolver:
             residual=np.array([r.residual for r in rows]), formulation=self.name, dt=self.dt)
 
     # ------------------------------------------------------------------------------- subclass API
-    def _pack(self, fs, x) -> None:
+    def _pack(self, fs) -> list:
         raise NotImplementedError
 
     def _result(self, iterations: int, residual: float) -> StepResult:
         raise NotImplementedError
 
-    def _residual(self, x, F) -> None:
+    def _residual(self, x) -> list:
         raise NotImplementedError
 
     def _jacobian(self, x, J) -> None:

@@ -22,16 +22,13 @@ from .base import ServoConstraintSolver, StepResult
 __all__ = ["GC3Solver", "gc_pack", "gc_result", "gc_dynamics_rows"]
 
 
-def gc_pack(fs, x) -> None:
-    x[0:3] = fs.v
-    x[3:6] = fs.y
-    x[6:8] = fs.u
+def gc_pack(fs) -> list:
+    return [*fs.v, *fs.y, *fs.u]
 
 
 def gc_result(solver, iterations, residual) -> StepResult:
     x = solver._x
     y, v, u = (x[3], x[4], x[5]), (x[0], x[1], x[2]), (x[6], x[7])
-    y, v, u = tuple(map(float, y)), tuple(map(float, v)), tuple(map(float, u))
     return StepResult(solver.t, u, y, v, rope_force(y, v, u, solver.p), iterations, residual)
 
 
@@ -52,8 +49,8 @@ class GC3Solver(ServoConstraintSolver):
     name = "gc3"
     n = 8
 
-    def _pack(self, fs, x):
-        gc_pack(fs, x)
+    def _pack(self, fs):
+        return gc_pack(fs)
 
     def _result(self, iterations, residual):
         return gc_result(self, iterations, residual)
@@ -65,19 +62,16 @@ class GC3Solver(ServoConstraintSolver):
             J[i, 3 + i] = idt
         J[6, 3] = 1.0
 
-    def _residual(self, x, F):
+    def _residual(self, x):
         p, dt, xk = self.p, self.dt, self._xk
         (r0, r1, r2), _, sp, cp = gc_dynamics_rows(x, xk, dt, p)
         ds, dl, dphi, s, l, phi, us, ul = x
-        for i in range(3):
-            F[i] = (x[3 + i] - xk[3 + i]) / dt - x[i]
-        F[3] = -l * r0 + l * sp * r1 + cp * r2
-        zd, _, zdd = self._ref[0], self._ref[1], self._ref[2]
+        zd, zdd = self._ref[0], self._ref[2]
         ga = sp * (us - ds) / p.tau_s + (ul - dl) / p.tau_l - l * dphi * dphi - p.g * cp
-        F[4] = sp * ga - zdd[0]
-        F[5] = cp * ga + p.g - zdd[1]
-        F[6] = s + l * sp - zd[0]
-        F[7] = l * cp - zd[1]
+        return [(s - xk[3]) / dt - ds, (l - xk[4]) / dt - dl, (phi - xk[5]) / dt - dphi,
+                -l * r0 + l * sp * r1 + cp * r2,
+                sp * ga - zdd[0], cp * ga + p.g - zdd[1],
+                s + l * sp - zd[0], l * cp - zd[1]]
 
     def _jacobian(self, x, J):
         p, dt, xk = self.p, self.dt, self._xk

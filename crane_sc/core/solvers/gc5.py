@@ -25,14 +25,14 @@ class GC5Solver(ServoConstraintSolver):
     name = "gc5"
     n = 8
 
-    def _pack(self, fs, x):
-        gc_pack(fs, x)
+    def _pack(self, fs):
+        return gc_pack(fs)
 
     def _result(self, iterations, residual):
         return gc_result(self, iterations, residual)
 
     def _check_stable(self):
-        dl = float(self._xk[1])
+        dl = self._xk[1]
         if dl < -self.p.g * self.dt / 8.0:
             raise SolverDivergedError(
                 f"gc5: unstable while hoisting at t = {self.t:.3f} s (rope speed {dl:.3f} m/s < -g dt/8 = "
@@ -49,15 +49,12 @@ class GC5Solver(ServoConstraintSolver):
         J[4, 7] = -1.0
         J[6, 3] = 1.0
 
-    def _residual(self, x, F):
+    def _residual(self, x):
         dt, xk = self.dt, self._xk
         (r0, r1, r2), _, sp, cp = gc_dynamics_rows(x, xk, dt, self.p)
-        for i in range(3):
-            F[i] = (x[3 + i] - xk[3 + i]) / dt - x[i]
-        F[3], F[4], F[5] = r0, r1, r2
         zd = self._ref[0]
-        F[6] = x[3] + x[4] * sp - zd[0]
-        F[7] = x[4] * cp - zd[1]
+        return [(x[3] - xk[3]) / dt - x[0], (x[4] - xk[4]) / dt - x[1], (x[5] - xk[5]) / dt - x[2],
+                r0, r1, r2, x[3] + x[4] * sp - zd[0], x[4] * cp - zd[1]]
 
     def _jacobian(self, x, J):
         dt = self.dt

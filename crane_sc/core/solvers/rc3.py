@@ -26,18 +26,15 @@ class RC3Solver(ServoConstraintSolver):
     name = "rc3"
     n = 7
 
-    def _pack(self, fs, x):
-        x[0:2] = fs.v[0:2]
-        x[2:4] = fs.y[0:2]
-        x[4:6] = fs.u
-        x[6] = -fs.rope_force / (2.0 * self.p.load_mass * fs.y[1])
+    def _pack(self, fs):
+        return [*fs.v[0:2], *fs.y[0:2], *fs.u, -fs.rope_force / (2.0 * self.p.load_mass * fs.y[1])]
 
     def _result(self, iterations, residual):
         x = self._x
         (zx, zz), (dzx, dzz) = self._ref[0], self._ref[1]
-        y, v = generalized_from_load(zx, zz, dzx, dzz, float(x[2]), float(x[0]))
-        return StepResult(self.t, (float(x[4]), float(x[5])), y, v,
-                          rope_force_from_lambda(float(x[6]), float(x[3]), self.p), iterations, residual)
+        y, v = generalized_from_load(zx, zz, dzx, dzz, x[2], x[0])
+        return StepResult(self.t, (x[4], x[5]), y, v, rope_force_from_lambda(x[6], x[3], self.p),
+                          iterations, residual)
 
     def _init_jacobian(self, J):
         idt, p = 1.0 / self.dt, self.p
@@ -46,17 +43,13 @@ class RC3Solver(ServoConstraintSolver):
         J[2, 0], J[2, 4] = p.tau_s * idt + 1.0, -1.0
         J[3, 1], J[3, 5] = p.tau_l * idt + 1.0, -1.0
 
-    def _residual(self, x, F):
+    def _residual(self, x):
         p, dt, xk = self.p, self.dt, self._xk
         ds, dl, s, l, us, ul, lam = x
-        (zx, zz), _, (ax, az) = self._ref[0], self._ref[1], self._ref[2]
-        F[0] = (s - xk[2]) / dt - ds
-        F[1] = (l - xk[3]) / dt - dl
-        F[2] = p.tau_s * (ds - xk[0]) / dt + ds - us
-        F[3] = p.tau_l * (dl - xk[1]) / dt + dl - ul
-        F[4] = ax - 2.0 * (zx - s) * lam
-        F[5] = az - p.g - 2.0 * zz * lam
-        F[6] = zz * zz + (zx - s) ** 2 - l * l
+        (zx, zz), (ax, az) = self._ref[0], self._ref[2]
+        return [(s - xk[2]) / dt - ds, (l - xk[3]) / dt - dl,
+                p.tau_s * (ds - xk[0]) / dt + ds - us, p.tau_l * (dl - xk[1]) / dt + dl - ul,
+                ax - 2.0 * (zx - s) * lam, az - p.g - 2.0 * zz * lam, zz * zz + (zx - s) ** 2 - l * l]
 
     def _jacobian(self, x, J):
         s, l, lam = x[2], x[3], x[6]

@@ -23,17 +23,13 @@ class RC5Solver(ServoConstraintSolver):
     name = "rc5"
     n = 11
 
-    def _pack(self, fs, x):
+    def _pack(self, fs):
         ref = self._ref
-        x[0:2] = fs.v[0:2]
-        x[2:4] = ref[1]
-        x[4:6] = fs.y[0:2]
-        x[6:8] = ref[0]
-        x[8:10] = fs.u
-        x[10] = -fs.rope_force / (2.0 * self.p.load_mass * fs.y[1])
+        return [*fs.v[0:2], *ref[1], *fs.y[0:2], *ref[0], *fs.u,
+                -fs.rope_force / (2.0 * self.p.load_mass * fs.y[1])]
 
     def _result(self, iterations, residual):
-        x = [float(c) for c in self._x]
+        x = self._x
         y, v = generalized_from_load(x[6], x[7], x[2], x[3], x[4], x[0])
         return StepResult(self.t, (x[8], x[9]), y, v, rope_force_from_lambda(x[10], x[5], self.p),
                           iterations, residual)
@@ -49,19 +45,14 @@ class RC5Solver(ServoConstraintSolver):
         J[9, 6] = 1.0
         J[10, 7] = 1.0
 
-    def _residual(self, x, F):
+    def _residual(self, x):
         p, dt, xk = self.p, self.dt, self._xk
         ds, dl, dx2, dz2, s, l, x2, z2, us, ul, lam = x
-        for i in range(4):
-            F[i] = (x[4 + i] - xk[4 + i]) / dt - x[i]
-        F[4] = p.tau_s * (ds - xk[0]) / dt + ds - us
-        F[5] = p.tau_l * (dl - xk[1]) / dt + dl - ul
-        F[6] = (dx2 - xk[2]) / dt - 2.0 * (x2 - s) * lam
-        F[7] = (dz2 - xk[3]) / dt - p.g - 2.0 * z2 * lam
-        F[8] = z2 * z2 + (x2 - s) ** 2 - l * l
         zx, zz = self._ref[0]
-        F[9] = x2 - zx
-        F[10] = z2 - zz
+        return [(s - xk[4]) / dt - ds, (l - xk[5]) / dt - dl, (x2 - xk[6]) / dt - dx2, (z2 - xk[7]) / dt - dz2,
+                p.tau_s * (ds - xk[0]) / dt + ds - us, p.tau_l * (dl - xk[1]) / dt + dl - ul,
+                (dx2 - xk[2]) / dt - 2.0 * (x2 - s) * lam, (dz2 - xk[3]) / dt - p.g - 2.0 * z2 * lam,
+                z2 * z2 + (x2 - s) ** 2 - l * l, x2 - zx, z2 - zz]
 
     def _jacobian(self, x, J):
         s, l, x2, z2, lam = x[4], x[5], x[6], x[7], x[10]
