@@ -25,6 +25,13 @@ u = -M_s^-1 (f_s + s_p' + kappa sat(Phi^-1 s)), computed here as the actuated ac
 
     a* = -G^-1 (Theta_u f_u / l + s_p' + kappa sat(Phi^-1 s)),    u = v_a + M_aa a* = (s' + tau_s a*_s, l' + tau_l a*_l).
 
+Zero-order hold (``zoh=True``, default): the law is evaluated every dt and held, while the drives react
+within tau ~ dt (tau_s = 30 ms, tau_l = 20 ms at dt = 10 ms). u = v_a + tau a* then delivers only
+(tau / dt)(1 - exp(-dt / tau)) of a* over the period (79 % for the hoist), and on trajectory 1 the load
+drifts by about 9 cm. The exact ZOH inverse of the first-order drive, u = v_a + tau_eff a* with
+tau_eff = dt / (1 - exp(-dt / tau)) (-> tau as dt -> 0), makes the actuated velocities change by exactly
+a* dt per period; ``zoh=False`` gives the continuous law above verbatim.
+
 On the desired trajectory (s = 0) this reproduces the feedforward u_d, so the SMC is a complete law: the
 ``u_d`` argument of :meth:`SlidingModeController.command` is accepted for a common signature with the LQR and
 ignored. By the matrix determinant lemma det G = det(Theta_a) (1 - cos(phi) w / l) with w = (Theta_a^-1
@@ -32,7 +39,10 @@ Theta_u)_s: M_s is singular at the rope length l = w cos(phi) (1.5 cos(phi) m fo
 
 Desired accelerations v_d' (Eq. 49) are by default the backward difference (v_d,k - v_d,k-1) / dt of the
 v_d passed to successive calls (zero on the first call after :meth:`reset`); for the implicit-Euler solver
-this is exactly the acceleration of the step that produced v_d. A caller may pass ``dv_d`` instead.
+this is exactly the acceleration of the step that produced v_d. A caller may pass ``dv_d`` instead; a loop
+that solves one step ahead (u_{k+1} held over [t_k, t_{k+1})) should pass y_d, v_d of step k with
+dv_d = (v_d,k+1 - v_d,k) / dt (trajectory 1, exact model: 4.3 mm load error; 5.3 mm with the internal
+difference one step late; 9.6 mm comparing the state at t_k with the desired state at t_{k+1}).
 """
 from __future__ import annotations
 
@@ -81,6 +91,8 @@ class SlidingModeController:
         Limit the command change per period to ``limits.accel * dt``.
     singular_margin : float
         Refuse to act (ControllerSingularError) when |det G / det Theta_a| = |1 - w cos(phi) / l| is below it.
+    zoh : bool
+        Use the ZOH-exact drive inverse tau_eff instead of tau (see module docstring).
     """
 
     def __init__(self, params: CraneParams, limits: Limits, dt: float, theta_a=((1.0, 0.0), (0.0, 1.0)),
