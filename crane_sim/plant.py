@@ -140,7 +140,7 @@ class PlantConfig:
             if not isinstance(getattr(self, name), SensorChannel):
                 raise PlantError(f"PlantConfig.{name} must be a SensorChannel")
         if self.velocity_limits is not None:
-            if len(self.velocity_limits) != 2:
+            if not isinstance(self.velocity_limits, (tuple, list)) or len(self.velocity_limits) != 2:
                 raise PlantError("PlantConfig.velocity_limits must be ((lo, hi) of u_s, (lo, hi) of u_l) in m/s")
             for r, n in zip(self.velocity_limits, ("u_s", "u_l")):
                 lo, hi = _range(r, f"velocity limits of {n}")

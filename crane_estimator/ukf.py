@@ -1,0 +1,334 @@
+"""Unscented Kalman filter for the swing angle of the crane (Sect. 6 of the paper: "the swing angle is
+estimated by an unscented Kalman filter based on measurements of rope length and rope force").
+
+State x = [s, l, phi, s', l', phi'] (order of params.STATE_NAMES, then their rates), SI units.
+
+Process model: Eq. 7 with the commanded input u = (u_s, u_l) held over dt, integrated with ``substeps``
+classic RK4 steps (cheap enough for 13 sigma points every 10 ms). Optionally the drives' acceleration limits
+clip (u - v) / tau as the simulated and real drives do. Process noise: piecewise-constant white accelerations
+of s, l and phi (filterpy ``Q_discrete_white_noise``).
+
+Measurement model: z = [s, l, F_S] and optionally [s', l'] (joint_state_broadcaster velocities). The rope force
+F_S = m (g cos(phi) - s'' sin(phi) - l'' + l phi'^2) (model.rope_force) depends on u through s'', l''.
+
+Observability trap: near rest F_S is even in phi, so the rope force alone gives |phi| but not its sign; the
+sign comes from the coupling with the trolley acceleration (the -m s'' sin(phi) term of F_S and the
+-cos(phi) s'' / l term of phi''). A swing that starts while the trolley stands still is therefore only
+resolved once the trolley moves (see test/test_ukf.py).
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Optional
+
+import numpy as np
+import scipy.linalg
+from filterpy.common import Q_discrete_white_noise
+from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+from crane_sc.core import model
+from crane_sc.core.params import STATE_NAMES, CraneParams, Limits
+
+__all__ = ["EstimatorError", "EstimatorDivergedError", "MeasurementNoise", "SwingEstimator",
+           "STATE", "MEASUREMENT_NAMES"]
+
+#: names of the filter state, in order
+STATE = tuple(STATE_NAMES) + tuple("d" + n for n in STATE_NAMES)
+_PHI = STATE_NAMES.index("phi")
+#: measurement channels in order; ds, dl only with ``use_velocity=True``
+MEASUREMENT_NAMES = ("s", "l", "rope_force", "ds", "dl")
+
+
+class EstimatorError(ValueError):
+    """Bad estimator configuration or measurement (NaN, wrong size, wrong call order)."""
+
+
+class EstimatorDivergedError(RuntimeError):
+    """The filter produced a non-finite state or covariance; the estimate must not be used."""
+
+
+def _pos(x, what: str) -> float:
+    if isinstance(x, bool) or not isinstance(x, (int, float, np.floating, np.integer)) or not (
+            math.isfinite(x) and x > 0.0):
+        raise EstimatorError(f"{what} must be a positive finite number, got {x!r}")
+    return float(x)
+
+
+def _vec(x, n: int, what: str, positive: bool = False) -> np.ndarray:
+    try:
+        a = np.asarray(x, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise EstimatorError(f"{what} must be {n} numbers, got {x!r}") from exc
+    if a.shape != (n,) or not np.all(np.isfinite(a)) or (positive and not np.all(a > 0.0)):
+        raise EstimatorError(f"{what} must be {n} finite{' positive' if positive else ''} numbers, got {x!r}")
+    return a
+
+
+@dataclass(frozen=True)
+class MeasurementNoise:
+    """Standard deviations of the measurement channels (include quantisation: resolution / sqrt(12))."""
+
+    s: float = 1e-3          #: trolley position, m
+    l: float = 1e-3          #: rope length, m
+    rope_force: float = 1.0  #: rope force, N
+    ds: float = 1e-2         #: trolley velocity, m/s
+    dl: float = 1e-2         #: rope velocity, m/s
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            _pos(getattr(self, f.name), f"MeasurementNoise.{f.name}")
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class SwingEstimator:
+    """UKF (filterpy) estimating [s, l, phi, s', l', phi'] from s, l, F_S (and optionally s', l').
+
+    Parameters
+    ----------
+    params : CraneParams
+        Model parameters of Eq. 7 (tau_s, tau_l in s, g in m/s^2, load mass in kg).
+    dt : float
+        Filter period in s (one predict per control period).
+    accel_std : 3 floats
+        Process noise: std of white accelerations of s, l (m/s^2) and phi (rad/s^2), constant over dt.
+    measurement_noise : MeasurementNoise
+        Standard deviations of the measurements (SI units).
+    initial_std : 6 floats
+        Default initial standard deviations of the state for ``reset`` (m, m, rad, m/s, m/s, rad/s).
+    use_velocity : bool
+        Also use s', l' when the measurement provides them.
+    accel_limits : 2 floats or None
+        Drive acceleration limits (|s''|, |l''|) in m/s^2 clipping (u - v) / tau in the process model, as the
+        drives (and crane_sim) do; default Limits().accel. None: pure Eq. 7.
+    substeps : int
+        RK4 steps per predict.
+    alpha, beta, kappa : float
+        Merwe scaled sigma-point parameters.
+    """
+
+    def __init__(self, params: CraneParams, dt: float, accel_std=(0.05, 0.05, 0.05),
+                 measurement_noise: MeasurementNoise = MeasurementNoise(),
+                 initial_std=(2e-3, 2e-3, 0.02, 0.01, 0.01, 0.02), use_velocity: bool = False,
+                 accel_limits: Optional[tuple] = Limits().accel, substeps: int = 2,
+                 alpha: float = 0.5, beta: float = 2.0, kappa: float = 0.0):
+        if not isinstance(params, CraneParams):
+            raise EstimatorError("params must be a CraneParams")
+        if not isinstance(measurement_noise, MeasurementNoise):
+            raise EstimatorError("measurement_noise must be a MeasurementNoise")
+        if isinstance(substeps, bool) or not isinstance(substeps, int) or not 1 <= substeps <= 100:
+            raise EstimatorError(f"substeps must be an integer in [1, 100], got {substeps!r}")
+        self.p, self.dt = params, _pos(dt, "dt in s")
+        self._initial_std = _vec(initial_std, 6, "initial_std", positive=True)
+        self._alim = None if accel_limits is None else tuple(_vec(accel_limits, 2, "accel_limits", True))
+        self._substeps = substeps
+        self.use_velocity = bool(use_velocity)
+        self._channels = MEASUREMENT_NAMES if self.use_velocity else MEASUREMENT_NAMES[:3]
+        self._r = np.array([getattr(measurement_noise, n) for n in self._channels]) ** 2
+        sa = _vec(accel_std, 3, "accel_std", positive=True)
+        q = np.zeros((6, 6))
+        for i in range(3):  # blocks (position, rate) of each coordinate, variance sigma_a^2
+            q[np.ix_([i, i + 3], [i, i + 3])] = Q_discrete_white_noise(2, self.dt, sa[i] ** 2)
+        self.recoveries = 0  #: how often a non-positive-definite covariance had to be repaired
+        points = MerweScaledSigmaPoints(6, alpha=_pos(alpha, "alpha"), beta=float(beta), kappa=float(kappa),
+                                        sqrt_method=self._sqrt, subtract=self._residual_x)
+        self._ukf = UnscentedKalmanFilter(dim_x=6, dim_z=len(self._channels), dt=self.dt, hx=self._hx,
+                                          fx=self._fx, points=points, x_mean_fn=self._mean_x,
+                                          residual_x=self._residual_x, state_add=self._add_x)
+        self._ukf.Q = q
+        self._ukf.R = np.diag(self._r)
+        self._u = None
+        self._ready = self._predicted = False
+        self._nis = None
+
+    # ------------------------------------------------------------------------------ model hooks
+    def _fx(self, x, dt, u):
+        """Eq. 7 over dt with u held: RK4 substeps on plain floats (13 sigma points per call)."""
+        p, alim = self.p, self._alim
+        h = dt / self._substeps
+
+        def f(s):
+            dds, ddl = (u[0] - s[3]) / p.tau_s, (u[1] - s[4]) / p.tau_l
+            if alim is not None:
+                dds, ddl = min(max(dds, -alim[0]), alim[0]), min(max(ddl, -alim[1]), alim[1])
+            return (s[3], s[4], s[5], dds, ddl, model.swing_rhs(s[0:3], s[3:6], dds, p))
+
+        s = x.tolist()
+        for _ in range(self._substeps):
+            k1 = f(s)
+            k2 = f([a + 0.5 * h * b for a, b in zip(s, k1)])
+            k3 = f([a + 0.5 * h * b for a, b in zip(s, k2)])
+            k4 = f([a + h * b for a, b in zip(s, k3)])
+            s = [a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4)]
+        s[_PHI] = _wrap(s[_PHI])
+        return np.array(s)
+
+    def _drive_input(self, x, u):
+        """Input that reproduces the (possibly clipped) drive accelerations in model.rope_force."""
+        if self._alim is None:
+            return u
+        p, a = self.p, self._alim
+        dds = min(max((u[0] - x[3]) / p.tau_s, -a[0]), a[0])
+        ddl = min(max((u[1] - x[4]) / p.tau_l, -a[1]), a[1])
+        return (x[3] + p.tau_s * dds, x[4] + p.tau_l * ddl)
+
+    def _hx(self, x, u, idx=(0, 1, 2)):
+        xl = x.tolist()
+        full = (xl[0], xl[1], model.rope_force(xl[0:3], xl[3:6], self._drive_input(xl, u), self.p), xl[3], xl[4])
+        return np.array([full[i] for i in idx])
+
+    @staticmethod
+    def _residual_x(a, b):
+        d = np.subtract(a, b)
+        d[_PHI] = _wrap(d[_PHI])
+        return d
+
+    @staticmethod
+    def _add_x(x, dx):
+        r = np.add(x, dx)
+        r[_PHI] = _wrap(r[_PHI])
+        return r
+
+    @staticmethod
+    def _mean_x(sigmas, wm):
+        m = np.dot(wm, sigmas)
+        m[_PHI] = math.atan2(np.dot(wm, np.sin(sigmas[:, _PHI])), np.dot(wm, np.cos(sigmas[:, _PHI])))
+        return m
+
+    def _sqrt(self, a):
+        """Matrix square root for the sigma points; a non-PD covariance is repaired, never propagated."""
+        a = 0.5 * (a + a.T)
+        try:
+            return scipy.linalg.cholesky(a)
+        except (np.linalg.LinAlgError, ValueError):
+            return scipy.linalg.cholesky(self._repair(a))
+
+    def _repair(self, a):
+        if not np.all(np.isfinite(a)):
+            raise EstimatorDivergedError("state covariance is not finite")
+        w, v = np.linalg.eigh(a)
+        self.recoveries += 1
+        floor = 1e-12 * max(float(np.max(np.abs(w))), 1e-12)
+        return (v * np.maximum(w, floor)) @ v.T
+
+    # ------------------------------------------------------------------------------- public API
+    def reset(self, y, v=None, std=None) -> None:
+        """Start from y = (s, l, phi), v = y' (default: at rest) with initial standard deviations ``std``."""
+        y = _vec(y, 3, "y = (s, l, phi)")
+        v = np.zeros(3) if v is None else _vec(v, 3, "v")
+        if not y[1] > 0.0:
+            raise EstimatorError(f"rope length must be > 0 m, got {y[1]!r}")
+        std = self._initial_std if std is None else _vec(std, 6, "std", positive=True)
+        self._ukf.x = np.r_[y, v]
+        self._ukf.P = np.diag(std ** 2)
+        self._u, self._predicted, self._nis, self._ready = None, False, None, True
+
+    def predict(self, u) -> None:
+        """Propagate over dt with the command u = (u_s, u_l) in m/s that is held over this period."""
+        if not self._ready:
+            raise EstimatorError("call reset() first")
+        u = tuple(_vec(u, 2, "command u = (u_s, u_l) in m/s").tolist())
+        x0, p0 = self._ukf.x.copy(), self._ukf.P.copy()
+        self._predicted = False  # a failed predict leaves no valid sigma points for update()
+        self._guarded(x0, p0, lambda: self._ukf.predict(u=u))
+        self._u, self._predicted = u, True
+
+    def update(self, measurement=None) -> None:
+        """Correct with a measurement at the end of the last predicted period.
+
+        ``measurement``: None (missing: keep the prediction), an object with attributes s, l, rope_force
+        (and ds, dl) such as crane_sim.Measurement, a mapping name -> value, or a sequence in the order of
+        MEASUREMENT_NAMES (3 values, or 5 with use_velocity). Entries that are None are missing.
+        """
+        if not self._predicted:
+            raise EstimatorError("predict(u) must be called before update()")
+        self._nis = None
+        z = self._select(measurement)
+        if z is None:
+            return
+        idx, vals = z
+        x0, p0 = self._ukf.x.copy(), self._ukf.P.copy()
+        self._guarded(x0, p0, lambda: self._ukf.update(vals, R=np.diag(self._r[list(idx)]), u=self._u, idx=idx))
+        res = self._ukf.y
+        self._nis = float(res @ self._ukf.SI @ res)
+
+    def _select(self, m):
+        if m is None:
+            return None
+        if isinstance(m, Mapping):
+            raw = [m.get(n) for n in self._channels]
+        elif hasattr(m, "s") and hasattr(m, "rope_force"):
+            raw = [getattr(m, n, None) for n in self._channels]
+        else:
+            try:
+                raw = list(m)
+            except TypeError:
+                raise EstimatorError(f"unsupported measurement {m!r}") from None
+            if len(raw) != len(self._channels):
+                raise EstimatorError(f"measurement must have {len(self._channels)} values {self._channels}, "
+                                     f"got {len(raw)}")
+        idx, vals = [], []
+        for i, val in enumerate(raw):
+            if val is None:
+                continue
+            if isinstance(val, bool) or not isinstance(val, (int, float, np.floating, np.integer)) \
+                    or not math.isfinite(val):
+                raise EstimatorError(f"measurement {self._channels[i]} must be a finite number, got {val!r}")
+            idx.append(i)
+            vals.append(float(val))
+        return (tuple(idx), np.array(vals)) if idx else None
+
+    def _guarded(self, x0, p0, filter_step) -> None:
+        """Run a filterpy step; on any non-finite result restore the last valid estimate and raise."""
+        try:
+            with np.errstate(over="ignore", invalid="ignore"):  # non-finite results are checked below
+                filter_step()
+        except (EstimatorDivergedError, np.linalg.LinAlgError, ValueError) as exc:
+            self._ukf.x, self._ukf.P = x0, p0
+            raise EstimatorDivergedError(f"UKF step failed ({exc}); last valid estimate kept") from exc
+        self._check(x0, p0)
+
+    def _check(self, x0, p0) -> None:
+        f = self._ukf
+        P = 0.5 * (f.P + f.P.T)
+        if not (np.all(np.isfinite(f.x)) and np.all(np.isfinite(P))) or not f.x[1] > 0.0:
+            f.x, f.P = x0, p0
+            raise EstimatorDivergedError(f"UKF diverged (state {f.x!r} restored to the last valid estimate)")
+        try:
+            scipy.linalg.cholesky(P)
+        except np.linalg.LinAlgError:
+            P = self._repair(P)
+        f.P = P
+
+    @property
+    def y(self) -> tuple:
+        """Estimated (s, l, phi) in m, m, rad."""
+        return tuple(self._ukf.x[0:3].tolist())
+
+    @property
+    def v(self) -> tuple:
+        """Estimated (s', l', phi') in m/s, m/s, rad/s."""
+        return tuple(self._ukf.x[3:6].tolist())
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """6 x 6 state covariance (a copy), SI units squared."""
+        return self._ukf.P.copy()
+
+    @property
+    def std(self) -> np.ndarray:
+        """Standard deviations of the state estimate (m, m, rad, m/s, m/s, rad/s)."""
+        return np.sqrt(np.diag(self._ukf.P))
+
+    @property
+    def nis(self) -> Optional[float]:
+        """Normalised innovation squared r^T S^-1 r of the last update (None if it had no measurement)."""
+        return self._nis
+
+    def load_position(self) -> tuple:
+        """Estimated load position (x2, z2) = (s + l sin(phi), l cos(phi)) in m, z down (Eq. 50)."""
+        return model.output(self._ukf.x[0:3].tolist())

@@ -1,0 +1,215 @@
+"""Swing-angle UKF (crane_estimator) on the simulated crane with sensor noise.
+
+Noise levels of the simulated sensors (all tests): encoders s, l: std 1 mm, resolution 0.1 mm; rope force: std
+1 N, resolution 0.1 N; joint velocities: std 5 mm/s, resolution 1 mm/s. The filter runs with its defaults
+(MeasurementNoise: 1 mm, 1 mm, 1 N, velocities 5 mm/s here), one predict + update per 10 ms period.
+"""
+import math
+import time
+
+import numpy as np
+import pytest
+
+from crane_estimator import EstimatorDivergedError, EstimatorError, MeasurementNoise, SwingEstimator
+from crane_sc.core.params import CraneParams
+from crane_sc.core.solvers import make_solver
+from crane_sc.core.trajectory import paper_trajectory
+from crane_sim import FIG4_START, CranePlant, PlantConfig, SensorChannel, disturbance_experiment_inputs
+
+P = CraneParams()
+DT = 0.01
+ENC, FORCE, VEL = SensorChannel(1e-3, 1e-4), SensorChannel(1.0, 0.1), SensorChannel(5e-3, 1e-3)
+VEL_NOISE = MeasurementNoise(ds=5e-3, dl=5e-3)
+SEEDS = (1, 2, 3, 4)
+
+
+def noisy(seed):
+    return PlantConfig(s_sensor=ENC, l_sensor=ENC, force_sensor=FORCE, ds_sensor=VEL, dl_sensor=VEL, seed=seed)
+
+
+def track(cfg, inputs, t_end, y0, phi_init=None, std=None, use_velocity=False, skip=lambda k: False):
+    """Closed estimation loop: plant.step(u_k) -> measurement at t_{k+1}; predict(u_k), update(measurement).
+    Returns (true phi, estimated phi) in deg and the NIS values."""
+    plant = CranePlant(cfg)
+    m = plant.reset(y0)
+    est = SwingEstimator(P, DT, use_velocity=use_velocity, measurement_noise=VEL_NOISE)
+    est.reset((m.s, m.l, y0[2] if phi_init is None else phi_init), std=std)
+    true, phi, nis = [], [], []
+    for k in range(int(round(t_end / DT))):
+        u = inputs(k * DT)
+        m = plant.step(u)
+        est.predict(u)
+        est.update(None if skip(k) else m)
+        true.append(plant.true_state[1][2])
+        phi.append(est.y[2])
+        nis.append(est.nis)
+        assert np.all(np.isfinite(est.covariance)) and np.allclose(est.covariance, est.covariance.T, atol=0.0)
+    assert est.recoveries == 0
+    return np.degrees(true), np.degrees(phi), nis
+
+
+@pytest.fixture(scope="module")
+def gc3_paper1():
+    return make_solver("gc3", P, DT).solve(paper_trajectory("paper1"))
+
+
+def _stats(true, phi, after=100):
+    err = phi - true
+    return float(np.sqrt(np.mean(err ** 2))), float(np.max(np.abs(err[after:])))
+
+
+def test_paper1_gc3_feedforward(gc3_paper1):
+    """Trajectory 1 driven by the GC3 feedforward (zero-order hold), 12 s, seeds 1-4.
+    Measured: RMS phi error 0.14-0.40 deg, peak after 1 s 0.46-0.71 deg (swing up to 3.4 deg); NIS mean 2.8."""
+    rms, peak, nis = [], [], []
+    for seed in SEEDS:
+        true, phi, n = track(noisy(seed), gc3_paper1.zoh_input, 12.0, gc3_paper1.y[0])
+        r, pk = _stats(true, phi)
+        rms.append(r), peak.append(pk), nis.extend(n)
+        # far better than ignoring the swing (RMS 1.26 deg): measured ratio 0.11-0.32
+        assert r < 0.4 * float(np.sqrt(np.mean(true ** 2)))
+    assert max(rms) < 0.5 and np.mean(rms) < 0.35
+    assert max(peak) < 0.9
+    assert 2.5 < np.mean(nis) < 3.5  # dim_z = 3; 4 x 1200 correlated samples
+
+
+def test_fig4_disturbance_experiment():
+    """Fig. 4: -0.5 m/s for 3 s, then at rest (swing 5.2 deg at l = 3.26 m), 12 s, seeds 1-4.
+    Measured: RMS phi error 0.15-0.30 deg, peak after 1 s 0.36-0.71 deg; NIS mean 2.8."""
+    rms, peak, nis = [], [], []
+    for seed in SEEDS:
+        true, phi, n = track(noisy(seed), disturbance_experiment_inputs, 12.0, FIG4_START)
+        r, pk = _stats(true, phi)
+        rms.append(r), peak.append(pk), nis.extend(n)
+    assert max(rms) < 0.45 and np.mean(rms) < 0.3
+    assert max(peak) < 0.9
+    assert 2.5 < np.mean(nis) < 3.5
+
+
+def test_velocity_measurements_and_missing_samples(gc3_paper1):
+    """With s', l' (dim_z = 5) the NIS mean is near 5 (measured 4.8); every third sample missing still
+    tracks (missing samples: predict only, NIS None)."""
+    true, phi, nis = track(noisy(1), gc3_paper1.zoh_input, 12.0, gc3_paper1.y[0], use_velocity=True)
+    assert _stats(true, phi)[0] < 0.3 and 4.3 < np.mean(nis) < 5.7  # measured RMS 0.14 deg
+    true, phi, nis = track(noisy(1), gc3_paper1.zoh_input, 12.0, gc3_paper1.y[0], skip=lambda k: k % 3 == 0)
+    assert _stats(true, phi)[0] < 0.5 and nis[0] is None and nis[1] is not None
+
+
+@pytest.mark.parametrize("speed", [0.5, -0.5])
+def test_sign_of_swing_after_trolley_acceleration(speed):
+    """Observability: the filter starts at phi = 0 (std 0.02 rad); the trolley accelerates from rest and the
+    load swings; the estimated phi has the right sign whenever |phi| > 0.5 deg (measured: always)."""
+    inputs = lambda t: (speed if t < 1.5 else 0.0, 0.0)
+    true, phi, _ = track(noisy(5), inputs, 8.0, (10.0, 5.0, 0.0))
+    big = np.abs(true) > 0.5
+    assert big.sum() > 300 and np.all(np.sign(phi[big]) == np.sign(true[big]))
+    assert _stats(true, phi)[1] < 0.6  # measured peak error 0.3 deg
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_observability_trap_swing_started_at_rest(seed):
+    """NUMERICS.md: F_S is even in phi. Load swinging at +-0.05 rad under a trolley at rest produces identical
+    measurements, so the estimates are identical and cannot have the right sign in both cases. After the
+    trolley moves (0.4 m/s over 4-6 s) the sign is resolved: from t = 8 s the sign is right whenever
+    |phi| > 1 deg and the error stays below 1.5 deg (measured: sign always right, error <= 1.1 deg; swing
+    amplitude 4.9 and 8.7 deg)."""
+    inputs = lambda t: (0.4 if 4.0 <= t < 6.0 else 0.0, 0.0)
+    runs = [track(PlantConfig(s_sensor=ENC, l_sensor=ENC, force_sensor=FORCE, seed=seed), inputs, 14.0,
+                  (10.0, 5.0, phi0), phi_init=0.0, std=(2e-3, 2e-3, 0.05, 0.01, 0.01, 0.05))
+            for phi0 in (0.05, -0.05)]
+    (tp, pp, _), (tm, pm, _) = runs
+    assert np.array_equal(tp[:400], -tm[:400]) and np.array_equal(pp[:400], pm[:400])
+    for true, phi in ((tp, pp), (tm, pm)):
+        late = slice(800, None)
+        big = np.abs(true[late]) > 1.0
+        assert np.all(np.sign(phi[late][big]) == np.sign(true[late][big]))
+        assert np.max(np.abs(phi - true)[late]) < 1.5
+
+
+def test_process_model_matches_plant_without_updates(gc3_paper1):
+    """Predict-only along trajectory 1 (noise-free plant): the 2-substep RK4 process model follows the plant;
+    what is left (measured 4.9e-6 rad after 10 s) is the unscented-transform mean of sigma points whose spread
+    grows without measurements. The covariance stays symmetric positive definite."""
+    true, phi, nis = track(PlantConfig(), gc3_paper1.zoh_input, 10.0, gc3_paper1.y[0], skip=lambda k: True)
+    assert np.max(np.abs(np.radians(phi - true))) < 1e-5 and all(n is None for n in nis)
+
+
+def test_partial_measurements_and_interfaces():
+    est = SwingEstimator(P, DT)
+    est.reset((10.0, 5.0, 0.0))
+    with pytest.raises(EstimatorError):
+        est.update((10.0, 5.0, 126.5))  # update before predict
+    est.predict((0.0, 0.0))
+    est.update({"s": 10.0, "l": 5.0})  # no load cell sample
+    assert est.nis is not None
+    est.predict((0.0, 0.0))
+    est.update([10.0, None, 126.5])
+    est.predict((0.0, 0.0))
+    est.update(None)
+    assert est.nis is None
+    x2, z2 = est.load_position()
+    assert x2 == pytest.approx(est.y[0] + est.y[1] * math.sin(est.y[2]))
+    assert z2 == pytest.approx(est.y[1] * math.cos(est.y[2]))
+    assert np.all(np.linalg.eigvalsh(est.covariance) > 0.0) and est.std.shape == (6,)
+
+
+@pytest.mark.parametrize("bad", [(math.nan, 5.0, 126.0), (10.0, 5.0, math.inf), (10.0, 5.0), {"s": math.nan},
+                                 "abc", 3.0])
+def test_rejects_bad_measurements_and_keeps_estimate(bad):
+    est = SwingEstimator(P, DT)
+    est.reset((10.0, 5.0, 0.01))
+    est.predict((0.1, 0.0))
+    before, cov = est.y, est.covariance
+    with pytest.raises(EstimatorError):
+        est.update(bad)
+    assert est.y == before and np.array_equal(est.covariance, cov)
+    with pytest.raises(ValueError):
+        est.predict((math.nan, 0.0))
+
+
+@pytest.mark.parametrize("kwargs", [dict(dt=0.0), dict(accel_std=(0.1, -1.0, 0.1)), dict(substeps=0),
+                                    dict(initial_std=(1, 1, 1)), dict(accel_limits=(0.0, 1.0)), dict(alpha=0.0)])
+def test_rejects_bad_configuration(kwargs):
+    args = dict(params=P, dt=DT)
+    args.update(kwargs)
+    with pytest.raises(EstimatorError):
+        SwingEstimator(**args)
+    with pytest.raises(EstimatorError):
+        MeasurementNoise(rope_force=0.0)
+    with pytest.raises(EstimatorError):
+        SwingEstimator(P, DT).predict((0.0, 0.0))  # not reset
+
+
+def test_covariance_repair_and_divergence_guard():
+    est = SwingEstimator(P, DT)
+    est.reset((10.0, 5.0, 0.0))
+    indefinite = np.diag([1.0, 1.0, 1.0, 1.0, 1.0, -1e-9])
+    root = est._sqrt(indefinite)  # the sigma-point square root repairs instead of failing
+    assert np.all(np.isfinite(root)) and est.recoveries == 1
+    with pytest.raises(EstimatorDivergedError):
+        est._sqrt(np.full((6, 6), math.nan))
+
+
+def test_cost_of_predict_and_update():
+    """Median predict + update: measured ~0.42 ms (13 sigma points, 2 RK4 substeps); bound 2 ms, well
+    inside the 10 ms period."""
+    est = SwingEstimator(P, DT)
+    est.reset((10.0, 5.0, 0.0))
+    times = []
+    for k in range(300):
+        t0 = time.perf_counter()
+        est.predict((0.2, 0.0))
+        est.update((10.0 + 0.002 * k, 5.0, 126.5))
+        times.append(time.perf_counter() - t0)
+    assert float(np.median(times)) < 2e-3
+
+
+def test_divergence_restores_last_estimate():
+    """A process model that overflows (absurd command, no drive limit) must not leak NaN or inf: error raised,
+    estimate kept. (With the default drive acceleration limits such a command is merely clipped.)"""
+    est = SwingEstimator(P, DT, accel_limits=None)
+    est.reset((10.0, 5.0, 0.0))
+    before = est.y
+    with pytest.raises(EstimatorDivergedError):
+        est.predict((1e300, 0.0))
+    assert est.y == before and np.all(np.isfinite(est.covariance))
