@@ -25,6 +25,8 @@ setup(
     entry_points={
         "console_scripts": [
             "crane-sc = crane_sc.cli.main:main",
+            "trajectory_generator = crane_sc.nodes.trajectory_generator:main",
+            "sc_feedforward = crane_sc.nodes.sc_feedforward:main",
         ],
     },
 )

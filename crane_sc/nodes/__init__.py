@@ -1,0 +1,15 @@
+"""ROS 2 adapters of crane_sc: one module per node plus the shared infrastructure.
+
+Infrastructure (reused by every node):
+    qos          - crane_sc.interfaces QoS intents -> rclpy QoSProfile
+    parameters   - declaration from one spec table per node, ranges, cross-field and run-time validation
+    diagnostics  - preallocated timing statistics and counters, published on /diagnostics at 1 Hz
+    conversions  - message <-> array conversions, validated (NaN/inf, sizes, joint names -> ValueError)
+    runner       - ``run_node``: init, signals, single-threaded spin, orderly shutdown with a hard deadline
+ROS-free logic (plain classes, tested without rclpy):
+    reference_planner    - the generator's plan queue, goal/request planning (min-time, feasibility)
+    feedforward_stream   - the servo-constraint solver driven by the reference stream (reset/step/recovery)
+Nodes:
+    trajectory_generator - /crane/goal, /crane/trajectory_request -> /crane/reference at rate_hz
+    sc_feedforward       - /crane/reference -> /crane/feedforward (GC3/RC3, Sect. 3-4)
+"""

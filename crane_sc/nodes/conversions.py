@@ -1,0 +1,205 @@
+"""Message <-> array conversions of the crane_sc interface contract (crane_sc.interfaces), validated.
+
+Every ``*_from_msg`` function checks joint names, sizes and finiteness and raises MessageError (a ValueError)
+whose ``kind`` names the counter to increment: 'names', 'size', 'nonfinite' or 'timing'. Times are integer
+nanoseconds on the node clock (exact arithmetic for stamps and dt grids); physical values are SI.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import PointStamped, WrenchStamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from ..interfaces import COMMAND_JOINTS, FEEDFORWARD_JOINTS, REFERENCE_JOINTS, REFERENCE_POINTS
+
+__all__ = [
+    "MessageError", "stamp_ns", "time_msg", "duration_ns", "duration_msg",
+    "reference_msg", "reference_from_msg", "feedforward_msg", "feedforward_from_msg", "FeedforwardSample",
+    "joint_state_msg", "joint_state_from_msg", "command_msg", "command_from_msg", "point_msg", "point_from_msg",
+    "wrench_msg", "rope_force_from_msg",
+]
+
+
+class MessageError(ValueError):
+    """An invalid message; ``kind`` is 'names', 'size', 'nonfinite' or 'timing'."""
+
+    def __init__(self, kind: str, message: str):
+        super().__init__(message)
+        self.kind = kind
+
+
+def _finite(values, what: str) -> np.ndarray:
+    a = np.asarray(values, dtype=float)
+    if not np.all(np.isfinite(a)):
+        raise MessageError("nonfinite", f"{what} contains NaN or inf: {a.tolist()}")
+    return a
+
+
+def _sized(values, n: int, what: str):
+    if len(values) != n:
+        raise MessageError("size", f"{what} must have {n} values, got {len(values)}")
+    return values
+
+
+# ------------------------------------------------------------------------------------------------ time
+def stamp_ns(t: Time) -> int:
+    return int(t.sec) * 1_000_000_000 + int(t.nanosec)
+
+
+def time_msg(ns: int) -> Time:
+    sec, nsec = divmod(int(ns), 1_000_000_000)
+    return Time(sec=sec, nanosec=nsec)
+
+
+def duration_ns(d: Duration) -> int:
+    return int(d.sec) * 1_000_000_000 + int(d.nanosec)
+
+
+def duration_msg(ns: int) -> Duration:
+    sec, nsec = divmod(int(ns), 1_000_000_000)
+    return Duration(sec=sec, nanosec=nsec)
+
+
+# ------------------------------------------------------------------------------------------- reference
+def reference_msg(t_ns: int, dt_ns: int, samples) -> JointTrajectory:
+    """/crane/reference message: ``samples`` is (3, >=3, 2): point j -> rows z, z', z'' (m, m/s, m/s^2)."""
+    msg = JointTrajectory()
+    msg.header.stamp = time_msg(t_ns)
+    msg.joint_names = list(REFERENCE_JOINTS)
+    for j in range(REFERENCE_POINTS):
+        s = samples[j]
+        msg.points.append(JointTrajectoryPoint(
+            positions=[float(s[0][0]), float(s[0][1])], velocities=[float(s[1][0]), float(s[1][1])],
+            accelerations=[float(s[2][0]), float(s[2][1])], time_from_start=duration_msg(j * dt_ns)))
+    return msg
+
+
+def reference_from_msg(msg: JointTrajectory, dt_ns: int, tol_ns: int = 0):
+    """(t_k in ns, (3, 3, 2) array [point, z/z'/z'', x/z]) from a /crane/reference message.
+
+    time_from_start of point j must be j dt within ``tol_ns`` (else kind 'timing': the generator runs at another
+    rate than this node's dt).
+    """
+    if list(msg.joint_names) != list(REFERENCE_JOINTS):
+        raise MessageError("names", f"reference joint_names must be {list(REFERENCE_JOINTS)}, "
+                                    f"got {list(msg.joint_names)}")
+    _sized(msg.points, REFERENCE_POINTS, "reference points")
+    out = np.empty((REFERENCE_POINTS, 3, 2))
+    for j, pt in enumerate(msg.points):
+        for row, field in enumerate((pt.positions, pt.velocities, pt.accelerations)):
+            out[j, row] = _finite(_sized(field, 2, f"reference point {j} field {row}"), f"reference point {j}")
+        off = duration_ns(pt.time_from_start) - j * dt_ns
+        if abs(off) > tol_ns:
+            raise MessageError("timing", f"reference point {j} at {duration_ns(pt.time_from_start) * 1e-9:.6f} s, "
+                                         f"expected {j * dt_ns * 1e-9:.6f} s (dt mismatch)")
+    return stamp_ns(msg.header.stamp), out
+
+
+# ----------------------------------------------------------------------------------------- feedforward
+class FeedforwardSample:
+    """Decoded /crane/feedforward: apply u from t_ns; y, v, dv at t_ns + dt (SI, y = (s, l, phi))."""
+
+    __slots__ = ("t_ns", "dt_ns", "y", "v", "dv", "u", "rope_force")
+
+    def __init__(self, t_ns, dt_ns, y, v, dv, u, rope_force):
+        self.t_ns, self.dt_ns, self.y, self.v, self.dv, self.u = t_ns, dt_ns, y, v, dv, u
+        self.rope_force = rope_force
+
+
+def feedforward_msg(t_ns: int, dt_ns: int, y, v, dv, u, rope_force: float) -> JointTrajectory:
+    """/crane/feedforward message: effort = [u_s, u_l, F_S] (m/s, m/s, N)."""
+    msg = JointTrajectory()
+    msg.header.stamp = time_msg(t_ns)
+    msg.joint_names = list(FEEDFORWARD_JOINTS)
+    msg.points.append(JointTrajectoryPoint(
+        positions=[float(c) for c in y], velocities=[float(c) for c in v], accelerations=[float(c) for c in dv],
+        effort=[float(u[0]), float(u[1]), float(rope_force)], time_from_start=duration_msg(dt_ns)))
+    return msg
+
+
+def feedforward_from_msg(msg: JointTrajectory) -> FeedforwardSample:
+    if list(msg.joint_names) != list(FEEDFORWARD_JOINTS):
+        raise MessageError("names", f"feedforward joint_names must be {list(FEEDFORWARD_JOINTS)}, "
+                                    f"got {list(msg.joint_names)}")
+    _sized(msg.points, 1, "feedforward points")
+    pt = msg.points[0]
+    arrs = [_finite(_sized(f, 3, "feedforward field"), "feedforward")
+            for f in (pt.positions, pt.velocities, pt.accelerations, pt.effort)]
+    dt_ns = duration_ns(pt.time_from_start)
+    if dt_ns <= 0:
+        raise MessageError("timing", "feedforward time_from_start must be dt > 0")
+    y, v, dv, eff = arrs
+    return FeedforwardSample(stamp_ns(msg.header.stamp), dt_ns, y, v, dv, eff[:2].copy(), float(eff[2]))
+
+
+# ------------------------------------------------------------------------------------- driver topics
+def joint_state_msg(t_ns: int, names, position, velocity=None, effort=None) -> JointState:
+    msg = JointState()
+    msg.header.stamp = time_msg(t_ns)
+    msg.name = list(names)
+    msg.position = [float(c) for c in position]
+    msg.velocity = [] if velocity is None else [float(c) for c in velocity]
+    msg.effort = [] if effort is None else [float(c) for c in effort]
+    return msg
+
+
+def joint_state_from_msg(msg: JointState, names, need_velocity: bool = True):
+    """(t_ns, position, velocity or None) in the order ``names``; the message may list joints in any order and
+    carry extra joints (as joint_state_broadcaster does)."""
+    index = {n: i for i, n in enumerate(msg.name)}
+    missing = [n for n in names if n not in index]
+    if missing:
+        raise MessageError("names", f"joint_states lacks joints {missing} (has {list(msg.name)})")
+    _sized(msg.position, len(msg.name), "joint_states position")
+    pos = _finite([msg.position[index[n]] for n in names], "joint_states position")
+    vel = None
+    if need_velocity or len(msg.velocity):
+        _sized(msg.velocity, len(msg.name), "joint_states velocity")
+        vel = _finite([msg.velocity[index[n]] for n in names], "joint_states velocity")
+    return stamp_ns(msg.header.stamp), pos, vel
+
+
+def command_msg(u) -> Float64MultiArray:
+    """/velocity_controller/commands: data = [u_s, u_l] in m/s (COMMAND_JOINTS order)."""
+    return Float64MultiArray(data=[float(u[0]), float(u[1])])
+
+
+def command_from_msg(msg: Float64MultiArray) -> np.ndarray:
+    return _finite(_sized(msg.data, len(COMMAND_JOINTS), "velocity command"), "velocity command")
+
+
+def point_msg(t_ns: int, x: float, z: float, frame_id: str = "") -> PointStamped:
+    msg = PointStamped()
+    msg.header.stamp = time_msg(t_ns)
+    msg.header.frame_id = frame_id
+    msg.point.x, msg.point.y, msg.point.z = float(x), 0.0, float(z)
+    return msg
+
+
+def point_from_msg(msg: PointStamped):
+    """(t_ns, (x, z)) in m; y is ignored (planar crane)."""
+    x, z = float(msg.point.x), float(msg.point.z)
+    if not (math.isfinite(x) and math.isfinite(z)):
+        raise MessageError("nonfinite", f"point contains NaN or inf: x = {x}, z = {z}")
+    return stamp_ns(msg.header.stamp), (x, z)
+
+
+def wrench_msg(t_ns: int, rope_force: float, frame_id: str = "") -> WrenchStamped:
+    msg = WrenchStamped()
+    msg.header.stamp = time_msg(t_ns)
+    msg.header.frame_id = frame_id
+    msg.wrench.force.z = float(rope_force)
+    return msg
+
+
+def rope_force_from_msg(msg: WrenchStamped):
+    """(t_ns, F_S in N) from wrench.force.z."""
+    f = float(msg.wrench.force.z)
+    if not math.isfinite(f):
+        raise MessageError("nonfinite", f"rope force is {f}")
+    return stamp_ns(msg.header.stamp), f

@@ -1,0 +1,155 @@
+"""The servo-constraint solver driven by the /crane/reference stream, without ROS (the sc_feedforward logic).
+
+Each reference message k carries z_d at t_k, t_k + dt, t_k + 2 dt (z, z', z''). Normal operation: one implicit
+Euler step (Sect. 4) to t_{k+1} with point 1; its input u_{k+1} is applied from t_k (zero-order hold).
+
+Recovery rules (the state machine of ``FeedforwardStream``):
+- START (first message, or after a stream anomaly): reset the solver from point 0 (consistent initial values from
+  the flat parameterisation, exact at rest or moving; jerk and snap by finite differences of the three
+  accelerations), then step with point 1 and publish.
+- RUNNING: stamp t_k = previous + dt -> step with point 1; previous + 2 dt (one message lost) -> bridge: step with
+  point 0, then point 1. A duplicate stamp is dropped. A stamp off the dt grid, going backwards or jumping by more
+  than 2 dt is dropped and sends the stream to START (the next message restarts it).
+- FAULT (after a SolverError): nothing is published (the feedback controller's watchdog stops the crane) until a
+  reference whose three points are all at rest (z' = z'' = 0) arrives; that one restarts the solver as in START.
+  A solver failure means the motion itself was the problem, so it must not be resumed mid-way.
+Dropped messages raise ReferenceRejected with a ``kind`` for the node's counters; the stream state is unchanged
+unless stated above.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.solvers import SolverError
+
+__all__ = ["FeedforwardStream", "FeedforwardOutput", "ReferenceRejected", "sample_from_points",
+           "START", "RUNNING", "FAULT"]
+
+START, RUNNING, FAULT = "start", "running", "fault"
+#: |z'|, |z''| below this (m/s, m/s^2) count as rest (the generator sends exact zeros at rest)
+REST_TOL = 1e-12
+
+
+class ReferenceRejected(ValueError):
+    """A reference message that was dropped; ``kind`` names the counter."""
+
+    def __init__(self, kind: str, message: str):
+        super().__init__(message)
+        self.kind = kind
+
+
+@dataclass
+class FeedforwardOutput:
+    """What sc_feedforward publishes for message t_k (SI; y = (s, l, phi))."""
+
+    t_ns: int            #: apply u from t_k (ns)
+    y: tuple             #: y_d(t_{k+1})
+    v: tuple             #: v_d(t_{k+1})
+    dv: tuple            #: (v_d,k+1 - v_d,k) / dt (Eq. 49)
+    u: tuple             #: u_d = (u_s, u_l) in m/s, held over [t_k, t_{k+1})
+    rope_force: float    #: F_S(t_{k+1}) in N
+    iterations: int      #: Newton iterations of the (last) step
+    residual: float      #: ||F||_max after the last step (Eq. 35)
+    steps: int           #: solver steps taken for this message (2 when a lost message was bridged)
+    restarted: bool      #: the solver was reset from point 0 for this message
+
+
+def sample_from_points(points, dt: float, j: int) -> np.ndarray:
+    """(5, 2) sample at point j of a (3, 3, 2) reference: z, z', z'' from the message, z''' and z'''' by finite
+    differences of the accelerations (one-sided second order at j = 0, central at j = 1)."""
+    a0, a1, a2 = points[0][2], points[1][2], points[2][2]
+    out = np.empty((5, 2))
+    out[0:3] = points[j]
+    if j == 0:
+        out[3] = (-3.0 * a0 + 4.0 * a1 - a2) / (2.0 * dt)
+    elif j == 1:
+        out[3] = (a2 - a0) / (2.0 * dt)
+    else:
+        raise ValueError("finite differences are defined for points 0 and 1 only")
+    out[4] = (a2 - 2.0 * a1 + a0) / (dt * dt)
+    return out
+
+
+def _at_rest(points) -> bool:
+    return not np.any(np.abs(np.asarray(points)[:, 1:, :]) > REST_TOL)
+
+
+class FeedforwardStream:
+    """Feed ``solver`` (crane_sc.core.solvers, built with step ``dt_ns``) from reference messages.
+
+    ``stamp_tol_ns``: how far a stamp may lie off the t_prev + n dt grid (the generator stamps an exact grid).
+    """
+
+    def __init__(self, solver, dt_ns: int, stamp_tol_ns: int = 1000):
+        if abs(solver.dt - dt_ns * 1e-9) > 1e-12:
+            raise ValueError(f"solver dt {solver.dt} s differs from the stream dt {dt_ns * 1e-9} s")
+        self.solver, self.dt_ns, self.dt, self.tol_ns = solver, int(dt_ns), dt_ns * 1e-9, int(stamp_tol_ns)
+        self.state = START
+        self.last_ns = None
+        self._v = None
+        self.fault_reason = ""
+
+    def restart(self) -> None:
+        """Force a restart from the next message (e.g. after a parameter change)."""
+        if self.state != FAULT:
+            self.state = START
+
+    def process(self, t_ns: int, points) -> FeedforwardOutput:
+        """Handle reference message t_k (ns) with ``points`` (3, 3, 2); raises ReferenceRejected or SolverError."""
+        if self.state == RUNNING:
+            n, off = divmod(t_ns - self.last_ns + self.dt_ns // 2, self.dt_ns)
+            off -= self.dt_ns // 2
+            if abs(off) > self.tol_ns:
+                return self._anomaly("stamp_off_grid", f"stamp {t_ns * 1e-9:.6f} s is {off * 1e-6:.3f} ms off "
+                                                       f"the dt = {self.dt * 1e3:g} ms grid")
+            if n == 0:
+                raise ReferenceRejected("stamp_duplicate", f"duplicate reference stamp {t_ns * 1e-9:.6f} s")
+            if n < 0:
+                return self._anomaly("stamp_backwards", f"reference stamp went back by {-n} steps")
+            if n > 2:
+                return self._anomaly("stamp_jump", f"reference stamp jumped by {n} steps ({n - 1} lost)")
+            self.last_ns = t_ns
+            try:
+                if n == 2:
+                    self._step(sample_from_points(points, self.dt, 0))
+                out = self._step(sample_from_points(points, self.dt, 1))
+            except SolverError as exc:
+                self._fault(exc)
+            return FeedforwardOutput(t_ns, *out, steps=n, restarted=False)
+        if self.state == FAULT and not _at_rest(points):
+            raise ReferenceRejected("waiting_for_rest", f"solver fault ({self.fault_reason}); waiting for a "
+                                                        "reference at rest to restart")
+        return self._start(t_ns, points)
+
+    # ------------------------------------------------------------------------------------------------
+    def _anomaly(self, kind: str, reason: str):
+        self.state = START
+        raise ReferenceRejected(kind, reason + "; restarting from the next message")
+
+    def _fault(self, exc: Exception):
+        self.state, self.fault_reason = FAULT, str(exc)
+        raise exc
+
+    def _start(self, t_ns: int, points) -> FeedforwardOutput:
+        try:
+            r0 = self.solver.reset(t_ns * 1e-9, sample_from_points(points, self.dt, 0))
+        except ValueError as exc:   # infeasible reference (slack rope), flat_state refuses it
+            raise ReferenceRejected("infeasible", f"cannot start from this reference: {exc}") from exc
+        self._v = r0.v
+        try:
+            out = self._step(sample_from_points(points, self.dt, 1))
+        except SolverError as exc:
+            self._fault(exc)
+        self.state, self.last_ns = RUNNING, t_ns
+        return FeedforwardOutput(t_ns, *out, steps=1, restarted=True)
+
+    def _step(self, ref):
+        r = self.solver.step(ref)
+        if not math.isfinite(r.rope_force):
+            raise SolverError(f"{self.solver.name}: non-finite rope force at t = {r.t:.4f} s")
+        dv = tuple((a - b) / self.dt for a, b in zip(r.v, self._v))
+        self._v = r.v
+        return r.y, r.v, dv, r.u, r.rope_force, r.iterations, r.residual

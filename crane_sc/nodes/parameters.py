@@ -1,0 +1,162 @@
+"""Node parameters from one spec table per node: declaration, ranges, read-only flags and validation.
+
+Each node lists its parameters as ``ParamSpec`` rows (name, default, description with SI unit, range, choices,
+read-only). ``NodeParameters`` declares them with ParameterDescriptors (rclpy then refuses wrong types, values out
+of range and changes of read-only parameters with a reason), checks string choices and the node's cross-field
+rule (one ``validate(values)`` function) at start-up and on every run-time change; a refused change returns
+``SetParametersResult(successful=False, reason=...)`` to the caller. Accepted changes reach the node through
+``on_change(changed)``.
+
+Shared rows: CRANE_SPECS (Table 1), LIMIT_SPECS (Table 2) and ``topic_spec(key)`` for topic names;
+``crane_params(values)`` and ``limits(values)`` build the core dataclasses (their checks are the cross-field rules).
+YAML note: a float parameter needs a float literal (``100.0``, not ``100``), else rclpy refuses the type.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+
+from ..core.params import CraneParams, Limits
+from ..interfaces import topic
+
+__all__ = ["ParamSpec", "NodeParameters", "ConfigurationError", "topic_spec", "CRANE_SPECS", "LIMIT_SPECS",
+           "crane_params", "limits"]
+
+
+class ConfigurationError(ValueError):
+    """The node's parameters are inconsistent; the message says which and why."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter: its type is the type of ``default`` (bool, int, float or str)."""
+
+    name: str
+    default: object
+    description: str          #: meaning and SI unit
+    range: tuple | None = None    #: (min, max), inclusive, for int / float
+    choices: tuple | None = None  #: allowed values of a str parameter
+    read_only: bool = False
+
+    def descriptor(self) -> ParameterDescriptor:
+        d = ParameterDescriptor(name=self.name, description=self.description, read_only=self.read_only)
+        if self.range is not None:
+            lo, hi = self.range
+            if isinstance(self.default, float):
+                d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+            else:
+                d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+        if self.choices is not None:
+            d.additional_constraints = "one of: " + ", ".join(self.choices)
+        return d
+
+    def check(self, value) -> str | None:
+        """Reason why ``value`` is refused (checks the descriptor cannot express), or None."""
+        if isinstance(value, float) and not math.isfinite(value):
+            return f"{self.name} must be finite, got {value!r}"
+        if self.choices is not None and value not in self.choices:
+            return f"{self.name} must be one of {list(self.choices)}, got {value!r}"
+        return None
+
+
+def topic_spec(key: str) -> ParamSpec:
+    """Read-only ``topics.<key>`` parameter holding the name of topic ``key`` (crane_sc.interfaces)."""
+    t = topic(key)
+    return ParamSpec(f"topics.{key}", t.name, f"topic name of {t.msg_type}: {t.contents}", read_only=True)
+
+
+#: Physical parameters (Table 1); read-only at run time (the solver and models are built from them once).
+CRANE_SPECS = (
+    ParamSpec("crane.tau_s", 0.03, "trolley actuator time constant tau_s in s (Eq. 3, Table 1)", (1e-4, 1.0),
+              read_only=True),
+    ParamSpec("crane.tau_l", 0.02, "winch actuator time constant tau_l in s (Eq. 4, Table 1)", (1e-4, 1.0),
+              read_only=True),
+    ParamSpec("crane.g", 9.80665, "gravitational acceleration g in m/s^2", (9.7, 9.9), read_only=True),
+    ParamSpec("crane.load_mass", 12.9, "load mass m in kg (rope force F_S = -2 m lambda l)", (0.01, 1e5),
+              read_only=True),
+)
+
+#: Kinematic limits (Table 2; rail range widened to [0, 20] m so the paper's trajectories 1, 2 are admissible).
+LIMIT_SPECS = (
+    ParamSpec("limits.s_min", 0.0, "rail: smallest trolley position s in m", (-100.0, 100.0)),
+    ParamSpec("limits.s_max", 20.0, "rail: largest trolley position s in m", (-100.0, 100.0)),
+    ParamSpec("limits.l_min", 3.0, "shortest rope length l in m (Table 2)", (0.1, 100.0)),
+    ParamSpec("limits.l_max", 12.0, "longest rope length l in m (Table 2)", (0.1, 100.0)),
+    ParamSpec("limits.phi_max", 0.2, "largest |swing angle phi| in rad (Table 2)", (0.001, 1.0)),
+    ParamSpec("limits.dphi_max", 0.25, "largest |swing rate phi'| in rad/s (Table 2)", (0.001, 10.0)),
+    ParamSpec("limits.ds_max", 3.0, "largest |trolley velocity s'| in m/s (Table 2)", (0.001, 10.0)),
+    ParamSpec("limits.dl_max", 2.0, "largest |rope velocity l'| in m/s (Table 2)", (0.001, 10.0)),
+    ParamSpec("limits.accel_s_max", 3.0, "largest |trolley acceleration s''| in m/s^2", (0.001, 100.0)),
+    ParamSpec("limits.accel_l_max", 3.0, "largest |rope acceleration l''| in m/s^2", (0.001, 100.0)),
+    ParamSpec("limits.min_rope_force", 0.0, "smallest admissible rope force F_S in N (paper: F_S > 0)",
+              (0.0, 1e6)),
+)
+
+
+def crane_params(values: dict) -> CraneParams:
+    """CraneParams from ``crane.*`` values (raises ParameterError, a ValueError, with the reason)."""
+    return CraneParams(tau_s=values["crane.tau_s"], tau_l=values["crane.tau_l"], g=values["crane.g"],
+                       load_mass=values["crane.load_mass"])
+
+
+def limits(values: dict) -> Limits:
+    """Limits from ``limits.*`` values (raises ParameterError, a ValueError, with the reason)."""
+    sym = lambda key: (-values[key], values[key])  # noqa: E731 - symmetric ranges of Table 2
+    return Limits(phi=sym("limits.phi_max"), dphi=sym("limits.dphi_max"),
+                  l=(values["limits.l_min"], values["limits.l_max"]), dl=sym("limits.dl_max"),
+                  s=(values["limits.s_min"], values["limits.s_max"]), ds=sym("limits.ds_max"),
+                  min_rope_force=values["limits.min_rope_force"],
+                  accel=(values["limits.accel_s_max"], values["limits.accel_l_max"]))
+
+
+class NodeParameters:
+    """Declare ``specs`` on ``node`` and keep their current values in ``values`` (name -> value).
+
+    ``validate(values)`` raises ValueError with a reason when the combination is inconsistent; it runs at
+    start-up (ConfigurationError) and before every run-time change (the change is refused). ``on_change``
+    receives the dict of accepted changes after they are set.
+    """
+
+    def __init__(self, node, specs, validate=None, on_change=None):
+        self._specs = {s.name: s for s in specs}
+        if len(self._specs) != len(specs):
+            raise ValueError("duplicate parameter names in the spec table")
+        self._validate, self._on_change = validate, on_change
+        declared = node.declare_parameters("", [(s.name, s.default, s.descriptor()) for s in specs])
+        self.values = {p.name: p.value for p in declared}
+        reason = self._check(self.values)
+        if reason:
+            raise ConfigurationError(f"{node.get_name()}: {reason}")
+        node.add_on_set_parameters_callback(self._on_set)
+        node.add_post_set_parameters_callback(self._on_post_set)
+
+    def __getitem__(self, name: str):
+        return self.values[name]
+
+    def _check(self, values: dict) -> str | None:
+        for name, spec in self._specs.items():
+            reason = spec.check(values[name])
+            if reason:
+                return reason
+        if self._validate is not None:
+            try:
+                self._validate(values)
+            except ValueError as exc:
+                return str(exc)
+        return None
+
+    def _on_set(self, params) -> SetParametersResult:
+        proposed = dict(self.values)
+        proposed.update({p.name: p.value for p in params if p.name in self._specs})
+        reason = self._check(proposed)
+        return SetParametersResult(successful=reason is None, reason=reason or "")
+
+    def _on_post_set(self, params) -> None:
+        changed = {p.name: p.value for p in params if p.name in self._specs}
+        if not changed:
+            return
+        self.values.update(changed)
+        if self._on_change is not None:
+            self._on_change(changed)

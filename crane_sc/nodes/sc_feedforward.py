@@ -1,0 +1,145 @@
+"""sc_feedforward node: /crane/reference -> servo-constraint feedforward (Sect. 3-4) -> /crane/feedforward.
+
+Per reference message t_k: validate (names, sizes, NaN/inf, time_from_start = j dt), then one linear implicit
+Euler step of the chosen formulation (GC3 or RC3; GC5/RC5 only for experiments) to t_{k+1} with point 1, and
+publish u_d = u_{k+1} to be held from t_k (zero-order hold), y_d, v_d at t_{k+1} and (v_{k+1} - v_k)/dt
+(Eq. 49). Restart and recovery rules: crane_sc.nodes.feedforward_stream. On a SolverError nothing is published
+for that message (the feedback controller's watchdog stops the crane) and /diagnostics reports ERROR until the
+solver restarts from a reference at rest. Solve time per message and Newton iterations are in /diagnostics.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+from rclpy.node import Node
+from trajectory_msgs.msg import JointTrajectory
+
+from ..core.solvers import SolverError, make_solver
+from .conversions import MessageError, feedforward_msg, reference_from_msg
+from .diagnostics import ERROR, OK, NodeDiagnostics
+from .feedforward_stream import FAULT, FeedforwardStream, ReferenceRejected
+from .parameters import CRANE_SPECS, NodeParameters, ParamSpec, crane_params, topic_spec
+from .qos import publisher_qos, subscription_qos
+from .runner import run_node
+
+__all__ = ["ScFeedforward", "SPECS", "main"]
+
+SPECS = (
+    ParamSpec("rate_hz", 100.0, "reference rate in Hz; dt = 1/rate_hz must equal the trajectory generator's "
+              "(checked on every message)", (1.0, 1000.0), read_only=True),
+    ParamSpec("formulation", "gc3", "servo-constraint formulation: gc3 or rc3 (index 3, real-time, Sect. 3); "
+              "gc5 / rc5 (index 5) for experiments only", choices=("gc3", "rc3", "gc5", "rc5"), read_only=True),
+    ParamSpec("newton_max", 1, "Newton iterations per step; 1 = linear implicit Euler (the paper's real-time "
+              "scheme, Eq. 35)", (1, 100)),
+    ParamSpec("tol", 1e-9, "Newton tolerance on ||F||_max (Eq. 35), unit of the residual rows", (1e-15, 1e-3)),
+    ParamSpec("stamp_tolerance", 1e-6, "how far in s a reference stamp or time_from_start may lie off the dt grid",
+              (0.0, 0.1), read_only=True),
+    ParamSpec("reference_timeout", 0.05, "s without a reference before /diagnostics reports it stale",
+              (0.001, 60.0)),
+    ParamSpec("diagnostics.period", 1.0, "period of /diagnostics in s (steady clock)", (0.05, 60.0),
+              read_only=True),
+    *CRANE_SPECS,
+    topic_spec("reference"), topic_spec("feedforward"), topic_spec("diagnostics"),
+)
+
+_DROP_KINDS = ("names", "size", "nonfinite", "timing", "stamp_duplicate", "stamp_backwards", "stamp_jump",
+               "stamp_off_grid", "waiting_for_rest", "infeasible")
+_COUNTERS = ("received", "published", "restarts", "bridged", "solver_errors", "dropped") + tuple(
+    "dropped_" + k for k in _DROP_KINDS)
+
+
+def _validate(v: dict) -> None:
+    crane_params(v)
+    if not v["stamp_tolerance"] < 0.5 / v["rate_hz"]:
+        raise ValueError(f"stamp_tolerance = {v['stamp_tolerance']:g} s must be below dt/2 = "
+                         f"{0.5 / v['rate_hz']:g} s")
+
+
+class ScFeedforward(Node):
+    """/crane/reference -> /crane/feedforward, one solver step per message."""
+
+    def __init__(self, **node_kwargs):
+        super().__init__("sc_feedforward", **node_kwargs)
+        self.params = NodeParameters(self, SPECS, validate=_validate, on_change=self._on_params)
+        v = self.params.values
+        self.dt_ns = int(round(1e9 / v["rate_hz"]))
+        self.dt = self.dt_ns * 1e-9
+        self.tol_ns = int(round(v["stamp_tolerance"] * 1e9))
+        self.solver = make_solver(v["formulation"], crane_params(v), self.dt, v["newton_max"], v["tol"])
+        self.stream = FeedforwardStream(self.solver, self.dt_ns, self.tol_ns)
+        if v["formulation"] in ("gc5", "rc5"):
+            self.get_logger().warn(f"formulation {v['formulation']} is index 5, for experiments only: GC5 diverges "
+                                   "while hoisting, both amplify rounding below dt = 10 ms (use gc3 or rc3)")
+
+        self.pub = self.create_publisher(JointTrajectory, v["topics.feedforward"], publisher_qos("feedforward"))
+        self.create_subscription(JointTrajectory, v["topics.reference"], self._on_reference,
+                                 subscription_qos("reference"))
+        self.diag = NodeDiagnostics(self, v["topics.diagnostics"], _COUNTERS, v["diagnostics.period"])
+        self.diag.status(OK, "waiting for the first reference")
+        self.monitor = self.diag.loop("callback", self.dt)
+        self.solve_time = self.diag.stats("solve time [ms]")
+        self.iterations = self.diag.stats("newton iterations")
+        self.residual = self.diag.stats("newton residual")
+        self.reference_watch = self.diag.watch("reference", v["reference_timeout"])
+        self.get_logger().info(f"{v['formulation']} with dt = {self.dt * 1e3:g} ms, newton_max = "
+                               f"{v['newton_max']}: {v['topics.reference']} -> {v['topics.feedforward']}")
+
+    def _on_params(self, changed: dict) -> None:
+        if "newton_max" in changed:
+            self.solver.newton_max = int(changed["newton_max"])
+        if "tol" in changed:
+            self.solver.tol = float(changed["tol"])
+        if "reference_timeout" in changed:
+            self.reference_watch.timeout_ns = int(changed["reference_timeout"] * 1e9)
+
+    def _drop(self, kind: str, reason: str) -> None:
+        self.diag.count("dropped")
+        self.diag.count("dropped_" + kind)
+        self.get_logger().warn(f"reference dropped ({kind}): {reason}", throttle_duration_sec=1.0)
+
+    def _on_reference(self, msg: JointTrajectory) -> None:
+        now = self.get_clock().now().nanoseconds
+        t0 = self.monitor.begin(now)
+        try:
+            self.reference_watch.touch(now)
+            self.diag.count("received")
+            self._handle(msg)
+        finally:
+            self.monitor.end(t0)
+
+    def _handle(self, msg: JointTrajectory) -> None:
+        try:
+            t_ns, points = reference_from_msg(msg, self.dt_ns, self.tol_ns)
+            ts = time.perf_counter_ns()
+            out = self.stream.process(t_ns, points)
+            self.solve_time.add((time.perf_counter_ns() - ts) * 1e-6)
+        except (MessageError, ReferenceRejected) as exc:
+            self._drop(exc.kind, str(exc))
+            return
+        except SolverError as exc:
+            self.diag.count("solver_errors")
+            self.diag.status(ERROR, f"solver fault, no feedforward until a reference at rest: {exc}")
+            self.get_logger().error(f"solver fault: {exc}", throttle_duration_sec=1.0)
+            return
+        if out.restarted:
+            self.diag.count("restarts")
+            self.diag.status(OK, f"running ({self.solver.name})")
+        if out.steps == 2:
+            self.diag.count("bridged")
+        self.iterations.add(out.iterations)
+        self.residual.add(out.residual)
+        self.pub.publish(feedforward_msg(out.t_ns, self.dt_ns, out.y, out.v, out.dv, out.u, out.rope_force))
+        self.diag.count("published")
+
+    @property
+    def faulted(self) -> bool:
+        return self.stream.state == FAULT
+
+
+def main(args=None) -> int:
+    return run_node(ScFeedforward, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,261 @@
+"""trajectory_generator node: goals and trajectory requests in, the desired load trajectory out at ``rate_hz``.
+
+Publishes /crane/reference (crane_sc.interfaces: 3 samples z_d(t_k), z_d(t_k + dt), z_d(t_k + 2 dt)) on an exact
+grid t_k = origin + k dt of the node clock (so under use_sim_time the timer and the stamps follow /clock), and
+/crane/plan_status. At rest it streams the rest reference at the current position.
+
+Planning (crane_sc.nodes.reference_planner) runs in one worker thread so that a min-time search never delays
+the 100 Hz stream. While the reference is at rest, a new plan starts at the first tick after planning is done.
+While moving, the plan starts at a fixed grid time t_s = next tick + ``planning.lead_time``, from the desired
+state z_d(t_s) of the running plan, so the reference stays C4; if planning takes longer than the lead time the
+goal is refused (raise the lead time). A newer goal supersedes a plan still being computed.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+from geometry_msgs.msg import PointStamped
+from rclpy.node import Node
+from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory
+
+from .conversions import MessageError, point_from_msg, reference_msg
+from .diagnostics import NodeDiagnostics
+from .parameters import CRANE_SPECS, LIMIT_SPECS, NodeParameters, ParamSpec, crane_params, limits, topic_spec
+from .qos import publisher_qos, subscription_qos
+from .reference_planner import (PlanningOptions, PlanRefused, ReferencePlanner, goal_range_reason, is_at_rest,
+                                plan_goal, plan_request)
+from .runner import run_node
+
+__all__ = ["TrajectoryGenerator", "SPECS", "main"]
+
+SPECS = (
+    ParamSpec("rate_hz", 100.0, "reference rate in Hz; dt = 1/rate_hz is the servo-constraint step (Sect. 4)",
+              (1.0, 1000.0), read_only=True),
+    ParamSpec("initial_load.x", 15.0, "load position x2 in m held at rest until the first goal", (-100.0, 100.0),
+              read_only=True),
+    ParamSpec("initial_load.z", 4.0, "load position z2 in m (down) held at rest until the first goal",
+              (0.1, 100.0), read_only=True),
+    ParamSpec("planning.mode", "min_time", "transition time: 'min_time' (shortest feasible tf times "
+              "planning.time_margin) or 'mean_speed' (path length / planning.mean_speed)",
+              choices=("min_time", "mean_speed")),
+    ParamSpec("planning.mean_speed", 0.3, "mean load speed in m/s in 'mean_speed' mode", (0.01, 5.0)),
+    ParamSpec("planning.tf_min", 0.5, "shortest transition time of a plan in s", (0.05, 600.0)),
+    ParamSpec("planning.tf_max", 120.0, "longest transition time of a plan in s", (0.1, 3600.0)),
+    ParamSpec("planning.time_margin", 1.1, "factor (>= 1) on the minimum feasible transition time", (1.0, 10.0)),
+    ParamSpec("planning.check_dt", 0.05, "sampling step of the min-time search in s (the chosen plan is "
+              "checked again on the control grid dt)", (0.001, 1.0)),
+    ParamSpec("planning.lead_time", 0.3, "a re-plan while moving starts this many s ahead (planning budget)",
+              (0.0, 5.0)),
+    ParamSpec("planning.start_tolerance", 1e-3, "distance in m beyond which a paper trajectory gets an approach "
+              "line from the current load position", (1e-6, 1.0)),
+    ParamSpec("diagnostics.period", 1.0, "period of /diagnostics in s (steady clock)", (0.05, 60.0),
+              read_only=True),
+    *CRANE_SPECS, *LIMIT_SPECS,
+    topic_spec("reference"), topic_spec("goal"), topic_spec("trajectory_request"), topic_spec("plan_status"),
+    topic_spec("diagnostics"),
+)
+
+_COUNTERS = ("published", "goals", "requests", "invalid_messages", "accepted", "refused", "superseded", "finished",
+             "duplicate_ticks", "missed_ticks", "clock_jumps")
+
+
+def _options(v: dict) -> PlanningOptions:
+    return PlanningOptions(mode=v["planning.mode"], mean_speed=v["planning.mean_speed"],
+                           tf_min=v["planning.tf_min"], tf_max=v["planning.tf_max"],
+                           time_margin=v["planning.time_margin"], check_dt=v["planning.check_dt"],
+                           start_tolerance=v["planning.start_tolerance"])
+
+
+def _validate(v: dict) -> None:
+    crane_params(v)
+    lim = limits(v)
+    _options(v)
+    reason = goal_range_reason((v["initial_load.x"], v["initial_load.z"]), lim)
+    if reason:
+        raise ValueError("initial_load: " + reason)
+
+
+class TrajectoryGenerator(Node):
+    """/crane/goal, /crane/trajectory_request -> /crane/reference (``rate_hz``), /crane/plan_status."""
+
+    def __init__(self, **node_kwargs):
+        super().__init__("trajectory_generator", **node_kwargs)
+        self.params = NodeParameters(self, SPECS, validate=_validate, on_change=self._on_params)
+        v = self.params.values
+        self.dt_ns = int(round(1e9 / v["rate_hz"]))
+        self.dt = self.dt_ns * 1e-9
+        self._on_params(v)
+        self.planner = ReferencePlanner((v["initial_load.x"], v["initial_load.z"]))
+        self._lock = threading.Lock()      # k_last, generation, planner installs, status publishing
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planner")
+        self._k_last = None
+        self._generation = 0
+        self._plan_id = 0
+        self.last_status = ""
+
+        self.pub_ref = self.create_publisher(JointTrajectory, v["topics.reference"], publisher_qos("reference"))
+        self.pub_status = self.create_publisher(String, v["topics.plan_status"], publisher_qos("plan_status"))
+        self.create_subscription(PointStamped, v["topics.goal"], self._on_goal, subscription_qos("goal"))
+        self.create_subscription(String, v["topics.trajectory_request"], self._on_request,
+                                 subscription_qos("trajectory_request"))
+        self.diag = NodeDiagnostics(self, v["topics.diagnostics"], _COUNTERS, v["diagnostics.period"],
+                                    extra=self._diag_extra)
+        self.tick_monitor = self.diag.loop("tick", self.dt)
+        self.planning_time = self.diag.stats("planning time [s]", size=64)
+        self._origin_ns = self.get_clock().now().nanoseconds
+        self.timer = self.create_timer(self.dt, self._tick)
+        self.get_logger().info(f"streaming {v['topics.reference']} every {self.dt * 1e3:g} ms, at rest at "
+                               f"({v['initial_load.x']:g}, {v['initial_load.z']:g}) m")
+
+    def _on_params(self, changed: dict) -> None:
+        v = self.params.values
+        self.crane, self.limits, self.options = crane_params(v), limits(v), _options(v)
+        self.lead_ticks = max(2, math.ceil(v["planning.lead_time"] / self.dt - 1e-9))
+
+    # ------------------------------------------------------------------------------------------ loop
+    def _tick(self) -> None:
+        now = self.get_clock().now().nanoseconds
+        if now == 0:
+            return   # use_sim_time and no /clock yet
+        t0 = self.tick_monitor.begin(now)
+        k = (now - self._origin_ns) // self.dt_ns
+        with self._lock:
+            if self._k_last is not None:
+                if k == self._k_last:
+                    self.diag.count("duplicate_ticks")
+                    return
+                if k < self._k_last:   # clock went back (sim restarted): keep z_d continuous in plan time
+                    self.planner.shift((k - self._k_last - 1) * self.dt_ns)
+                    self._generation += 1   # a plan being computed refers to the old time line
+                    self.diag.count("clock_jumps")
+                    self.get_logger().warn("clock jumped back; plan shifted to continue smoothly",
+                                           throttle_duration_sec=1.0)
+                elif k > self._k_last + 1:
+                    self.diag.count("missed_ticks", k - self._k_last - 1)
+            self._k_last = k
+            t_ns = self._origin_ns + k * self.dt_ns
+            finished = self.planner.advance(t_ns)
+            samples = self.planner.samples(t_ns, self.dt_ns, 3)
+            for pid in finished:
+                self.diag.count("finished")
+                self._status("finished", pid, "at rest at ({:.3f}, {:.3f}) m".format(*samples[0][0]))
+        self.pub_ref.publish(reference_msg(t_ns, self.dt_ns, samples))
+        self.diag.count("published")
+        self.tick_monitor.end(t0)
+
+    # ----------------------------------------------------------------------------------- goals, requests
+    def _on_goal(self, msg: PointStamped) -> None:
+        self.diag.count("goals")
+        try:
+            _, goal = point_from_msg(msg)
+        except MessageError as exc:
+            self.diag.count("invalid_messages")
+            self._refuse(self._new_id(), f"invalid goal dropped: {exc}")
+            return
+        pid = self._new_id()
+        reason = goal_range_reason(goal, self.limits)
+        if reason:
+            self._refuse(pid, reason)
+            return
+        args = (self.crane, self.limits, self.options, self.dt)
+        self._schedule(pid, f"goal ({goal[0]:.3f}, {goal[1]:.3f}) m",
+                       lambda initial: plan_goal(initial, goal, *args), need_rest=False)
+
+    def _on_request(self, msg: String) -> None:
+        self.diag.count("requests")
+        text = str(msg.data)
+        args = (self.crane, self.limits, self.options, self.dt)
+        self._schedule(self._new_id(), f"request {text.strip()!r}",
+                       lambda initial: plan_request(text, initial, *args), need_rest=True)
+
+    def _new_id(self) -> int:
+        self._plan_id += 1
+        return self._plan_id
+
+    def _schedule(self, pid: int, what: str, plan_fn, need_rest: bool) -> None:
+        with self._lock:
+            k_next = self._next_tick()
+            t_probe = self._origin_ns + k_next * self.dt_ns
+            idle = not self.planner.busy(t_probe) and is_at_rest(self.planner.sample(t_probe))
+            if need_rest and not idle:
+                self._refuse(pid, f"{what}: a plan is running; wait until it finishes or send a /crane/goal")
+                return
+            # at rest the plan does not depend on its start time (start when ready); moving, it must start
+            # at a fixed time from the state there
+            t_start = None if idle else self._origin_ns + (k_next + self.lead_ticks) * self.dt_ns
+            initial = self.planner.sample(t_probe if idle else t_start)
+            self._generation += 1
+            self._status("planning", pid, what)
+            self._pool.submit(self._plan_job, self._generation, pid, what, plan_fn, initial, t_start)
+
+    def _next_tick(self) -> int:
+        if self._k_last is not None:
+            return self._k_last + 1
+        return (self.get_clock().now().nanoseconds - self._origin_ns) // self.dt_ns + 1
+
+    def _plan_job(self, generation, pid, what, plan_fn, initial, t_start) -> None:
+        """Worker thread: plan, then install if still wanted and still in time."""
+        t0 = time.perf_counter()
+        try:
+            plan, error = plan_fn(initial), None
+        except PlanRefused as exc:
+            plan, error = None, str(exc)
+        except Exception as exc:  # noqa: BLE001 - a planner bug must refuse the goal, not kill the thread
+            plan, error = None, f"planner error: {exc!r}"
+        elapsed = time.perf_counter() - t0
+        with self._lock:
+            self.planning_time.add(elapsed)
+            if generation != self._generation:
+                self.diag.count("superseded")
+                self._status("superseded", pid, f"{what}: a newer goal arrived first")
+                return
+            if error is not None:
+                self._refuse(pid, f"{what}: {error}")
+                return
+            k_next = self._next_tick()
+            if t_start is None:
+                t_start = self._origin_ns + (k_next + 1) * self.dt_ns
+            elif self._origin_ns + (k_next + 1) * self.dt_ns > t_start:
+                self._refuse(pid, f"{what}: planning took {elapsed:.3f} s, longer than planning.lead_time")
+                return
+            plan.plan_id = pid
+            self.planner.install(plan, t_start)
+            self.diag.count("accepted")
+            self._status("accepted", pid, f"{plan.description}; starts at t = {t_start * 1e-9:.3f} s "
+                                          f"(planned in {elapsed * 1e3:.0f} ms)")
+
+    def _refuse(self, pid: int, reason: str) -> None:
+        self.diag.count("refused")
+        self.get_logger().warn(f"refused {pid}: {reason}", throttle_duration_sec=1.0)
+        self._status("refused", pid, reason)
+
+    def _status(self, event: str, pid: int, text: str) -> None:
+        self.last_status = f"{event} {pid}: {text}"
+        self.pub_status.publish(String(data=self.last_status))
+        if event in ("accepted", "finished"):
+            self.get_logger().info(self.last_status)
+
+    def _diag_extra(self):
+        now = self.get_clock().now().nanoseconds
+        ref = self.planner.sample(now)
+        moving = self.planner.busy(now)
+        self.diag.status(self.diag.level, ("moving" if moving else "at rest") +
+                         " at ({:.3f}, {:.3f}) m".format(*ref[0]))
+        return [("last plan status", self.last_status), ("dt [s]", f"{self.dt:g}")]
+
+    def destroy_node(self):
+        self._pool.shutdown(wait=True, cancel_futures=True)
+        return super().destroy_node()
+
+
+def main(args=None) -> int:
+    return run_node(TrajectoryGenerator, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,226 @@
+"""trajectory_generator node, in process: rate, goals, re-plans, refusals (sim time driven tick by tick)."""
+import math
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped
+from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory
+
+from crane_sc.core.trajectory import paper_trajectory
+from crane_sc.nodes.conversions import point_msg, reference_from_msg, stamp_ns
+from crane_sc.nodes.qos import publisher_qos, subscription_qos
+from crane_sc.nodes.trajectory_generator import TrajectoryGenerator
+from ros_harness import SimClock, ros  # noqa: F401 - fixture
+
+DT = 10_000_000          # ns, 100 Hz
+T0 = 100 * 1_000_000_000  # ns, sim start time (on the dt grid)
+
+
+class Rig:
+    def __init__(self, ros, **params):
+        self.ros = ros
+        self.gen = ros.add(TrajectoryGenerator, use_sim_time=True, **{"diagnostics.period": 0.1, **params})
+        self.refs = ros.recorder(JointTrajectory, "/crane/reference", subscription_qos("reference"))
+        self.status = ros.recorder(String, "/crane/plan_status", subscription_qos("plan_status"))
+        self.diag = ros.recorder(DiagnosticArray, "/diagnostics", subscription_qos("diagnostics"))
+        self.goal_pub = ros.publisher(PointStamped, "/crane/goal", publisher_qos("goal"))
+        self.req_pub = ros.publisher(String, "/crane/trajectory_request", publisher_qos("trajectory_request"))
+        self.clock = SimClock(ros, T0)
+        for ep in (self.refs.subscription, self.status.subscription, self.goal_pub, self.req_pub):
+            assert ros.wait_matched(ep), "discovery timed out"
+        assert self.clock.wait_ready(self.gen)
+
+    def tick(self, n=1):
+        """Advance sim time by n dt, waiting for each reference message."""
+        for _ in range(n):
+            self.clock.set(self.clock.now_ns + DT)
+            want = self.clock.now_ns
+            assert self.ros.wait_for(lambda: self.refs.last is not None and stamp_ns(self.refs.last.header.stamp)
+                                     == want), f"no reference for t = {want}"
+
+    def run_until(self, pred, max_ticks):
+        for _ in range(max_ticks):
+            if pred():
+                return True
+            self.tick()
+        return pred()
+
+    def wait_status(self, event: str, timeout=10.0) -> str:
+        """Spin (sim time frozen) until a plan status with ``event`` arrives; returns its text."""
+        found = lambda: [m.data for m in self.status.msgs if m.data.startswith(event)]  # noqa: E731
+        assert self.ros.wait_for(lambda: bool(found()), timeout), f"no '{event}' status: " \
+            f"{[m.data for m in self.status.msgs]}"
+        return found()[-1]
+
+    def goal(self, x, z):
+        self.goal_pub.publish(point_msg(0, x, z))
+
+    def request(self, text):
+        self.req_pub.publish(String(data=text))
+
+
+@pytest.fixture
+def rig(ros):  # noqa: F811
+    return Rig(ros)
+
+
+def points(msg):
+    return reference_from_msg(msg, DT)[1]
+
+
+def assert_at_rest(msg, x, z):
+    p = points(msg)
+    assert np.allclose(p[:, 0, :], [x, z], atol=1e-12), p[:, 0, :]
+    assert not np.any(p[:, 1:, :]), "rest reference must have zero velocity and acceleration"
+
+
+def assert_smooth(msgs):
+    """z, z', z'' of consecutive messages are consistent with a C4 trajectory: no jump anywhere.
+
+    Trapezoid rule between t_k and t_k+1: its error is dt^3/12 max|z'''| (position) and dt^3/12 max|z''''|
+    (velocity); the planned motions have |z'''| < 10 m/s^3, |z''''| < 100 m/s^4, so 1e-5 is a safe bound, while a
+    re-plan from a wrong state would leave a jump of order v dt ~ 1e-3 m or a ~ 1e-1 m/s^2. The change of z''
+    over one step is bounded by the local jerk (central differences of the messages' own points) times dt.
+    """
+    dt = DT * 1e-9
+    p0 = np.array([points(m)[0] for m in msgs])        # (N, 3, 2): z, z', z'' at t_k
+    jerk = np.array([(points(m)[2, 2] - points(m)[0, 2]) / (2 * dt) for m in msgs])
+    stamps = np.array([stamp_ns(m.header.stamp) for m in msgs])
+    assert np.all(np.diff(stamps) == DT), "stamps must be on the exact dt grid"
+    pos_err = p0[1:, 0] - p0[:-1, 0] - 0.5 * dt * (p0[1:, 1] + p0[:-1, 1])
+    vel_err = p0[1:, 1] - p0[:-1, 1] - 0.5 * dt * (p0[1:, 2] + p0[:-1, 2])
+    assert np.max(np.abs(pos_err)) < 1e-5, np.max(np.abs(pos_err))
+    assert np.max(np.abs(vel_err)) < 1e-5, np.max(np.abs(vel_err))
+    dacc = np.abs(p0[1:, 2] - p0[:-1, 2])
+    # jerk[k] is the central estimate at t_k+1: jerk[k-1..k+1] brackets the interval [t_k, t_k+1]
+    aj = np.abs(np.vstack([jerk[:1], jerk, jerk[-1:]]))
+    jmax = np.maximum(np.maximum(aj[:-3], aj[1:-2]), aj[2:-1])
+    assert np.all(dacc <= 1.5 * jmax * dt + 1e-9), np.max(dacc - 1.5 * jmax * dt)
+    # each message's point 1 is the next message's point 0 (same instant of the same plan)
+    for a, b in zip(msgs[:-1], msgs[1:]):
+        assert np.allclose(points(a)[1], points(b)[0], rtol=0, atol=1e-9)
+
+
+def test_rate_in_sim_time_is_one_message_per_dt(rig):
+    rig.tick()
+    n0 = len(rig.refs)
+    rig.tick(100)  # 1 s of sim time
+    msgs = rig.refs.msgs[n0 - 1:]
+    assert len(msgs) == 101   # exactly one per tick: the stamp grid is exact under sim time
+    assert_at_rest(msgs[-1], 15.0, 4.0)
+
+
+def test_rate_in_wall_time(ros):  # noqa: F811
+    ros.add(TrajectoryGenerator)
+    refs = ros.recorder(JointTrajectory, "/crane/reference", subscription_qos("reference"))
+    assert ros.wait_matched(refs.subscription)
+    assert ros.wait_for(lambda: len(refs) > 0)
+    n0 = len(refs)
+    ros.spin_for(1.0)
+    # 100 Hz over 1 s; the 2-core machine delays single ticks (p99 12-14 ms) but the timer keeps its schedule:
+    # +-15 % covers skipped periods under load while still failing for a wrong rate (50 or 200 Hz).
+    assert 85 <= len(refs) - n0 <= 115, len(refs) - n0
+    stamps = np.array([stamp_ns(m.header.stamp) for m in refs.msgs])
+    assert np.all(np.diff(stamps) % DT == 0), "stamps stay on the dt grid even when a tick is late"
+
+
+def test_goal_starts_at_old_position_and_ends_at_goal(rig):
+    rig.tick(2)
+    n0 = len(rig.refs)
+    rig.goal(14.6, 4.3)
+    text = rig.wait_status("accepted")
+    assert "line from (15.000, 4.000) to (14.600, 4.300)" in text, text
+    assert rig.run_until(lambda: any(m.data.startswith("finished") for m in rig.status.msgs), 2000)
+    rig.tick(2)
+    msgs = rig.refs.msgs[n0 - 1:]
+    assert_at_rest(msgs[0], 15.0, 4.0)
+    assert_at_rest(msgs[-1], 14.6, 4.3)
+    assert max(np.max(np.abs(points(m)[0, 1])) for m in msgs) > 0.1   # it did move
+    assert_smooth(msgs)
+
+
+def test_replan_mid_motion_is_continuous(rig):
+    rig.tick(2)
+    n0 = len(rig.refs)
+    rig.goal(11.0, 7.0)
+    rig.wait_status("accepted")
+    rig.tick(150)   # 1.5 s into the motion
+    assert np.max(np.abs(points(rig.refs.last)[0, 1])) > 0.1, "should be moving when re-planning"
+    rig.goal(13.5, 5.0)
+    text = rig.wait_status("accepted 2")
+    assert "re-plan while moving" in text, text
+    assert rig.run_until(lambda: any(m.data.startswith("finished 2") for m in rig.status.msgs), 3000)
+    rig.tick(2)
+    msgs = rig.refs.msgs[n0 - 1:]
+    assert_at_rest(msgs[-1], 13.5, 5.0)
+    assert_smooth(msgs)
+    assert not any(m.data.startswith("finished 1") for m in rig.status.msgs), "plan 1 was superseded"
+
+
+def test_out_of_range_goals_are_refused_and_reference_stays_at_rest(rig):
+    rig.tick()
+    rig.goal(15.0, 20.0)   # rope range is [3, 12] m
+    assert "outside the rope range" in rig.wait_status("refused 1")
+    rig.goal(25.0, 4.0)    # rail range is [0, 20] m
+    assert "outside the rail range" in rig.wait_status("refused 2")
+    n0 = len(rig.refs)
+    rig.tick(20)
+    for m in rig.refs.msgs[n0:]:
+        assert_at_rest(m, 15.0, 4.0)
+
+
+def test_infeasible_goal_and_requests_are_refused_with_reasons(ros):  # noqa: F811
+    # mean_speed mode, 5 m/s: a 5 m move in 1 s swings far beyond phi_max = 0.2 rad
+    rig = Rig(ros, **{"planning.mode": "mean_speed", "planning.mean_speed": 5.0})
+    rig.tick()
+    rig.goal(11.0, 7.0)
+    text = rig.wait_status("refused 1")
+    assert "infeasible" in text and "phi" in text, text
+    rig.request("semicircle 0.95 0.5")          # far too fast for the swing limit
+    assert "infeasible" in rig.wait_status("refused 2")
+    rig.request("semicircle abc 9")
+    assert "R must be a number" in rig.wait_status("refused 3")
+    rig.request("paper7")
+    assert "unknown request" in rig.wait_status("refused 4")
+    n0 = len(rig.refs)
+    rig.tick(10)
+    for m in rig.refs.msgs[n0:]:
+        assert_at_rest(m, 15.0, 4.0)
+
+
+def test_nan_goal_is_dropped_and_counted(rig):
+    rig.tick()
+    rig.goal(math.nan, 5.0)
+    assert "invalid goal dropped" in rig.wait_status("refused 1")
+    rig.tick(5)
+    assert_at_rest(rig.refs.last, 15.0, 4.0)
+
+    def counted():
+        for arr in rig.diag.msgs:
+            for st in arr.status:
+                kv = {v.key: v.value for v in st.values}
+                if st.name == "crane_sc/trajectory_generator" and kv.get("invalid_messages") == "1":
+                    return True
+        return False
+    assert rig.ros.wait_for(counted, 5.0)
+
+
+def test_paper1_request_reproduces_the_core_trajectory(rig):
+    rig.tick()
+    rig.request("paper1")   # starts at (15, 4) = the initial load position: no approach line
+    text = rig.wait_status("accepted 1")
+    t_start = round(float(text.split("starts at t = ")[1].split(" s")[0]) * 1e9)
+    assert rig.run_until(lambda: any(m.data.startswith("finished 1") for m in rig.status.msgs), 1200)
+    traj = paper_trajectory("paper1")
+    by_stamp = {stamp_ns(m.header.stamp): m for m in rig.refs.msgs}
+    for t in (1.0, 5.0, 9.0):
+        p = points(by_stamp[t_start + round(t * 1e9)])[0]
+        # same trajectory object evaluated at the same time (up to the ns -> s conversion): rounding only
+        assert np.allclose(p, traj.sample(t)[:3], rtol=0, atol=1e-9)
+    rig.request("paper1")   # now at (11, 7): an approach line to (15, 4) is planned first
+    assert "after an approach line" in rig.wait_status("accepted 2")
+    rig.tick(2)
+    rig.request("paper2")   # refused while moving
+    assert "a plan is running" in rig.wait_status("refused 3")

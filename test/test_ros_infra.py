@@ -1,0 +1,167 @@
+"""ROS infrastructure: parameter validation, conversions, diagnostics buffers, QoS compatibility, the runner."""
+import math
+import signal
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import ParameterType
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory
+
+from crane_sc.interfaces import TOPICS
+from crane_sc.nodes import conversions as cv
+from crane_sc.nodes.diagnostics import RingStats
+from crane_sc.nodes.parameters import ConfigurationError
+from crane_sc.nodes.qos import publisher_qos, qos_profile, subscription_qos
+from crane_sc.nodes.runner import EXIT_CONFIG
+from crane_sc.nodes.sc_feedforward import ScFeedforward
+from crane_sc.nodes.trajectory_generator import TrajectoryGenerator
+from ros_harness import REPO, launcher, ros  # noqa: F401 - fixtures
+
+
+# ------------------------------------------------------------------------------------------ parameters
+def test_run_time_parameter_changes_are_validated_with_reasons(ros):  # noqa: F811
+    gen = ros.add(TrajectoryGenerator)
+    cases = [
+        (Parameter("planning.mean_speed", value=-1.0), "out of range"),        # descriptor range
+        (Parameter("rate_hz", value=50.0), "read-only"),                             # read-only
+        (Parameter("planning.mode", value="fast"), "must be one of"),                # choices
+        (Parameter("planning.tf_min", value=200.0), "tf_min < planning.tf_max"),      # cross-field
+        (Parameter("limits.s_max", value=-1.0), "min < max"),                        # Limits check
+        (Parameter("planning.tf_max", value=100), "Wrong parameter type"),           # int for a float
+    ]
+    for param, reason in cases:
+        (res,) = gen.set_parameters([param])
+        assert not res.successful and reason in res.reason, (param.name, res.reason)
+    assert gen.options.mean_speed == 0.3 and gen.options.tf_min == 0.5   # unchanged
+    (res,) = gen.set_parameters([Parameter("planning.mean_speed", value=0.5)])
+    assert res.successful and gen.options.mean_speed == 0.5
+
+
+def test_remote_caller_receives_the_reason(ros):  # noqa: F811
+    ff = ros.add(ScFeedforward)
+    client = AsyncParameterClient(ros.helper, "sc_feedforward")
+    assert ros.wait_for(lambda: client.services_are_ready(), 10.0)
+    fut = client.set_parameters([Parameter("newton_max", value=0), Parameter("crane.tau_s", value=0.05)])
+    assert ros.wait_for(fut.done, 10.0)
+    r_newton, r_tau = fut.result().results
+    assert not r_newton.successful and "out of range" in r_newton.reason
+    assert not r_tau.successful and "read-only" in r_tau.reason
+    fut = client.set_parameters([Parameter("newton_max", value=10)])
+    assert ros.wait_for(fut.done, 10.0) and fut.result().results[0].successful
+    assert ff.solver.newton_max == 10
+    desc = client.describe_parameters(["crane.tau_s"])
+    assert ros.wait_for(desc.done, 10.0)
+    d = desc.result().descriptors[0]
+    assert d.read_only and d.type == ParameterType.PARAMETER_DOUBLE and "in s" in d.description
+
+
+def test_bad_configuration_refuses_to_construct(ros):  # noqa: F811
+    with pytest.raises(InvalidParameterValueException):
+        ros.add(TrajectoryGenerator, rate_hz=5000.0)
+    with pytest.raises(InvalidParameterTypeException):
+        ros.add(TrajectoryGenerator, rate_hz=100)
+    with pytest.raises(ConfigurationError, match="rail range"):
+        ros.add(TrajectoryGenerator, **{"initial_load.x": 30.0})
+    with pytest.raises(ConfigurationError, match="stamp_tolerance"):
+        ros.add(ScFeedforward, stamp_tolerance=0.009)
+
+
+# ----------------------------------------------------------------------------------------- conversions
+def test_reference_round_trip_and_validation():
+    samples = np.arange(3 * 5 * 2, dtype=float).reshape(3, 5, 2)
+    msg = cv.reference_msg(1_234_000_000_007, 10_000_000, samples)
+    t, pts = cv.reference_from_msg(msg, 10_000_000)
+    assert t == 1_234_000_000_007 and np.array_equal(pts, samples[:, :3, :])
+    msg.points[1].accelerations = [math.nan, 0.0]
+    with pytest.raises(cv.MessageError) as e:
+        cv.reference_from_msg(msg, 10_000_000)
+    assert e.value.kind == "nonfinite"
+    msg = cv.reference_msg(0, 10_000_000, samples)
+    with pytest.raises(cv.MessageError) as e:
+        cv.reference_from_msg(msg, 20_000_000)
+    assert e.value.kind == "timing"
+    msg.points.pop()
+    with pytest.raises(cv.MessageError) as e:
+        cv.reference_from_msg(msg, 10_000_000)
+    assert e.value.kind == "size"
+
+
+def test_joint_states_are_matched_by_name_and_other_messages_checked():
+    msg = cv.joint_state_msg(5, ["hoist", "gripper", "trolley"], [4.0, 9.0, 15.0], [0.1, 0.0, -0.2])
+    t, pos, vel = cv.joint_state_from_msg(msg, ("trolley", "hoist"))
+    assert t == 5 and list(pos) == [15.0, 4.0] and list(vel) == [-0.2, 0.1]
+    with pytest.raises(cv.MessageError) as e:
+        cv.joint_state_from_msg(cv.joint_state_msg(0, ["trolley"], [1.0], [0.0]), ("trolley", "hoist"))
+    assert e.value.kind == "names"
+    with pytest.raises(cv.MessageError):
+        cv.command_from_msg(Float64MultiArray(data=[0.1]))
+    assert list(cv.command_from_msg(cv.command_msg((0.1, -0.2)))) == [0.1, -0.2]
+    assert cv.rope_force_from_msg(cv.wrench_msg(3, 126.5)) == (3, 126.5)
+    with pytest.raises(cv.MessageError):
+        cv.rope_force_from_msg(cv.wrench_msg(3, math.inf))
+    ff = cv.feedforward_from_msg(cv.feedforward_msg(7, 10, (1, 2, 3), (4, 5, 6), (7, 8, 9), (0.1, 0.2), 120.0))
+    assert list(ff.u) == [0.1, 0.2] and ff.rope_force == 120.0 and list(ff.y) == [1, 2, 3]
+    assert cv.time_msg(cv.stamp_ns(cv.time_msg(3_000_000_001))).nanosec == 1
+
+
+# ----------------------------------------------------------------------------------------- diagnostics
+def test_ring_stats_window_wraps_without_growing():
+    r = RingStats(size=8)
+    for x in range(20):
+        r.add(float(x))
+    assert list(r.window()) == [12.0, 13.0, 14.0, 15.0, 16.0, 17.0, 18.0, 19.0]
+    s = r.summary()
+    assert (s["n"], s["min"], s["max"], s["mean"]) == (8, 12.0, 19.0, 15.5)
+    assert r.summary() is None and r.total == 20 and r.max_ever == 19.0   # new window after a report
+    r.add(-1.0)
+    assert r.summary()["n"] == 1
+
+
+# ------------------------------------------------------------------------------------------------- QoS
+def test_qos_choices_connect_as_documented(ros):  # noqa: F811
+    # best-effort sensor subscription <- reliable driver publisher: matched (the documented compatibility rule)
+    pub = ros.publisher(JointState, "/qos_test/joint_states", publisher_qos("joint_states"))
+    rec = ros.recorder(JointState, "/qos_test/joint_states", subscription_qos("joint_states"))
+    # reliable command publisher -> reliable depth-10 subscriber, as ros2_control's velocity controller
+    cpub = ros.publisher(Float64MultiArray, "/qos_test/commands", publisher_qos("commands"))
+    crec = ros.recorder(Float64MultiArray, "/qos_test/commands", subscription_qos("commands"))
+    # a best-effort writer is NOT matched by a reliable reader: why every publisher here is reliable
+    bpub = ros.publisher(WrenchStamped, "/qos_test/wrench", qos_profile(TOPICS["rope_force"].sub_qos))
+    brec = ros.recorder(WrenchStamped, "/qos_test/wrench", publisher_qos("rope_force"))
+    assert ros.wait_matched(pub) and ros.wait_matched(cpub) and ros.wait_matched(rec.subscription)
+    pub.publish(cv.joint_state_msg(0, ["trolley", "hoist"], [1.0, 4.0], [0.0, 0.0]))
+    cpub.publish(cv.command_msg((0.1, 0.0)))
+    assert ros.wait_for(lambda: len(rec) == 1 and len(crec) == 1, 5.0)
+    assert bpub.get_subscription_count() == 0 and brec.subscription.get_publisher_count() == 0
+    for t in TOPICS.values():
+        assert t.pub_qos.reliability == "reliable", t.key
+
+
+# --------------------------------------------------------------------------------------------- runner
+def _wait_running(ros, proc, topic_name="/crane/reference"):  # noqa: F811
+    rec = ros.recorder(JointTrajectory, topic_name, subscription_qos("reference"))
+    assert ros.wait_matched(rec.subscription, 20.0), proc.output
+    assert ros.wait_for(lambda: len(rec) > 0, 10.0), proc.output
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_runner_stops_cleanly_on_signal(ros, launcher, sig):  # noqa: F811
+    proc = launcher.start("crane_sc.nodes.trajectory_generator",
+                          ["--params-file", str(REPO / "config" / "crane_sc.yaml")], deadline_s=60.0)
+    _wait_running(ros, proc)
+    proc.send(sig)
+    code = proc.wait(5.0)   # orderly teardown takes < 1 s; the runner's own hard deadline is 5 s
+    assert code == 0, (code, proc.output)
+    assert "stopping" in proc.output
+
+
+def test_runner_exits_with_config_error(launcher):  # noqa: F811
+    proc = launcher.start("crane_sc.nodes.sc_feedforward", ["-p", "formulation:=gc9"], deadline_s=60.0)
+    assert proc.wait(30.0) == EXIT_CONFIG, proc.output
+    assert "invalid configuration" in proc.output and "must be one of" in proc.output
