@@ -95,11 +95,16 @@ class SwingEstimator:
     dt : float
         Filter period in s (one predict per control period).
     accel_std : 3 floats
-        Process noise: std of white accelerations of s, l (m/s^2) and phi (rad/s^2), constant over dt.
+        Process noise: std of white accelerations of s, l (m/s^2) and phi (rad/s^2), constant over dt. The
+        default trusts the swing model (phi: 0.002 rad/s^2): near rest the swing is unobservable from the rope
+        force (see above), and a filter that lets phi wander there feeds a phantom swing to the feedback, which
+        then excites a real one (measured in closed loop: residual swing 0.1-0.5 deg with 0.05 rad/s^2, 0.01-0.06
+        deg with the default). Raise it when unmodelled swings (gusts, a swing at start) must be followed.
     measurement_noise : MeasurementNoise
         Standard deviations of the measurements (SI units).
     initial_std : 6 floats
-        Default initial standard deviations of the state for ``reset`` (m, m, rad, m/s, m/s, rad/s).
+        Default initial standard deviations of the state for ``reset`` (m, m, rad, m/s, m/s, rad/s); the
+        default suits a start from rest (load hanging still). Pass ``std`` to ``reset`` otherwise.
     use_velocity : bool
         Also use s', l' when the measurement provides them.
     accel_limits : 2 floats or None
@@ -111,9 +116,9 @@ class SwingEstimator:
         Merwe scaled sigma-point parameters.
     """
 
-    def __init__(self, params: CraneParams, dt: float, accel_std=(0.05, 0.05, 0.05),
+    def __init__(self, params: CraneParams, dt: float, accel_std=(0.05, 0.05, 0.002),
                  measurement_noise: MeasurementNoise = MeasurementNoise(),
-                 initial_std=(2e-3, 2e-3, 0.02, 0.01, 0.01, 0.02), use_velocity: bool = False,
+                 initial_std=(2e-3, 2e-3, 2e-3, 1e-3, 1e-3, 2e-3), use_velocity: bool = False,
                  accel_limits: Optional[tuple] = Limits().accel, substeps: int = 2,
                  alpha: float = 0.5, beta: float = 2.0, kappa: float = 0.0):
         if not isinstance(params, CraneParams):

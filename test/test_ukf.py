@@ -27,12 +27,19 @@ def noisy(seed):
     return PlantConfig(s_sensor=ENC, l_sensor=ENC, force_sensor=FORCE, ds_sensor=VEL, dl_sensor=VEL, seed=seed)
 
 
-def track(cfg, inputs, t_end, y0, phi_init=None, std=None, use_velocity=False, skip=lambda k: False):
+#: process noise of a filter tuned for swings the model does not predict (unknown initial swing, gusts); the
+#: default (phi: 0.002 rad/s^2) trusts the model, which is what tracking from a known rest state wants.
+DISTURBANCE_TUNING = (0.05, 0.05, 0.05)
+
+
+def track(cfg, inputs, t_end, y0, phi_init=None, std=None, use_velocity=False, skip=lambda k: False,
+          accel_std=None):
     """Closed estimation loop: plant.step(u_k) -> measurement at t_{k+1}; predict(u_k), update(measurement).
     Returns (true phi, estimated phi) in deg and the NIS values."""
     plant = CranePlant(cfg)
     m = plant.reset(y0)
-    est = SwingEstimator(P, DT, use_velocity=use_velocity, measurement_noise=VEL_NOISE)
+    kw = {} if accel_std is None else dict(accel_std=accel_std)
+    est = SwingEstimator(P, DT, use_velocity=use_velocity, measurement_noise=VEL_NOISE, **kw)
     est.reset((m.s, m.l, y0[2] if phi_init is None else phi_init), std=std)
     true, phi, nis = [], [], []
     for k in range(int(round(t_end / DT))):
@@ -60,29 +67,30 @@ def _stats(true, phi, after=100):
 
 def test_paper1_gc3_feedforward(gc3_paper1):
     """Trajectory 1 driven by the GC3 feedforward (zero-order hold), 12 s, seeds 1-4.
-    Measured: RMS phi error 0.14-0.40 deg, peak after 1 s 0.46-0.71 deg (swing up to 3.4 deg); NIS mean 2.8."""
+    Measured with the default (model-trusting) tuning: RMS phi error 0.03-0.05 deg, peak after 1 s
+    0.07-0.11 deg (swing up to 3.4 deg); NIS mean 2.9. (With phi process noise 0.05 rad/s^2: 0.14-0.40 deg.)"""
     rms, peak, nis = [], [], []
     for seed in SEEDS:
         true, phi, n = track(noisy(seed), gc3_paper1.zoh_input, 12.0, gc3_paper1.y[0])
         r, pk = _stats(true, phi)
         rms.append(r), peak.append(pk), nis.extend(n)
-        # far better than ignoring the swing (RMS 1.26 deg): measured ratio 0.11-0.32
-        assert r < 0.4 * float(np.sqrt(np.mean(true ** 2)))
-    assert max(rms) < 0.5 and np.mean(rms) < 0.35
-    assert max(peak) < 0.9
+        # far better than ignoring the swing (RMS 1.26 deg): measured ratio 0.02-0.04
+        assert r < 0.1 * float(np.sqrt(np.mean(true ** 2)))
+    assert max(rms) < 0.1 and np.mean(rms) < 0.06
+    assert max(peak) < 0.2
     assert 2.5 < np.mean(nis) < 3.5  # dim_z = 3; 4 x 1200 correlated samples
 
 
 def test_fig4_disturbance_experiment():
     """Fig. 4: -0.5 m/s for 3 s, then at rest (swing 5.2 deg at l = 3.26 m), 12 s, seeds 1-4.
-    Measured: RMS phi error 0.15-0.30 deg, peak after 1 s 0.36-0.71 deg; NIS mean 2.8."""
+    Measured: RMS phi error 0.03-0.07 deg, peak after 1 s 0.07-0.14 deg; NIS mean 2.9."""
     rms, peak, nis = [], [], []
     for seed in SEEDS:
         true, phi, n = track(noisy(seed), disturbance_experiment_inputs, 12.0, FIG4_START)
         r, pk = _stats(true, phi)
         rms.append(r), peak.append(pk), nis.extend(n)
-    assert max(rms) < 0.45 and np.mean(rms) < 0.3
-    assert max(peak) < 0.9
+    assert max(rms) < 0.12 and np.mean(rms) < 0.08
+    assert max(peak) < 0.25
     assert 2.5 < np.mean(nis) < 3.5
 
 
@@ -115,7 +123,8 @@ def test_observability_trap_swing_started_at_rest(seed):
     amplitude 4.9 and 8.7 deg)."""
     inputs = lambda t: (0.4 if 4.0 <= t < 6.0 else 0.0, 0.0)
     runs = [track(PlantConfig(s_sensor=ENC, l_sensor=ENC, force_sensor=FORCE, seed=seed), inputs, 14.0,
-                  (10.0, 5.0, phi0), phi_init=0.0, std=(2e-3, 2e-3, 0.05, 0.01, 0.01, 0.05))
+                  (10.0, 5.0, phi0), phi_init=0.0, std=(2e-3, 2e-3, 0.05, 0.01, 0.01, 0.05),
+                  accel_std=DISTURBANCE_TUNING)
             for phi0 in (0.05, -0.05)]
     (tp, pp, _), (tm, pm, _) = runs
     assert np.array_equal(tp[:400], -tm[:400]) and np.array_equal(pp[:400], pm[:400])

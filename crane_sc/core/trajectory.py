@@ -11,6 +11,7 @@ LinePath, SemicirclePath : geometric paths with derivatives d^k p / d sigma^k, k
 PathTrajectory           : path + timing law Eq. 52 (the paper's trajectories)
 RestToRestPolyline       : several waypoints, each segment C4-smooth and at rest at the waypoints
 ReplanTrajectory         : degree-9 polynomial from an arbitrary current reference (z..z'''') to rest at a goal
+Stationary               : the load held at rest at one point
 Shifted                  : a trajectory started at a later time
 """
 from __future__ import annotations
@@ -22,7 +23,7 @@ import numpy as np
 from .timing import timing_law
 
 __all__ = [
-    "LinePath", "SemicirclePath", "PathTrajectory", "RestToRestPolyline", "ReplanTrajectory", "Shifted",
+    "LinePath", "SemicirclePath", "PathTrajectory", "RestToRestPolyline", "ReplanTrajectory", "Shifted", "Stationary",
     "line", "semicircle", "paper_trajectory", "PAPER_TRAJECTORIES", "TrajectoryError",
 ]
 
@@ -134,6 +135,19 @@ class PathTrajectory:
 
     def with_tf(self, tf: float) -> "PathTrajectory":
         return PathTrajectory(self.path, tf, self.name)
+
+
+class Stationary:
+    """The load at rest at ``point`` (x, z) in m for all times (tf = 0)."""
+
+    def __init__(self, point, name: str = "hold"):
+        self.start = self.goal = _point(point, "point")
+        self.tf, self.name = 0.0, name
+        self._sample = np.zeros((5, 2))
+        self._sample[0] = self.start
+
+    def sample(self, t: float) -> np.ndarray:
+        return self._sample.copy()
 
 
 class Shifted:

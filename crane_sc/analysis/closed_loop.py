@@ -1,0 +1,229 @@
+"""Offline closed loop of Sect. 5-6: trajectory -> servo-constraint feedforward -> feedback -> plant -> UKF.
+
+One control period k (time t_k, period dt):
+
+1. the plant's measurement at t_k (s, l, s', l', F_S) updates the UKF, which was predicted with the command
+   held over [t_{k-1}, t_k) (or the true state is used, ``estimator='truth'``);
+2. the feedforward stream steps the solver to t_{k+1} (crane_sc.core.feedforward) and returns u_d for
+   [t_k, t_{k+1}) with the desired state y_d(t_k), v_d(t_k) and v_d' (Eq. 49);
+3. the controller forms the command: ``sc`` u = u_d; ``sc+lqr`` u = u_d - K [y^ - y_d; v^ - v_d] (Eq. 38, 39);
+   ``smc`` Eq. 42 on the sliding surface Eq. 40 (the SMC contains the feedforward itself);
+4. the plant holds the command over [t_k, t_{k+1}).
+
+The ROS nodes run exactly these objects, one per node; this module wires them in one process.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from crane_estimator.ukf import MeasurementNoise, SwingEstimator
+from crane_sim.experiments import FIG4_DRIVE_TIME, FIG4_START, FIG4_WAIT_TIME, disturbance_experiment_inputs
+from crane_sim.plant import CranePlant, PlantConfig, SensorChannel
+
+from ..core import model
+from ..core.control import LQRController, SlidingModeController
+from ..core.feedforward import FeedforwardStream
+from ..core.flatness import flat_state
+from ..core.params import CraneParams, Limits
+from ..core.solvers import make_solver
+from ..core.trajectory import Stationary
+from .metrics import run_metrics
+
+__all__ = ["CONTROLLERS", "LAB_SENSORS", "LoopResult", "make_controller", "lab_plant_config", "run_closed_loop",
+           "run_swing_damping"]
+
+CONTROLLERS = ("sc", "sc+lqr", "smc", "lqr")
+
+#: Sensor noise of a laboratory crane as simulated by default (std, resolution): encoders 0.5 mm / 0.1 mm,
+#: encoder velocities 2 mm/s, load cell 1 N / 0.1 N.
+LAB_SENSORS = dict(s_sensor=SensorChannel(5e-4, 1e-4), l_sensor=SensorChannel(5e-4, 1e-4),
+                   ds_sensor=SensorChannel(2e-3, 0.0), dl_sensor=SensorChannel(2e-3, 0.0),
+                   force_sensor=SensorChannel(1.0, 0.1))
+LAB_NOISE = MeasurementNoise(s=5e-4, l=5e-4, rope_force=1.0, ds=2e-3, dl=2e-3)
+
+
+def lab_plant_config(params: CraneParams | None = None, limits: Limits | None = None, dt: float = 0.01,
+                     noise: bool = True, seed: int = 0, **kw) -> PlantConfig:
+    """Plant with the laboratory sensor noise (or none), the given true parameters and limits."""
+    limits = limits or Limits()
+    sensors = LAB_SENSORS if noise else {}
+    return PlantConfig(params=params or CraneParams(), dt=dt, velocity_limits=limits.velocity,
+                       accel_limits=limits.accel, rail=limits.s, rope=limits.l, seed=seed, **sensors, **kw)
+
+
+def make_controller(name: str, params: CraneParams, limits: Limits, dt: float, l_f: float):
+    """Controller object for ``name`` in CONTROLLERS (None for pure feedforward)."""
+    if name == "sc":
+        return None
+    if name in ("sc+lqr", "lqr"):
+        return LQRController(params, limits, dt, l_f=l_f)
+    if name == "smc":
+        return SlidingModeController(params, limits, dt)
+    raise ValueError(f"unknown controller {name!r}; choose from {CONTROLLERS}")
+
+
+@dataclass
+class LoopResult:
+    """Samples of a closed-loop run (row k at t_k; u is the command held over [t_k, t_k+1)). SI units."""
+
+    t: np.ndarray
+    z_d: np.ndarray        #: desired load position (N, 2)
+    z: np.ndarray          #: true load position (N, 2)
+    z_hat: np.ndarray      #: estimated load position, Eq. 50 (N, 2)
+    y: np.ndarray          #: true (s, l, phi) (N, 3)
+    v: np.ndarray          #: true velocities (N, 3)
+    y_hat: np.ndarray      #: estimated (s, l, phi)
+    y_d: np.ndarray        #: desired (s, l, phi)
+    u: np.ndarray          #: applied command (N, 2)
+    u_d: np.ndarray        #: feedforward (N, 2)
+    rope_force: np.ndarray  #: true rope force (N,)
+    tf: float              #: end of the planned motion (s)
+    meta: dict = field(default_factory=dict)
+    metrics: dict = field(default_factory=dict)
+
+    COLUMNS = ("t", "zd_x", "zd_z", "z_x", "z_z", "zhat_x", "zhat_z", "s", "l", "phi", "ds", "dl", "dphi",
+               "s_hat", "l_hat", "phi_hat", "s_d", "l_d", "phi_d", "u_s", "u_l", "ud_s", "ud_l", "rope_force")
+
+    def table(self) -> np.ndarray:
+        return np.column_stack([self.t, self.z_d, self.z, self.z_hat, self.y, self.v, self.y_hat, self.y_d,
+                                self.u, self.u_d, self.rope_force])
+
+
+def _loop(plant, stream, traj, ctrl, est, t0, n_steps, params, pre_inputs=None, t_on=None):
+    """Run n_steps periods; before t_on (if given) the open-loop ``pre_inputs(t)`` drive the crane."""
+    dt = plant.config.dt
+    rows = []
+    meas = plant.last_measurement if hasattr(plant, "last_measurement") else None
+    u_prev = (0.0, 0.0)
+    for k in range(n_steps + 1):
+        t = t0 + k * dt
+        _, y, v = plant.true_state
+        if est is not None:
+            if k > 0:
+                est.predict(u_prev)
+                est.update(meas)
+            yh, vh = est.y, est.v
+        else:
+            yh, vh = y, v
+        feedback = t_on is None or t >= t_on - 1e-9
+        if feedback and not stream.running:
+            # switch-on: the reference is rest where the crane is now (Fig. 4), feedback from the estimate
+            traj = Stationary(model.output((yh[0], yh[1], 0.0)))
+            stream.start(t, traj.sample(t))
+            if ctrl is not None:
+                ctrl.reset(u_prev)
+        if feedback:
+            ff = stream.advance(traj.sample(t + dt))
+            if ctrl is None:
+                u = ff.u
+            elif isinstance(ctrl, SlidingModeController):
+                u = ctrl.command(yh, vh, ff.y, ff.v, dv_d=ff.dv)
+            else:
+                u = ctrl.command(yh, vh, ff.y, ff.v, ff.u)
+            yd, ud, zd = ff.y, ff.u, traj.sample(t)[0]
+        else:
+            u = pre_inputs(t)
+            yd, ud, zd = (math.nan,) * 3, (math.nan,) * 2, (math.nan, math.nan)
+        zh = model.output(yh)
+        rows.append((t, *zd, *model.output(y), *zh, *y, *v, *yh, *yd, *u, *ud, plant.true_rope_force))
+        if k == n_steps:
+            break
+        meas = plant.step(u)
+        u_prev = plant.applied_command
+    return np.array(rows)
+
+
+def _result(tab, tf, meta, limits):
+    c = {n: i for i, n in enumerate(LoopResult.COLUMNS)}
+    g = lambda *names: tab[:, [c[n] for n in names]]  # noqa: E731
+    res = LoopResult(t=tab[:, 0], z_d=g("zd_x", "zd_z"), z=g("z_x", "z_z"), z_hat=g("zhat_x", "zhat_z"),
+                     y=g("s", "l", "phi"), v=g("ds", "dl", "dphi"), y_hat=g("s_hat", "l_hat", "phi_hat"),
+                     y_d=g("s_d", "l_d", "phi_d"), u=g("u_s", "u_l"), u_d=g("ud_s", "ud_l"),
+                     rope_force=tab[:, c["rope_force"]], tf=tf, meta=meta)
+    return res
+
+
+def run_closed_loop(traj, controller: str = "sc+lqr", estimator: str = "ukf", formulation: str = "gc3",
+                    params: CraneParams | None = None, limits: Limits | None = None,
+                    plant_config: PlantConfig | None = None, dt: float = 0.01, initial_trolley_error: float = 0.0,
+                    t_settle: float = 5.0, newton_max: int = 1) -> LoopResult:
+    """Track ``traj`` from rest at its start (trolley offset by ``initial_trolley_error`` m) for tf + t_settle s.
+
+    ``params`` is the controller's model; ``plant_config.params`` the true crane (model mismatch when they
+    differ). ``estimator`` is 'ukf' or 'truth'.
+    """
+    params = params or CraneParams()
+    limits = limits or Limits()
+    plant_config = plant_config or lab_plant_config(params, limits, dt)
+    if estimator not in ("ukf", "truth"):
+        raise ValueError(f"estimator must be 'ukf' or 'truth', got {estimator!r}")
+    fs0, fsf = flat_state(traj.sample(0.0), params), flat_state(traj.sample(traj.tf), params)
+    plant = CranePlant(plant_config)
+    y0 = (fs0.y[0] + initial_trolley_error, fs0.y[1], 0.0)
+    plant.last_measurement = plant.reset(y0)
+    est = None
+    if estimator == "ukf":
+        est = SwingEstimator(params, dt, measurement_noise=LAB_NOISE, accel_limits=limits.accel)
+        m = plant.last_measurement
+        est.reset((m.s, m.l, 0.0))
+    stream = FeedforwardStream(make_solver(formulation, params, dt, newton_max))
+    stream.start(0.0, traj.sample(0.0))
+    ctrl = make_controller(controller, params, limits, dt, l_f=fsf.y[1])
+    n = int(round((traj.tf + t_settle) / dt))
+    tab = _loop(plant, stream, traj, ctrl, est, 0.0, n, params)
+    meta = dict(trajectory=getattr(traj, "name", ""), controller=controller, estimator=estimator,
+                formulation=formulation, dt=dt, initial_trolley_error=initial_trolley_error)
+    res = _result(tab, traj.tf, meta, limits)
+    res.metrics = run_metrics(res.t, res.z_d, res.z, res.y[:, 2], res.u, res.y, tf=traj.tf, limits=limits)
+    res.metrics["phi_estimate_rms_deg"] = float(np.degrees(np.sqrt(np.mean((res.y_hat[:, 2] - res.y[:, 2]) ** 2))))
+    return res
+
+
+def run_swing_damping(controller: str = "smc", estimator: str = "ukf", params: CraneParams | None = None,
+                      limits: Limits | None = None, plant_config: PlantConfig | None = None, dt: float = 0.01,
+                      t_feedback: float = 20.0, formulation: str = "gc3") -> LoopResult:
+    """Fig. 4: u_s = -0.5 m/s for 3 s, 3 s of free swing, then ``controller`` ('free' for none) brings the
+    crane to rest where it is. Metrics are taken from the switch-on time."""
+    params = params or CraneParams()
+    limits = limits or Limits()
+    plant_config = plant_config or lab_plant_config(params, limits, dt)
+    plant = CranePlant(plant_config)
+    plant.last_measurement = plant.reset(FIG4_START)
+    est = None
+    if estimator == "ukf":
+        est = SwingEstimator(params, dt, measurement_noise=LAB_NOISE, accel_limits=limits.accel)
+        est.reset((FIG4_START[0], FIG4_START[1], 0.0))
+    t_on = FIG4_DRIVE_TIME + FIG4_WAIT_TIME
+    free = controller == "free"
+    stream = FeedforwardStream(make_solver(formulation, params, dt))
+    ctrl = None if free else make_controller(controller, params, limits, dt, l_f=FIG4_START[1])
+    n = int(round((t_on + t_feedback) / dt))
+    tab = _loop(plant, stream, None, ctrl, est, 0.0, n, params, pre_inputs=disturbance_experiment_inputs,
+                t_on=math.inf if free else t_on)
+    res = _result(tab, t_on, dict(experiment="swing-damping", controller=controller, estimator=estimator, dt=dt),
+                  limits)
+    on = res.t >= t_on - 1e-9
+    phi_deg = np.degrees(np.abs(res.y[:, 2]))
+    res.metrics = {
+        "swing_at_switch_on_deg": float(phi_deg[on].max() if free else
+                                        np.degrees(np.abs(res.y[(res.t >= t_on - 2.0) & ~on, 2])).max()),
+        "time_to_0.5deg_s": _time_below(res.t[on], phi_deg[on], 0.5, t_on),
+        "time_to_0.1deg_s": _time_below(res.t[on], phi_deg[on], 0.1, t_on),
+        "residual_swing_deg": float(phi_deg[res.t >= res.t[-1] - 2.0].max()),
+        "peak_command_m_s": [float(np.abs(res.u[on, 0]).max()), float(np.abs(res.u[on, 1]).max())],
+        "phi_estimate_rms_deg": float(np.degrees(np.sqrt(np.mean((res.y_hat[:, 2] - res.y[:, 2]) ** 2)))),
+    }
+    return res
+
+
+def _time_below(t, val, thr, t0):
+    """Time after t0 from which ``val`` stays below ``thr`` (NaN if never)."""
+    above = np.nonzero(val >= thr)[0]
+    if len(above) == 0:
+        return 0.0
+    if above[-1] == len(val) - 1:
+        return math.nan
+    return float(t[above[-1] + 1] - t0)

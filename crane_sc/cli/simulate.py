@@ -1,0 +1,83 @@
+"""``crane-sc simulate``: the whole control loop offline (feedforward, feedback, UKF, simulated crane)."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+
+from ..analysis import closed_loop
+from ..analysis.metrics import format_metrics
+from ..analysis.plots import plot_runs, plot_swing_damping
+from ..core.feasibility import check_trajectory
+from ..core.params import CraneParams, Limits
+from ..core.solvers import FORMULATIONS
+from ..core.trajectory import PAPER_TRAJECTORIES
+from .common import CLIError, add_trajectory_args, ensure_dir, positive, trajectory_from_args
+
+
+def add_parser(sub) -> None:
+    ap = sub.add_parser("simulate", help="run the closed loop offline on the simulated crane",
+                        description=closed_loop.__doc__.splitlines()[0])
+    add_trajectory_args(ap)
+    ap.add_argument("--controller", choices=("sc", "sc+lqr", "smc"), default="sc+lqr")
+    ap.add_argument("--estimator", choices=("ukf", "truth"), default="ukf")
+    ap.add_argument("--formulation", choices=sorted(FORMULATIONS), default="gc3")
+    ap.add_argument("--dt", type=positive, default=0.01, help="control period in s (default %(default)s)")
+    ap.add_argument("--initial-trolley-error", type=float, default=None,
+                    help="trolley offset at the start in m (default: 0.5 for paper2, else 0)")
+    ap.add_argument("--experiment", choices=("tracking", "swing-damping"), default="tracking",
+                    help="swing-damping: the disturbance experiment of Fig. 4")
+    ap.add_argument("--tau-factor", type=positive, default=1.0,
+                    help="true actuator time constants = factor x the model's (model mismatch)")
+    ap.add_argument("--no-noise", action="store_true", help="ideal sensors")
+    ap.add_argument("--settle", type=positive, default=5.0, help="time simulated after the motion in s")
+    ap.add_argument("--out-dir", default="results/simulate", help="CSV, metrics JSON and PNG go here")
+    ap.set_defaults(run=run)
+
+
+def write_run(res, out_dir: str, stem: str) -> None:
+    with open(os.path.join(out_dir, stem + ".csv"), "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(res.COLUMNS)
+        for row in res.table():
+            w.writerow([f"{x:.10g}" for x in row])
+    with open(os.path.join(out_dir, stem + ".metrics.json"), "w") as fh:
+        json.dump({"meta": res.meta, "metrics": res.metrics}, fh, indent=1)
+
+
+def plant_for(args, params: CraneParams, limits: Limits):
+    true = params.with_(tau_s=params.tau_s * args.tau_factor, tau_l=params.tau_l * args.tau_factor)
+    return closed_loop.lab_plant_config(true, limits, args.dt, noise=not args.no_noise)
+
+
+def run(args) -> int:
+    params, limits = CraneParams(), Limits(s=tuple(args.rail))
+    out = ensure_dir(args.out_dir)
+    if args.experiment == "swing-damping":
+        res = closed_loop.run_swing_damping(args.controller if args.controller != "sc" else "free",
+                                            args.estimator, params, limits, plant_for(args, params, limits),
+                                            args.dt, formulation=args.formulation)
+        stem = f"swing-damping_{args.controller}"
+        write_run(res, out, stem)
+        plot_swing_damping({args.controller: res}, os.path.join(out, stem + ".png"), "Fig. 4: swing damping",
+                           res.tf)
+        print(json.dumps(res.metrics, indent=1))
+        print(f"wrote {os.path.join(out, stem)}.csv/.metrics.json/.png")
+        return 0
+    traj = trajectory_from_args(args, params, limits, args.dt)
+    report = check_trajectory(traj, params, limits, args.dt)
+    if not report.ok:
+        raise CLIError(f"refusing an infeasible trajectory: {report}")
+    err = args.initial_trolley_error
+    if err is None:
+        err = PAPER_TRAJECTORIES.get(args.trajectory, {}).get("trolley_error", 0.0)
+    res = closed_loop.run_closed_loop(traj, args.controller, args.estimator, args.formulation, params, limits,
+                                      plant_for(args, params, limits), args.dt, err, args.settle)
+    stem = f"{args.trajectory}_{args.controller.replace('+', '-')}"
+    write_run(res, out, stem)
+    plot_runs({args.controller.upper(): res}, os.path.join(out, stem + ".png"),
+              f"{args.trajectory}, {args.controller.upper()}, {args.formulation.upper()}, {args.estimator}")
+    print(format_metrics(res.metrics))
+    print(f"swing estimate RMS error {res.metrics['phi_estimate_rms_deg']:.3f} deg")
+    print(f"wrote {os.path.join(out, stem)}.csv/.metrics.json/.png")
+    return 0
