@@ -99,3 +99,72 @@ def fig3(args) -> int:
         json.dump(summary, fh, indent=1)
     print(f"wrote {os.path.join(out, 'fig3.json')} and fig3.png")
     return 0
+
+
+def _closed_loop_figure(args, fig: str, trajectory: str, paper_says: str, error: float = 0.0) -> int:
+    from ..analysis import closed_loop
+    from ..analysis.plots import plot_runs
+    from ..core.trajectory import paper_trajectory
+
+    traj = paper_trajectory(trajectory)
+    runs, summary = {}, {}
+    show = progress_printer(args.quiet)
+    for i, c in enumerate(("sc", "sc+lqr", "smc")):
+        runs[c.upper()] = res = closed_loop.run_closed_loop(traj, c, "ukf", initial_trolley_error=error)
+        summary[c] = res.metrics
+        if show:
+            show(i + 1, 3, f"{fig}: {c}")
+    out = ensure_dir(args.out_dir)
+    plot_runs(runs, os.path.join(out, f"{fig}.png"),
+              f"{fig}: {trajectory} in simulation (UKF in the loop, lab sensor noise)")
+    with open(os.path.join(out, f"{fig}.json"), "w") as fh:
+        json.dump({"trajectory": trajectory, "initial_trolley_error_m": error, "metrics": summary}, fh, indent=1)
+    print(f"{fig}: {trajectory}, initial trolley error {error:g} m, GC3 feedforward, UKF, lab sensor noise")
+    print(f"{'controller':<10}{'max err mm':>11}{'RMS mm':>8}{'final mm':>9}{'peak deg':>9}{'resid deg':>10}")
+    for c, m in summary.items():
+        print(f"{c.upper():<10}{1e3 * m['max_load_error_m']:>11.2f}{1e3 * m['rms_load_error_m']:>8.2f}"
+              f"{1e3 * m['final_load_error_m']:>9.2f}{m['peak_swing_deg']:>9.2f}{m['residual_swing_deg']:>10.3f}")
+    print(f"paper: {paper_says}")
+    print(f"wrote {os.path.join(out, fig)}.json and .png")
+    return 0
+
+
+@figure("fig5")
+def fig5(args) -> int:
+    return _closed_loop_figure(args, "fig5", "paper1", "all three controllers follow trajectory 1")
+
+
+@figure("fig7")
+def fig7(args) -> int:
+    return _closed_loop_figure(args, "fig7", "paper2", "SC alone keeps the 0.5 m initial error; LQR removes it "
+                               "fast with some swing, SMC more slowly with less swing", error=0.5)
+
+
+@figure("fig8")
+def fig8(args) -> int:
+    return _closed_loop_figure(args, "fig8", "paper3", "all follow the semicircle; SC+LQR tracks it best")
+
+
+@figure("fig4")
+def fig4(args) -> int:
+    from ..analysis import closed_loop
+    from ..analysis.plots import plot_swing_damping
+
+    runs, summary = {}, {}
+    for c in ("free", "lqr", "smc"):
+        runs[c.upper()] = res = closed_loop.run_swing_damping(c, "ukf")
+        summary[c] = res.metrics
+    out = ensure_dir(args.out_dir)
+    t_on = next(iter(runs.values())).tf
+    plot_swing_damping(runs, os.path.join(out, "fig4.png"), "Fig. 4: swing damping (simulation, UKF)", t_on)
+    with open(os.path.join(out, "fig4.json"), "w") as fh:
+        json.dump(summary, fh, indent=1)
+    sw = summary["lqr"]["swing_at_switch_on_deg"]
+    print(f"Fig. 4: u_s = -0.5 m/s for 3 s, 3 s free swing (amplitude {sw:.2f} deg), then feedback on")
+    print(f"{'':<6}{'to 0.5 deg s':>13}{'to 0.1 deg s':>13}{'resid deg':>10}{'peak u_s':>9}")
+    for c, m in summary.items():
+        print(f"{c.upper():<6}{m['time_to_0.5deg_s']:>13.2f}{m['time_to_0.1deg_s']:>13.2f}"
+              f"{m['residual_swing_deg']:>10.3f}{m['peak_command_m_s'][0]:>9.3f}")
+    print("paper: both feedback laws damp much faster than the free swing; SMC faster than LQR")
+    print(f"wrote {os.path.join(out, 'fig4')}.json and .png")
+    return 0
