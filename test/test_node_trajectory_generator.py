@@ -224,3 +224,13 @@ def test_paper1_request_reproduces_the_core_trajectory(rig):
     rig.tick(2)
     rig.request("paper2")   # refused while moving
     assert "a plan is running" in rig.wait_status("refused 3")
+
+
+def test_goal_before_the_first_clock_is_refused(ros):  # noqa: F811
+    # use_sim_time without /clock: time reads 0; a plan scheduled then would be in the past once time starts
+    ros.add(TrajectoryGenerator, use_sim_time=True)
+    status = ros.recorder(String, "/crane/plan_status", subscription_qos("plan_status"))
+    goal_pub = ros.publisher(PointStamped, "/crane/goal", publisher_qos("goal"))
+    assert ros.wait_matched(goal_pub) and ros.wait_matched(status.subscription)
+    goal_pub.publish(point_msg(0, 14.0, 5.0))
+    assert ros.wait_for(lambda: any("no time yet" in m.data for m in status.msgs), 5.0)

@@ -148,13 +148,20 @@ def _wait_running(ros, proc, topic_name="/crane/reference"):  # noqa: F811
     rec = ros.recorder(JointTrajectory, topic_name, subscription_qos("reference"))
     assert ros.wait_matched(rec.subscription, 20.0), proc.output
     assert ros.wait_for(lambda: len(rec) > 0, 10.0), proc.output
+    return rec
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_runner_stops_cleanly_on_signal(ros, launcher, sig):  # noqa: F811
-    proc = launcher.start("crane_sc.nodes.trajectory_generator",
-                          ["--params-file", str(REPO / "config" / "crane_sc.yaml")], deadline_s=60.0)
-    _wait_running(ros, proc)
+def test_runner_loads_params_file_and_stops_cleanly_on_signal(ros, launcher, sig, tmp_path):  # noqa: F811
+    # the shipped config with one value changed in the /** section and one in the node's own section
+    text = (REPO / "config" / "crane_sc.yaml").read_text()
+    assert text.count("rate_hz: 100.0") == 1 and text.count("x: 15.0") == 1
+    cfg = tmp_path / "crane_sc.yaml"
+    cfg.write_text(text.replace("rate_hz: 100.0", "rate_hz: 50.0").replace("x: 15.0", "x: 12.5"))
+    proc = launcher.start("crane_sc.nodes.trajectory_generator", ["--params-file", str(cfg)], deadline_s=60.0)
+    rec = _wait_running(ros, proc)
+    t, pts = cv.reference_from_msg(rec.msgs[0], 20_000_000)   # raises unless dt = 20 ms (/** rate_hz applied)
+    assert pts[0, 0, 0] == 12.5 and pts[0, 0, 1] == 4.0       # node section applied, rest of it from the file
     proc.send(sig)
     code = proc.wait(5.0)   # orderly teardown takes < 1 s; the runner's own hard deadline is 5 s
     assert code == 0, (code, proc.output)

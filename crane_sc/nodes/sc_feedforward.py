@@ -81,6 +81,7 @@ class ScFeedforward(Node):
         self.solve_time = self.diag.stats("solve time [ms]")
         self.iterations = self.diag.stats("newton iterations")
         self.residual = self.diag.stats("newton residual")
+        self.latency = self.diag.stats("reference age at arrival [ms]")   # clock - t_k: transport, clock mismatch
         self.reference_watch = self.diag.watch("reference", v["reference_timeout"])
         self.get_logger().info(f"{v['formulation']} with dt = {self.dt * 1e3:g} ms, newton_max = "
                                f"{v['newton_max']}: {v['topics.reference']} -> {v['topics.feedforward']}")
@@ -104,13 +105,14 @@ class ScFeedforward(Node):
         try:
             self.reference_watch.touch(now)
             self.diag.count("received")
-            self._handle(msg)
+            self._handle(msg, now)
         finally:
             self.monitor.end(t0)
 
-    def _handle(self, msg: JointTrajectory) -> None:
+    def _handle(self, msg: JointTrajectory, now: int) -> None:
         try:
             t_ns, points = reference_from_msg(msg, self.dt_ns, self.tol_ns)
+            self.latency.add((now - t_ns) * 1e-6)
             ts = time.perf_counter_ns()
             out = self.stream.process(t_ns, points)
             self.solve_time.add((time.perf_counter_ns() - ts) * 1e-6)

@@ -91,7 +91,7 @@ class TrajectoryGenerator(Node):
         self.dt = self.dt_ns * 1e-9
         self._on_params(v)
         self.planner = ReferencePlanner((v["initial_load.x"], v["initial_load.z"]))
-        self._lock = threading.Lock()      # k_last, generation, planner installs, status publishing
+        self._lock = threading.RLock()     # k_last, generation, planner installs, counters, status publishing
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planner")
         self._k_last = None
         self._generation = 0
@@ -151,6 +151,8 @@ class TrajectoryGenerator(Node):
     # ----------------------------------------------------------------------------------- goals, requests
     def _on_goal(self, msg: PointStamped) -> None:
         self.diag.count("goals")
+        if self._no_clock():
+            return
         try:
             _, goal = point_from_msg(msg)
         except MessageError as exc:
@@ -168,10 +170,18 @@ class TrajectoryGenerator(Node):
 
     def _on_request(self, msg: String) -> None:
         self.diag.count("requests")
+        if self._no_clock():
+            return
         text = str(msg.data)
         args = (self.crane, self.limits, self.options, self.dt)
         self._schedule(self._new_id(), f"request {text.strip()!r}",
                        lambda initial: plan_request(text, initial, *args), need_rest=True)
+
+    def _no_clock(self) -> bool:
+        if self.get_clock().now().nanoseconds != 0:
+            return False
+        self._refuse(self._new_id(), "no time yet (use_sim_time is set and no /clock was received)")
+        return True
 
     def _new_id(self) -> int:
         self._plan_id += 1
@@ -230,13 +240,15 @@ class TrajectoryGenerator(Node):
                                           f"(planned in {elapsed * 1e3:.0f} ms)")
 
     def _refuse(self, pid: int, reason: str) -> None:
-        self.diag.count("refused")
+        with self._lock:
+            self.diag.count("refused")
+            self._status("refused", pid, reason)
         self.get_logger().warn(f"refused {pid}: {reason}", throttle_duration_sec=1.0)
-        self._status("refused", pid, reason)
 
     def _status(self, event: str, pid: int, text: str) -> None:
-        self.last_status = f"{event} {pid}: {text}"
-        self.pub_status.publish(String(data=self.last_status))
+        with self._lock:
+            self.last_status = f"{event} {pid}: {text}"
+            self.pub_status.publish(String(data=self.last_status))
         if event in ("accepted", "finished"):
             self.get_logger().info(self.last_status)
 
