@@ -10,7 +10,7 @@ from crane_sc.core.flatness import flat_input
 from crane_sc.core.params import CraneParams
 from crane_sc.core.solvers import make_solver
 from crane_sc.core.trajectory import paper_trajectory
-from crane_sc.nodes.conversions import duration_msg, feedforward_from_msg, reference_msg, stamp_ns
+from crane_sc.nodes.conversions import duration_msg, feedforward_from_msg, reference_msg
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
 from crane_sc.nodes.sc_feedforward import ScFeedforward
 from ros_harness import ros  # noqa: F401 - fixture
