@@ -12,11 +12,12 @@ Reference stream (/crane/reference, trajectory_msgs/JointTrajectory, trajectory_
 
 Feedforward stream (/crane/feedforward, trajectory_msgs/JointTrajectory, sc_feedforward)
     joint_names = ["trolley", "hoist", "swing"]; header.stamp = t_k, the time from which to apply it; one point at
-    time_from_start = dt with positions y_d(t_{k+1}) = (s, l, phi) in m, m, rad; velocities v_d(t_{k+1}) in m/s,
-    m/s, rad/s; accelerations (v_d,k+1 - v_d,k)/dt (Eq. 49, for the sliding-mode controller) in m/s^2, m/s^2,
-    rad/s^2; effort = [u_s, u_l, F_S]: the feedforward inputs u_d in m/s of the two actuated joints (Eq. 3, 4) and
-    the desired rope force F_S in N in the swing slot (the effort field is the only per-joint slot left; the
-    names are in FEEDFORWARD_EFFORT).
+    time_from_start = 0 with positions y_d(t_k) = (s, l, phi) in m, m, rad and velocities v_d(t_k) in m/s, m/s,
+    rad/s (the desired state the measurement at t_k is compared with, Eq. 39); accelerations (v_d,k+1 - v_d,k)/dt
+    (Eq. 49, the desired acceleration over [t_k, t_k+1), for the sliding-mode controller) in m/s^2, m/s^2,
+    rad/s^2; effort = [u_s, u_l, F_S]: the feedforward inputs u_d = u_{k+1} in m/s of the two actuated joints
+    (Eq. 3, 4) to hold over [t_k, t_k+1), and the desired rope force F_S(t_k+1) in N in the swing slot (the
+    effort field is the only per-joint slot left; the names are in FEEDFORWARD_EFFORT).
 
 Goals and requests (trajectory_generator)
     /crane/goal geometry_msgs/PointStamped: load goal x = x2, z = z2 (down) in m, y ignored. Planned from the
@@ -146,8 +147,8 @@ _TOPIC_LIST = (
               "load_x, load_z (m, z down); 3 points at 0, dt, 2 dt: z, z', z'' (m, m/s, m/s^2); stamp = t_k"),
     TopicSpec("feedforward", "/crane/feedforward", "trajectory_msgs/msg/JointTrajectory", QOS_STREAM, QOS_STREAM,
               ("sc_feedforward",), ("feedback_controller",),
-              "trolley, hoist, swing; 1 point at dt: y_d, v_d, (v_d,k+1 - v_d,k)/dt (Eq. 49), "
-              "effort = [u_s m/s, u_l m/s, F_S N]; stamp = t_k (apply from t_k)"),
+              "trolley, hoist, swing; 1 point at 0: y_d(t_k), v_d(t_k), (v_d,k+1 - v_d,k)/dt (Eq. 49), "
+              "effort = [u_s m/s, u_l m/s, F_S N] for [t_k, t_k+1); stamp = t_k"),
     TopicSpec("goal", "/crane/goal", "geometry_msgs/msg/PointStamped", QOS_REQUEST, QOS_REQUEST,
               ("operator",), ("trajectory_generator",), "load goal x = x2, z = z2 (down) in m; y ignored"),
     TopicSpec("trajectory_request", "/crane/trajectory_request", "std_msgs/msg/String", QOS_REQUEST, QOS_REQUEST,

@@ -61,15 +61,18 @@ def test_feedforward_equals_core_solver_on_paper1(ros, formulation):  # noqa: F8
     n = int(round(traj.tf / DT)) + 2 * K0
     ts = times(n)
     core = make_solver(formulation, p, DT)
-    core.reset(ts[0], traj.sample(ts[0]))
+    prev = core.reset(ts[0], traj.sample(ts[0]))
     err_u = err_y = e_flat = 0.0
     for k in range(n):
         out = rig.send(ref(traj, ts, k))
         r = core.step(traj.sample(ts[k + 1]))
-        assert out.t_ns == T0_NS + k * DT_NS and out.dt_ns == DT_NS
+        assert out.t_ns == T0_NS + k * DT_NS
+        # u_{k+1} for [t_k, t_k+1) with the desired state at t_k and the acceleration over the interval (Eq. 49)
         err_u = max(err_u, np.max(np.abs(out.u - r.u)))
-        err_y = max(err_y, np.max(np.abs(out.y - r.y)), np.max(np.abs(out.v - r.v)),
+        err_y = max(err_y, np.max(np.abs(out.y - prev.y)), np.max(np.abs(out.v - prev.v)),
+                    np.max(np.abs(out.dv - (np.array(r.v) - prev.v) / DT)) * DT,
                     abs(out.rope_force - r.rope_force) / 1e3)
+        prev = r
         e_flat = max(e_flat, np.max(np.abs(out.u - flat_input(traj.sample(ts[k + 1]), p))))
     # same samples, same solver code: only message float64 round trips separate them (exact in practice)
     assert err_u <= 1e-12 and err_y <= 1e-12, (err_u, err_y)

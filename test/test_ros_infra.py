@@ -105,7 +105,7 @@ def test_joint_states_are_matched_by_name_and_other_messages_checked():
     assert cv.rope_force_from_msg(cv.wrench_msg(3, 126.5)) == (3, 126.5)
     with pytest.raises(cv.MessageError):
         cv.rope_force_from_msg(cv.wrench_msg(3, math.inf))
-    ff = cv.feedforward_from_msg(cv.feedforward_msg(7, 10, (1, 2, 3), (4, 5, 6), (7, 8, 9), (0.1, 0.2), 120.0))
+    ff = cv.feedforward_from_msg(cv.feedforward_msg(7, (1, 2, 3), (4, 5, 6), (7, 8, 9), (0.1, 0.2), 120.0))
     assert list(ff.u) == [0.1, 0.2] and ff.rope_force == 120.0 and list(ff.y) == [1, 2, 3]
     assert cv.time_msg(cv.stamp_ns(cv.time_msg(3_000_000_001))).nanosec == 1
 

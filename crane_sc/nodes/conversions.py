@@ -19,7 +19,7 @@ from ..interfaces import COMMAND_JOINTS, FEEDFORWARD_JOINTS, REFERENCE_JOINTS, R
 
 __all__ = [
     "MessageError", "stamp_ns", "time_msg", "duration_ns", "duration_msg",
-    "reference_msg", "reference_from_msg", "feedforward_msg", "feedforward_from_msg", "FeedforwardSample",
+    "reference_msg", "reference_from_msg", "feedforward_msg", "feedforward_from_msg", "FeedforwardMessage",
     "joint_state_msg", "joint_state_from_msg", "command_msg", "command_from_msg", "point_msg", "point_from_msg",
     "wrench_msg", "rope_force_from_msg",
 ]
@@ -101,28 +101,28 @@ def reference_from_msg(msg: JointTrajectory, dt_ns: int, tol_ns: int = 0):
 
 
 # ----------------------------------------------------------------------------------------- feedforward
-class FeedforwardSample:
-    """Decoded /crane/feedforward: apply u from t_ns; y, v, dv at t_ns + dt (SI, y = (s, l, phi))."""
+class FeedforwardMessage:
+    """Decoded /crane/feedforward: desired y, v at t_ns; dv and u for [t_ns, t_ns + dt) (SI, y = (s, l, phi))."""
 
-    __slots__ = ("t_ns", "dt_ns", "y", "v", "dv", "u", "rope_force")
+    __slots__ = ("t_ns", "y", "v", "dv", "u", "rope_force")
 
-    def __init__(self, t_ns, dt_ns, y, v, dv, u, rope_force):
-        self.t_ns, self.dt_ns, self.y, self.v, self.dv, self.u = t_ns, dt_ns, y, v, dv, u
-        self.rope_force = rope_force
+    def __init__(self, t_ns, y, v, dv, u, rope_force):
+        self.t_ns, self.y, self.v, self.dv, self.u, self.rope_force = t_ns, y, v, dv, u, rope_force
 
 
-def feedforward_msg(t_ns: int, dt_ns: int, y, v, dv, u, rope_force: float) -> JointTrajectory:
-    """/crane/feedforward message: effort = [u_s, u_l, F_S] (m/s, m/s, N)."""
+def feedforward_msg(t_ns: int, y, v, dv, u, rope_force: float) -> JointTrajectory:
+    """/crane/feedforward message: one point at time_from_start 0 (the state at the stamp t_k), accelerations
+    (v_d,k+1 - v_d,k)/dt, effort = [u_s, u_l, F_S] (m/s, m/s, N) with u held over [t_k, t_k+1)."""
     msg = JointTrajectory()
     msg.header.stamp = time_msg(t_ns)
     msg.joint_names = list(FEEDFORWARD_JOINTS)
     msg.points.append(JointTrajectoryPoint(
         positions=[float(c) for c in y], velocities=[float(c) for c in v], accelerations=[float(c) for c in dv],
-        effort=[float(u[0]), float(u[1]), float(rope_force)], time_from_start=duration_msg(dt_ns)))
+        effort=[float(u[0]), float(u[1]), float(rope_force)], time_from_start=duration_msg(0)))
     return msg
 
 
-def feedforward_from_msg(msg: JointTrajectory) -> FeedforwardSample:
+def feedforward_from_msg(msg: JointTrajectory) -> FeedforwardMessage:
     if list(msg.joint_names) != list(FEEDFORWARD_JOINTS):
         raise MessageError("names", f"feedforward joint_names must be {list(FEEDFORWARD_JOINTS)}, "
                                     f"got {list(msg.joint_names)}")
@@ -130,11 +130,10 @@ def feedforward_from_msg(msg: JointTrajectory) -> FeedforwardSample:
     pt = msg.points[0]
     arrs = [_finite(_sized(f, 3, "feedforward field"), "feedforward")
             for f in (pt.positions, pt.velocities, pt.accelerations, pt.effort)]
-    dt_ns = duration_ns(pt.time_from_start)
-    if dt_ns <= 0:
-        raise MessageError("timing", "feedforward time_from_start must be dt > 0")
+    if duration_ns(pt.time_from_start) != 0:
+        raise MessageError("timing", "feedforward time_from_start must be 0 (the desired state at the stamp)")
     y, v, dv, eff = arrs
-    return FeedforwardSample(stamp_ns(msg.header.stamp), dt_ns, y, v, dv, eff[:2].copy(), float(eff[2]))
+    return FeedforwardMessage(stamp_ns(msg.header.stamp), y, v, dv, eff[:2].copy(), float(eff[2]))
 
 
 # ------------------------------------------------------------------------------------- driver topics

@@ -1,9 +1,11 @@
-"""The servo-constraint solver driven by the /crane/reference stream, without ROS (the sc_feedforward logic).
+"""The servo-constraint feedforward driven by the /crane/reference stream, without ROS (the sc_feedforward logic).
 
 Each reference message k carries z_d at t_k, t_k + dt, t_k + 2 dt (z, z', z''). Normal operation: one implicit
-Euler step (Sect. 4) to t_{k+1} with point 1; its input u_{k+1} is applied from t_k (zero-order hold).
+Euler step (Sect. 4) to t_{k+1} with point 1 through crane_sc.core.feedforward.FeedforwardStream (the same object
+the offline closed loop uses); its input u_{k+1} is applied from t_k (zero-order hold) and published with the
+desired state y_d(t_k), v_d(t_k) it is compared with, and (v_d,k+1 - v_d,k)/dt (Eq. 49).
 
-Recovery rules (the state machine of ``FeedforwardStream``):
+Recovery rules (the state machine of ``ReferenceFollower``):
 - START (first message, or after a stream anomaly): reset the solver from point 0 (consistent initial values from
   the flat parameterisation, exact at rest or moving; jerk and snap by finite differences of the three
   accelerations), then step with point 1 and publish.
@@ -23,9 +25,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.feedforward import FeedforwardStream
 from ..core.solvers import SolverError
 
-__all__ = ["FeedforwardStream", "FeedforwardOutput", "ReferenceRejected", "sample_from_points",
+__all__ = ["ReferenceFollower", "FeedforwardOutput", "ReferenceRejected", "sample_from_points",
            "START", "RUNNING", "FAULT"]
 
 START, RUNNING, FAULT = "start", "running", "fault"
@@ -46,10 +49,10 @@ class FeedforwardOutput:
     """What sc_feedforward publishes for message t_k (SI; y = (s, l, phi))."""
 
     t_ns: int            #: apply u from t_k (ns)
-    y: tuple             #: y_d(t_{k+1})
-    v: tuple             #: v_d(t_{k+1})
-    dv: tuple            #: (v_d,k+1 - v_d,k) / dt (Eq. 49)
-    u: tuple             #: u_d = (u_s, u_l) in m/s, held over [t_k, t_{k+1})
+    y: tuple             #: y_d(t_k)
+    v: tuple             #: v_d(t_k)
+    dv: tuple            #: (v_d,k+1 - v_d,k) / dt (Eq. 49), the desired acceleration over [t_k, t_{k+1})
+    u: tuple             #: u_d = u_{k+1} = (u_s, u_l) in m/s, held over [t_k, t_{k+1})
     rope_force: float    #: F_S(t_{k+1}) in N
     iterations: int      #: Newton iterations of the (last) step
     residual: float      #: ||F||_max after the last step (Eq. 35)
@@ -77,7 +80,7 @@ def _at_rest(points) -> bool:
     return not np.any(np.abs(np.asarray(points)[:, 1:, :]) > REST_TOL)
 
 
-class FeedforwardStream:
+class ReferenceFollower:
     """Feed ``solver`` (crane_sc.core.solvers, built with step ``dt_ns``) from reference messages.
 
     ``stamp_tol_ns``: how far a stamp may lie off the t_prev + n dt grid (the generator stamps an exact grid).
@@ -87,9 +90,9 @@ class FeedforwardStream:
         if abs(solver.dt - dt_ns * 1e-9) > 1e-12:
             raise ValueError(f"solver dt {solver.dt} s differs from the stream dt {dt_ns * 1e-9} s")
         self.solver, self.dt_ns, self.dt, self.tol_ns = solver, int(dt_ns), dt_ns * 1e-9, int(stamp_tol_ns)
+        self.stream = FeedforwardStream(solver)
         self.state = START
         self.last_ns = None
-        self._v = None
         self.fault_reason = ""
 
     def restart(self) -> None:
@@ -135,10 +138,9 @@ class FeedforwardStream:
 
     def _start(self, t_ns: int, points) -> FeedforwardOutput:
         try:
-            r0 = self.solver.reset(t_ns * 1e-9, sample_from_points(points, self.dt, 0))
+            self.stream.start(t_ns * 1e-9, sample_from_points(points, self.dt, 0))
         except ValueError as exc:   # infeasible reference (slack rope), flat_state refuses it
             raise ReferenceRejected("infeasible", f"cannot start from this reference: {exc}") from exc
-        self._v = r0.v
         try:
             out = self._step(sample_from_points(points, self.dt, 1))
         except SolverError as exc:
@@ -147,9 +149,8 @@ class FeedforwardStream:
         return FeedforwardOutput(t_ns, *out, steps=1, restarted=True)
 
     def _step(self, ref):
-        r = self.solver.step(ref)
-        if not math.isfinite(r.rope_force):
-            raise SolverError(f"{self.solver.name}: non-finite rope force at t = {r.t:.4f} s")
-        dv = tuple((a - b) / self.dt for a, b in zip(r.v, self._v))
-        self._v = r.v
-        return r.y, r.v, dv, r.u, r.rope_force, r.iterations, r.residual
+        f = self.stream.advance(ref)
+        if not math.isfinite(f.rope_force):
+            self.stream.stop()
+            raise SolverError(f"{self.solver.name}: non-finite rope force at t = {f.t + self.dt:.4f} s")
+        return f.y, f.v, f.dv, f.u, f.rope_force, f.iterations, f.residual

@@ -2,7 +2,7 @@
 
 Per reference message t_k: validate (names, sizes, NaN/inf, time_from_start = j dt), then one linear implicit
 Euler step of the chosen formulation (GC3 or RC3; GC5/RC5 only for experiments) to t_{k+1} with point 1, and
-publish u_d = u_{k+1} to be held from t_k (zero-order hold), y_d, v_d at t_{k+1} and (v_{k+1} - v_k)/dt
+publish u_d = u_{k+1} to be held from t_k (zero-order hold), y_d, v_d at t_k and (v_{k+1} - v_k)/dt
 (Eq. 49). Restart and recovery rules: crane_sc.nodes.feedforward_stream. On a SolverError nothing is published
 for that message (the feedback controller's watchdog stops the crane) and /diagnostics reports ERROR until the
 solver restarts from a reference at rest. Solve time per message and Newton iterations are in /diagnostics.
@@ -18,7 +18,7 @@ from trajectory_msgs.msg import JointTrajectory
 from ..core.solvers import SolverError, make_solver
 from .conversions import MessageError, feedforward_msg, reference_from_msg
 from .diagnostics import ERROR, OK, NodeDiagnostics
-from .feedforward_stream import FAULT, FeedforwardStream, ReferenceRejected
+from .feedforward_stream import FAULT, ReferenceFollower, ReferenceRejected
 from .parameters import CRANE_SPECS, NodeParameters, ParamSpec, crane_params, topic_spec
 from .qos import publisher_qos, subscription_qos
 from .runner import run_node
@@ -67,7 +67,7 @@ class ScFeedforward(Node):
         self.dt = self.dt_ns * 1e-9
         self.tol_ns = int(round(v["stamp_tolerance"] * 1e9))
         self.solver = make_solver(v["formulation"], crane_params(v), self.dt, v["newton_max"], v["tol"])
-        self.stream = FeedforwardStream(self.solver, self.dt_ns, self.tol_ns)
+        self.stream = ReferenceFollower(self.solver, self.dt_ns, self.tol_ns)
         if v["formulation"] in ("gc5", "rc5"):
             self.get_logger().warn(f"formulation {v['formulation']} is index 5, for experiments only: GC5 diverges "
                                    "while hoisting, both amplify rounding below dt = 10 ms (use gc3 or rc3)")
@@ -131,7 +131,7 @@ class ScFeedforward(Node):
             self.diag.count("bridged")
         self.iterations.add(out.iterations)
         self.residual.add(out.residual)
-        self.pub.publish(feedforward_msg(out.t_ns, self.dt_ns, out.y, out.v, out.dv, out.u, out.rope_force))
+        self.pub.publish(feedforward_msg(out.t_ns, out.y, out.v, out.dv, out.u, out.rope_force))
         self.diag.count("published")
 
     @property
