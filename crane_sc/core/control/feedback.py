@@ -1,0 +1,104 @@
+"""The feedback law of one control period, as the offline loop and the feedback_controller node both run it.
+
+``FeedbackLaw(mode)`` turns the state estimate (y^, v^) and the feedforward for [t_k, t_k+1) (a
+crane_sc.core.feedforward.FeedforwardSample or anything with y, v, dv, u) into the command:
+
+- ``sc``:  u = u_d (pure servo-constraint feedforward), velocity- and rate-limited;
+- ``lqr``: u = u_d - K [y^ - y_d; v^ - v_d] (Eq. 38, 39), K of Eq. 37 for the crane linearised at rest;
+- ``smc``: the sliding-mode law Eq. 42 on the surface Eq. 40 with v_d' of Eq. 49 (it contains the feedforward).
+
+LQR operating point: the paper linearises at the final state of the trajectory and keeps K for the whole motion.
+K depends only on the rope length, so the law precomputes K on a grid over the admissible rope lengths (allocation
+free at run time) and either holds the gain of a given final rope length (``set_operating_point``, the paper's
+choice, used offline where the plan is known) or, with ``schedule=True``, takes the gain of the current desired
+rope length each period (the node's choice: the feedforward stream does not carry the plan's end; at the end of a
+motion both coincide).
+"""
+from __future__ import annotations
+
+import math
+
+from ..params import CraneParams, Limits
+from .lqr import LQRController, linearize_rest, lqr_gain
+from .saturation import CommandLimiter, ControllerConfigError, check_vector
+from .smc import SlidingModeController
+
+__all__ = ["MODES", "FeedbackLaw"]
+
+MODES = ("sc", "lqr", "smc")
+
+
+class FeedbackLaw:
+    """Command (u_s, u_l) in m/s for one period; see the module docstring.
+
+    ``lqr`` and ``smc`` are keyword dicts for LQRController (Q, R) and SlidingModeController (Table 3 names).
+    ``grid_step`` is the rope-length spacing (m) of the precomputed LQR gains.
+    """
+
+    def __init__(self, mode: str, params: CraneParams, limits: Limits, dt: float, lqr: dict | None = None,
+                 smc: dict | None = None, schedule: bool = False, grid_step: float = 0.1, rate_limit: bool = True):
+        if mode not in MODES:
+            raise ControllerConfigError(f"unknown feedback mode {mode!r}; choose from {MODES}")
+        self.mode, self.schedule = mode, bool(schedule)
+        self.limiter = CommandLimiter(limits, dt, rate_limit=rate_limit)
+        self._lqr = self._smc = None
+        if mode == "lqr":
+            self._lqr = LQRController(params, limits, dt, rate_limit=rate_limit, **(lqr or {}))
+            self.limiter = self._lqr.limiter
+            lo, hi = limits.l
+            n = max(int(math.ceil((hi - lo) / grid_step)), 1)
+            self._grid = [lo + (hi - lo) * i / n for i in range(n + 1)]
+            self._gains = [self._pack(lqr_gain(*linearize_rest(l, params), self._lqr.Q, self._lqr.R))
+                           for l in self._grid]
+            self._step = (hi - lo) / n
+            self.set_operating_point(0.5 * (lo + hi))
+        elif mode == "smc":
+            self._smc = SlidingModeController(params, limits, dt, rate_limit=rate_limit, **(smc or {}))
+            self.limiter = self._smc.limiter
+
+    @staticmethod
+    def _pack(K):
+        return (tuple(float(c) for c in K[0]), tuple(float(c) for c in K[1]))
+
+    def _select(self, l: float) -> None:
+        i = int(round((l - self._grid[0]) / self._step))
+        self._lqr._K = self._gains[min(max(i, 0), len(self._gains) - 1)]
+
+    def set_operating_point(self, l_f: float) -> None:
+        """LQR: use the gain for the rope length l_f in m (the final state of the plan, Sect. 5)."""
+        if self._lqr is not None:
+            if not math.isfinite(l_f):
+                raise ControllerConfigError(f"operating-point rope length must be finite, got {l_f!r}")
+            self._select(l_f)
+            self.l_op = float(l_f)
+
+    @property
+    def gain(self):
+        """The LQR gain in use (2 x 6 nested tuples), or None."""
+        return None if self._lqr is None else self._lqr._K
+
+    def reset(self, u_prev=(0.0, 0.0)) -> None:
+        """Start (again) from the drives' current command u_prev in m/s (the rate limit refers to it)."""
+        for c in (self._lqr, self._smc):
+            if c is not None:
+                c.reset(u_prev)
+        self.limiter.reset(u_prev)
+
+    @property
+    def saturated(self) -> bool:
+        return self.limiter.saturated
+
+    @property
+    def sliding_surface(self):
+        return None if self._smc is None else self._smc.last_surface
+
+    def command(self, y, v, ff) -> tuple:
+        """(u_s, u_l) in m/s from the estimate (y, v) and the feedforward sample ``ff`` for this period."""
+        if self.mode == "sc":
+            u = check_vector(ff.u, 2, "u_d")
+            return self.limiter.apply(u[0], u[1])
+        if self.mode == "lqr":
+            if self.schedule:
+                self._select(float(ff.y[1]))
+            return self._lqr.command(y, v, ff.y, ff.v, ff.u)
+        return self._smc.command(y, v, ff.y, ff.v, dv_d=ff.dv)
