@@ -24,7 +24,7 @@ from crane_sim.experiments import FIG4_DRIVE_TIME, FIG4_START, FIG4_WAIT_TIME, d
 from crane_sim.plant import CranePlant, PlantConfig, SensorChannel
 
 from ..core import model
-from ..core.control import LQRController, SlidingModeController
+from ..core.control import FeedbackLaw
 from ..core.feedforward import FeedforwardStream
 from ..core.flatness import flat_state
 from ..core.params import CraneParams, Limits
@@ -54,15 +54,18 @@ def lab_plant_config(params: CraneParams | None = None, limits: Limits | None = 
                        accel_limits=limits.accel, rail=limits.s, rope=limits.l, seed=seed, **sensors, **kw)
 
 
-def make_controller(name: str, params: CraneParams, limits: Limits, dt: float, l_f: float):
-    """Controller object for ``name`` in CONTROLLERS (None for pure feedforward)."""
-    if name == "sc":
-        return None
-    if name in ("sc+lqr", "lqr"):
-        return LQRController(params, limits, dt, l_f=l_f)
-    if name == "smc":
-        return SlidingModeController(params, limits, dt)
-    raise ValueError(f"unknown controller {name!r}; choose from {CONTROLLERS}")
+#: controller name -> FeedbackLaw mode
+_MODE = {"sc": "sc", "sc+lqr": "lqr", "lqr": "lqr", "smc": "smc"}
+
+
+def make_controller(name: str, params: CraneParams, limits: Limits, dt: float, l_f: float,
+                    schedule: bool = False) -> FeedbackLaw:
+    """FeedbackLaw for ``name`` in CONTROLLERS; LQR at the final rope length l_f (m) unless ``schedule``."""
+    if name not in _MODE:
+        raise ValueError(f"unknown controller {name!r}; choose from {CONTROLLERS}")
+    law = FeedbackLaw(_MODE[name], params, limits, dt, schedule=schedule)
+    law.set_operating_point(l_f)
+    return law
 
 
 @dataclass
@@ -113,16 +116,10 @@ def _loop(plant, stream, traj, ctrl, est, t0, n_steps, params, pre_inputs=None, 
             # switch-on: the reference is rest where the crane is now (Fig. 4), feedback from the estimate
             traj = Stationary(model.output((yh[0], yh[1], 0.0)))
             stream.start(t, traj.sample(t))
-            if ctrl is not None:
-                ctrl.reset(u_prev)
+            ctrl.reset(u_prev)
         if feedback:
             ff = stream.advance(traj.sample(t + dt))
-            if ctrl is None:
-                u = ff.u
-            elif isinstance(ctrl, SlidingModeController):
-                u = ctrl.command(yh, vh, ff.y, ff.v, dv_d=ff.dv)
-            else:
-                u = ctrl.command(yh, vh, ff.y, ff.v, ff.u)
+            u = ctrl.command(yh, vh, ff)
             yd, ud, zd = ff.y, ff.u, traj.sample(t)[0]
         else:
             u = pre_inputs(t)
@@ -149,11 +146,13 @@ def _result(tab, tf, meta, limits):
 def run_closed_loop(traj, controller: str = "sc+lqr", estimator: str = "ukf", formulation: str = "gc3",
                     params: CraneParams | None = None, limits: Limits | None = None,
                     plant_config: PlantConfig | None = None, dt: float = 0.01, initial_trolley_error: float = 0.0,
-                    t_settle: float = 5.0, newton_max: int = 1) -> LoopResult:
+                    t_settle: float = 5.0, newton_max: int = 1, stream=None,
+                    schedule: bool = False) -> LoopResult:
     """Track ``traj`` from rest at its start (trolley offset by ``initial_trolley_error`` m) for tf + t_settle s.
 
     ``params`` is the controller's model; ``plant_config.params`` the true crane (model mismatch when they
-    differ). ``estimator`` is 'ukf' or 'truth'.
+    differ). ``estimator`` is 'ukf' or 'truth'. ``stream``: a ready-made feedforward stream with the
+    FeedforwardStream interface (e.g. crane_sc.core.baselines) used instead of ``make_solver(formulation)``.
     """
     params = params or CraneParams()
     limits = limits or Limits()
@@ -169,9 +168,10 @@ def run_closed_loop(traj, controller: str = "sc+lqr", estimator: str = "ukf", fo
         est = SwingEstimator(params, dt, measurement_noise=LAB_NOISE, accel_limits=limits.accel)
         m = plant.last_measurement
         est.reset((m.s, m.l, 0.0))
-    stream = FeedforwardStream(make_solver(formulation, params, dt, newton_max))
+    if stream is None:
+        stream = FeedforwardStream(make_solver(formulation, params, dt, newton_max))
     stream.start(0.0, traj.sample(0.0))
-    ctrl = make_controller(controller, params, limits, dt, l_f=fsf.y[1])
+    ctrl = make_controller(controller, params, limits, dt, l_f=fsf.y[1], schedule=schedule)
     n = int(round((traj.tf + t_settle) / dt))
     tab = _loop(plant, stream, traj, ctrl, est, 0.0, n, params)
     meta = dict(trajectory=getattr(traj, "name", ""), controller=controller, estimator=estimator,
