@@ -11,17 +11,18 @@ import math
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import PointStamped, WrenchStamped
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from ..interfaces import COMMAND_JOINTS, FEEDFORWARD_JOINTS, REFERENCE_JOINTS, REFERENCE_POINTS
+from ..interfaces import COMMAND_JOINTS, ESTIMATE_JOINTS, FEEDFORWARD_JOINTS, REFERENCE_JOINTS, REFERENCE_POINTS
 
 __all__ = [
     "MessageError", "stamp_ns", "time_msg", "duration_ns", "duration_msg",
     "reference_msg", "reference_from_msg", "feedforward_msg", "feedforward_from_msg", "FeedforwardMessage",
     "joint_state_msg", "joint_state_from_msg", "command_msg", "command_from_msg", "point_msg", "point_from_msg",
-    "wrench_msg", "rope_force_from_msg",
+    "wrench_msg", "rope_force_from_msg", "estimate_msg", "estimate_from_msg", "clock_msg",
 ]
 
 
@@ -202,3 +203,20 @@ def rope_force_from_msg(msg: WrenchStamped):
     if not math.isfinite(f):
         raise MessageError("nonfinite", f"rope force is {f}")
     return stamp_ns(msg.header.stamp), f
+
+
+# ------------------------------------------------------------------------------- estimate, truth, clock
+def estimate_msg(t_ns: int, y, v) -> JointState:
+    """/crane/state_estimate or /crane_sim/true_state: joints ESTIMATE_JOINTS (trolley, hoist, swing), position
+    y = (s, l, phi) in m, m, rad, velocity v = y' in m/s, m/s, rad/s, no effort."""
+    return joint_state_msg(t_ns, ESTIMATE_JOINTS, y, v)
+
+
+def estimate_from_msg(msg: JointState):
+    """(t_ns, y, v) from a /crane/state_estimate or /crane_sim/true_state message (joints matched by name)."""
+    return joint_state_from_msg(msg, ESTIMATE_JOINTS, need_velocity=True)
+
+
+def clock_msg(t_ns: int) -> Clock:
+    """/clock message (rosgraph_msgs/Clock) holding the simulated time ``t_ns``."""
+    return Clock(clock=time_msg(t_ns))

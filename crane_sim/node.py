@@ -1,0 +1,359 @@
+"""crane_sim node: the simulated crane (crane_sim.plant.CranePlant) behind the interface of a ros2_control driver.
+
+Subscribes the velocity command (/velocity_controller/commands, [u_s, u_l] in m/s, as JointGroupVelocityController:
+a command with NaN / inf or of the wrong size is ignored and counted) and publishes /joint_states (trolley, hoist:
+position and velocity), /rope_force (load cell, force.z in N), both with the broadcasters' QoS, and the truth
+/crane_sim/true_state (trolley, hoist, swing: y and v) for evaluation. The plant holds the latest valid command
+over each period dt (zero-order hold); a message at t_k carries the state at t_k.
+
+Time bases
+  real time (``sim_time.publish_clock: false``): a timer on the node clock (wall, or an external /clock with
+    use_sim_time) steps the plant to its tick time t_k = origin + k dt with the command held then; a late timer
+    catches up by stepping several periods (at most ``max_catch_up``) and publishes once.
+  sim time (``sim_time.publish_clock: true``): this node is the clock source. It publishes /clock t_k and the
+    measurements at t_k (t_k = sim_time.start + k dt), then waits, spinning, for a new command (any command
+    message received after that publish) or ``sim_time.command_timeout`` of wall time (a missed step: the plant
+    steps with the held command). With ``sim_time.real_time_factor`` 0 the step happens in the command callback
+    (as fast as the graph answers), else a steady timer paces it to at most that factor. Nothing blocks the
+    executor. Before the first step it waits (``sim_time.wait_for_graph``) for a /joint_states subscriber and a
+    command publisher, publishing /clock t_0 so that the other nodes have a time.
+
+Driver watchdog: without a valid command for ``command_timeout`` (node time base: sim time in sim-time mode) the
+drives are commanded to zero; the drive acceleration limits bring them to rest. Disturbance: a gust (constant
+horizontal force on the load) scheduled by ``gust.*`` or started at once by the Trigger service ``~/apply_gust``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import sys
+import time
+
+from geometry_msgs.msg import WrenchStamped
+from rclpy.clock import Clock as RclClock
+from rclpy.clock import ClockType
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+
+from crane_sc.analysis.closed_loop import lab_plant_config
+from crane_sc.core.params import CraneParams
+from crane_sc.interfaces import MEASURED_JOINTS
+from crane_sc.nodes.conversions import (MessageError, clock_msg, command_from_msg, estimate_msg, joint_state_msg,
+                                        wrench_msg)
+from crane_sc.nodes.diagnostics import ERROR, OK, WARN, NodeDiagnostics
+from crane_sc.nodes.parameters import (CRANE_SPECS, LIMIT_SPECS, ConfigurationError, NodeParameters, ParamSpec,
+                                       crane_params, limits, topic_spec)
+from crane_sc.nodes.qos import publisher_qos, subscription_qos
+from crane_sc.nodes.runner import run_node
+
+from .plant import CranePlant, Gust, PlantConfig, PlantError
+
+__all__ = ["CraneSimNode", "SPECS", "main", "plant_params", "plant_config_from_params", "initial_state"]
+
+_RO = lambda spec: dataclasses.replace(spec, read_only=True)  # noqa: E731 - the plant is built once
+
+SPECS = (
+    ParamSpec("rate_hz", 100.0, "driver rate in Hz: the command is held over dt = 1/rate_hz and the sensors are "
+              "published every dt", (1.0, 1000.0), read_only=True),
+    ParamSpec("plant.tau_s", 0.0, "true trolley drive time constant in s; 0 = crane.tau_s (set it to simulate "
+              "a model mismatch)", (0.0, 1.0), read_only=True),
+    ParamSpec("plant.tau_l", 0.0, "true winch drive time constant in s; 0 = crane.tau_l", (0.0, 1.0),
+              read_only=True),
+    ParamSpec("plant.g", 0.0, "true gravitational acceleration in m/s^2; 0 = crane.g", (0.0, 9.9), read_only=True),
+    ParamSpec("plant.load_mass", 0.0, "true load mass in kg; 0 = crane.load_mass", (0.0, 1e5), read_only=True),
+    ParamSpec("plant.substeps", 10, "RK4 steps per period dt", (1, 1000), read_only=True),
+    ParamSpec("initial_load.x", 15.0, "initial load position x2 in m; the trolley starts above it (plus "
+              "initial.trolley_error)", (-100.0, 100.0), read_only=True),
+    ParamSpec("initial_load.z", 4.0, "initial load position z2 in m (down) = initial rope length l0",
+              (0.1, 100.0), read_only=True),
+    ParamSpec("initial.trolley_error", 0.0, "initial trolley offset in m: s0 = initial_load.x + this (paper "
+              "trajectory 2: 0.5 m)", (-100.0, 100.0), read_only=True),
+    ParamSpec("initial.phi", 0.0, "initial swing angle phi0 in rad (s0, l0 as above)", (-1.5, 1.5),
+              read_only=True),
+    ParamSpec("initial.dphi", 0.0, "initial swing rate phi0' in rad/s", (-10.0, 10.0), read_only=True),
+    ParamSpec("sensor_noise", True, "add the laboratory sensor noise and quantisation "
+              "(crane_sc.analysis.closed_loop.LAB_SENSORS) to /joint_states and /rope_force", read_only=True),
+    ParamSpec("noise_seed", 0, "seed of the sensor noise (same seed, same noise)", (0, 2 ** 31 - 1),
+              read_only=True),
+    ParamSpec("gust.start", -1.0, "s after the simulation start at which a scheduled gust begins; < 0: none",
+              (-1.0, 1e6), read_only=True),
+    ParamSpec("gust.duration", 1.0, "duration of a gust in s (scheduled or from ~/apply_gust)", (1e-3, 600.0)),
+    ParamSpec("gust.amplitude", 0.0, "horizontal force on the load during a gust in N, + along +x",
+              (-1e4, 1e4)),
+    ParamSpec("command_timeout", 0.03, "s without a valid command after which the drives are commanded to zero "
+              "(driver watchdog; sim time in sim-time mode); default 3 periods", (1e-3, 60.0)),
+    ParamSpec("max_catch_up", 10, "real-time mode: periods one late timer tick may step (more are skipped and "
+              "counted)", (1, 1000), read_only=True),
+    ParamSpec("sim_time.publish_clock", False, "true: be the clock source, publish /clock and run in lockstep "
+              "with the commands; false: step on a timer of the node clock", read_only=True),
+    ParamSpec("sim_time.start", 1.0, "first /clock value in s: a multiple of dt and > 0 (rclpy reads time 0 as "
+              "'no clock yet'); other nodes' dt grids then line up with it", (1e-3, 1e6), read_only=True),
+    ParamSpec("sim_time.command_timeout", 0.5, "wall s to wait for a new command after publishing the "
+              "measurements; then the plant steps with the held command (missed step)", (1e-3, 60.0)),
+    ParamSpec("sim_time.real_time_factor", 0.0, "0: step as soon as the graph answers; > 0: at most this many "
+              "simulated seconds per wall second", (0.0, 1000.0), read_only=True),
+    ParamSpec("sim_time.wait_for_graph", True, "before the first step wait for a /joint_states subscriber and a "
+              "command publisher (publishing /clock t_0 meanwhile)", read_only=True),
+    ParamSpec("diagnostics.period", 1.0, "period of /diagnostics in s (steady clock)", (0.05, 60.0),
+              read_only=True),
+    *CRANE_SPECS, *(_RO(s) for s in LIMIT_SPECS),
+    topic_spec("commands"), topic_spec("joint_states"), topic_spec("rope_force"), topic_spec("true_state"),
+    topic_spec("clock"), topic_spec("diagnostics"),
+)
+
+_COUNTERS = ("steps", "published", "commands_received", "invalid_commands", "invalid_commands_size",
+             "invalid_commands_nonfinite", "watchdog_stops", "missed_steps", "catch_up_steps", "skipped_periods",
+             "duplicate_ticks", "clock_backwards", "gusts")
+_WAIT_GRAPH, _LOCKSTEP, _FAULT = "waiting for graph", "lockstep", "fault"
+
+
+def _ns(seconds: float) -> int:
+    return int(round(seconds * 1e9))
+
+
+def plant_params(v: dict) -> CraneParams:
+    """True physical parameters: ``plant.*``, where 0 means the shared ``crane.*`` value."""
+    return CraneParams(**{k: (v["plant." + k] or v["crane." + k]) for k in ("tau_s", "tau_l", "g", "load_mass")})
+
+
+def plant_config_from_params(v: dict, disturbance=None) -> PlantConfig:
+    """The PlantConfig the node simulates for parameter values ``v`` (laboratory sensors, limits.* end stops)."""
+    return lab_plant_config(plant_params(v), limits(v), _ns(1.0 / v["rate_hz"]) * 1e-9, noise=v["sensor_noise"],
+                            seed=v["noise_seed"], substeps=v["plant.substeps"], disturbance=disturbance)
+
+
+def initial_state(v: dict) -> tuple:
+    """(y0, v0): y0 = (initial_load.x + initial.trolley_error, initial_load.z, initial.phi), v0 = (0, 0, dphi)."""
+    return ((v["initial_load.x"] + v["initial.trolley_error"], v["initial_load.z"], v["initial.phi"]),
+            (0.0, 0.0, v["initial.dphi"]))
+
+
+def _validate(v: dict) -> None:
+    crane_params(v)
+    lim = limits(v)
+    plant_params(v)
+    (s0, l0, _), _ = initial_state(v)
+    if not (lim.s[0] <= s0 <= lim.s[1] and lim.l[0] <= l0 <= lim.l[1]):
+        raise ValueError(f"initial trolley position {s0:g} m / rope length {l0:g} m outside limits.s {lim.s} / "
+                         f"limits.l {lim.l}")
+    dt_ns = _ns(1.0 / v["rate_hz"])
+    if _ns(v["sim_time.start"]) % dt_ns:
+        raise ValueError(f"sim_time.start = {v['sim_time.start']:g} s must be a multiple of dt = {dt_ns * 1e-9:g} s")
+
+
+class CraneSimNode(Node):
+    """Velocity command -> simulated crane -> /joint_states, /rope_force, /crane_sim/true_state (and /clock)."""
+
+    def __init__(self, **node_kwargs):
+        super().__init__("crane_sim", **node_kwargs)
+        self.params = NodeParameters(self, SPECS, validate=_validate)
+        v = self.params.values
+        self.sim_mode = v["sim_time.publish_clock"]
+        if self.sim_mode and self.get_parameter("use_sim_time").value:
+            raise ConfigurationError("crane_sim: sim_time.publish_clock and use_sim_time are both true; the clock "
+                                     "source cannot follow /clock")
+        self.dt_ns = _ns(1.0 / v["rate_hz"])
+        a, g0 = v["gust.amplitude"], v["gust.start"]
+        self.gust = Gust(g0, v["gust.duration"], a) if g0 >= 0.0 and a != 0.0 else None
+        self.plant = CranePlant(plant_config_from_params(v, self._disturbance))
+        self._m = self.plant.reset(*initial_state(v))
+        self.k = 0
+        self.t_ns = None                       # stamp of the state the plant is in
+        self._cmd, self._cmd_ns, self.stopped = None, None, False
+        self._answered, self._publish_wall = False, 0
+        self._missed_window, self.fault = 0, ""
+        self.rtf = v["sim_time.real_time_factor"]
+
+        self.pub_js = self.create_publisher(JointState, v["topics.joint_states"], publisher_qos("joint_states"))
+        self.pub_force = self.create_publisher(WrenchStamped, v["topics.rope_force"], publisher_qos("rope_force"))
+        self.pub_truth = self.create_publisher(JointState, v["topics.true_state"], publisher_qos("true_state"))
+        self.sub_cmd = self.create_subscription(Float64MultiArray, v["topics.commands"], self._on_command,
+                                                subscription_qos("commands"))
+        self.create_service(Trigger, "~/apply_gust", self._on_apply_gust)
+        self.diag = NodeDiagnostics(self, v["topics.diagnostics"], _COUNTERS, v["diagnostics.period"],
+                                    extra=self._diag_extra)
+        self.monitor = self.diag.loop("step", self.dt_ns * 1e-9)
+        steady = RclClock(clock_type=ClockType.STEADY_TIME)
+        if self.sim_mode:
+            self.pub_clock = self.create_publisher(Clock, v["topics.clock"], publisher_qos("clock"))
+            self.answer_time = self.diag.stats("lockstep answer time [ms]")
+            self.t_ns = _ns(v["sim_time.start"])
+            self.state = _WAIT_GRAPH
+            if not v["sim_time.wait_for_graph"]:
+                self._begin_lockstep()
+            period = self.dt_ns * 1e-9 / self.rtf if self.rtf > 0.0 else 0.01
+            self.timer = self.create_timer(period, self._poll, clock=steady)
+        else:
+            self.state, self.origin = _LOCKSTEP, None
+            self.timer = self.create_timer(self.dt_ns * 1e-9, self._tick)
+        self.get_logger().info(f"simulated crane at dt = {self.dt_ns * 1e-6:g} ms, "
+                               + (f"clock source from t = {self.t_ns * 1e-9:g} s (real-time factor "
+                                  f"{self.rtf or 'unlimited'})" if self.sim_mode else "real time")
+                               + f", start y0 = {tuple(round(c, 4) for c in initial_state(v)[0])}")
+
+    def _disturbance(self, t: float) -> float:
+        gust = self.gust
+        return 0.0 if gust is None else gust(t)
+
+    # ------------------------------------------------------------------------------ command, watchdog
+    def _now_ns(self) -> int:
+        return self.t_ns if self.sim_mode else self.get_clock().now().nanoseconds
+
+    def _on_command(self, msg: Float64MultiArray) -> None:
+        self.diag.count("commands_received")
+        if self.sim_mode and not self._answered and self.state == _LOCKSTEP:
+            self.answer_time.add((time.monotonic_ns() - self._publish_wall) * 1e-6)
+        self._answered = True   # any message answers the lockstep, a valid one also replaces the held command
+        try:
+            u = command_from_msg(msg)
+        except MessageError as exc:
+            self.diag.count("invalid_commands")
+            self.diag.count("invalid_commands_" + exc.kind)
+            self.get_logger().warn(f"command ignored: {exc}", throttle_duration_sec=1.0)
+        else:
+            self._cmd, self._cmd_ns = tuple(u.tolist()), self._now_ns()
+        if self.sim_mode and self.rtf == 0.0 and self.state == _LOCKSTEP:
+            self._lockstep_step()
+
+    def _drive_command(self, now_ns: int) -> tuple:
+        """The latest valid command, or zero once it is older than command_timeout (watchdog)."""
+        if self._cmd is None:
+            return (0.0, 0.0)
+        if now_ns - self._cmd_ns > _ns(self.params["command_timeout"]):
+            if not self.stopped:
+                self.stopped = True
+                self.diag.count("watchdog_stops")
+                self.get_logger().warn(f"no valid command for {(now_ns - self._cmd_ns) * 1e-9:.3f} s: drives "
+                                       "commanded to zero")
+            return (0.0, 0.0)
+        self.stopped = False
+        return self._cmd
+
+    def _step(self, t_start_ns: int) -> bool:
+        """Hold the command over [t_start, t_start + dt): the answer to the measurement at t_start (as in the
+        offline loop); the watchdog judges its age at t_start in both time bases."""
+        try:
+            self._m = self.plant.step(self._drive_command(t_start_ns))
+        except PlantError as exc:
+            self.state, self.fault = _FAULT, str(exc)
+            self.get_logger().error(f"plant fault, simulation stopped: {exc}")
+            return False
+        self.k += 1
+        self.diag.count("steps")
+        return True
+
+    def _publish(self) -> None:
+        t, m = self.t_ns, self._m
+        if self.sim_mode:
+            self.pub_clock.publish(clock_msg(t))
+            self._answered, self._publish_wall = False, time.monotonic_ns()
+        self.pub_force.publish(wrench_msg(t, m.rope_force))
+        _, y, vel = self.plant.true_state
+        self.pub_truth.publish(estimate_msg(t, y, vel))
+        # joint states last: they trigger the estimator and the feedback, which answer with the next command
+        self.pub_js.publish(joint_state_msg(t, MEASURED_JOINTS, (m.s, m.l), (m.ds, m.dl)))
+        self.diag.count("published")
+
+    # ------------------------------------------------------------------------------------ sim time
+    def _begin_lockstep(self) -> None:
+        self.state = _LOCKSTEP
+        self._publish()
+
+    def _poll(self) -> None:
+        """Steady timer of sim-time mode: wait for the graph, pace (real_time_factor > 0), time out steps."""
+        if self.state == _WAIT_GRAPH:
+            if self.pub_js.get_subscription_count() > 0 and self.sub_cmd.get_publisher_count() > 0:
+                self._begin_lockstep()
+            else:
+                self.pub_clock.publish(clock_msg(self.t_ns))
+            return
+        if self.state != _LOCKSTEP:
+            return
+        if self._answered:
+            self._lockstep_step()
+        elif time.monotonic_ns() - self._publish_wall > _ns(self.params["sim_time.command_timeout"]):
+            self.diag.count("missed_steps")
+            self._missed_window += 1
+            self.get_logger().warn("no command within sim_time.command_timeout: stepping with the held command",
+                                   throttle_duration_sec=1.0)
+            self._lockstep_step()
+
+    def _lockstep_step(self) -> None:
+        t0 = self.monitor.begin(None)   # the sim-time period is dt by construction; wall pacing is the graph's
+        if self._step(self.t_ns):
+            self.t_ns += self.dt_ns
+            self._publish()
+        self.monitor.end(t0)
+
+    # ----------------------------------------------------------------------------------- real time
+    def _tick(self) -> None:
+        now = self.get_clock().now().nanoseconds
+        if now == 0 or self.state == _FAULT:
+            return   # use_sim_time and no /clock yet, or stopped
+        t0 = self.monitor.begin(now)
+        try:
+            if self.origin is None:
+                self.origin, self.t_ns = now, now
+                self._publish()
+                return
+            n = (now - self.origin + self.dt_ns // 2) // self.dt_ns - self.k
+            if n <= 0:
+                self.diag.count("duplicate_ticks" if n == 0 else "clock_backwards")
+                return
+            if n > self.params["max_catch_up"]:
+                skip = n - self.params["max_catch_up"]
+                self.diag.count("skipped_periods", skip)
+                self.origin += skip * self.dt_ns
+                n -= skip
+            self.diag.count("catch_up_steps", n - 1)
+            for _ in range(n):
+                if not self._step(self.origin + self.k * self.dt_ns):
+                    return
+            self.t_ns = self.origin + self.k * self.dt_ns
+            self._publish()
+        finally:
+            self.monitor.end(t0)
+
+    # ------------------------------------------------------------------------------------- gust
+    def _on_apply_gust(self, request, response):
+        a, d = self.params["gust.amplitude"], self.params["gust.duration"]
+        if a == 0.0:
+            response.success, response.message = False, "gust.amplitude is 0 N: set it first"
+            return response
+        self.gust = Gust(self.plant.t, d, a)   # from the start of the next step on (plant time, s since start)
+        self.diag.count("gusts")
+        response.success = True
+        response.message = f"gust of {a:g} N for {d:g} s from t = {self.plant.t:.3f} s after the start"
+        self.get_logger().info(response.message)
+        return response
+
+    # ------------------------------------------------------------------------------- diagnostics
+    def _diag_extra(self):
+        missed, self._missed_window = self._missed_window, 0
+        if self.state == _FAULT:
+            self.diag.status(ERROR, f"plant fault, simulation stopped: {self.fault}")
+        elif self.stopped:
+            self.diag.status(WARN, "no valid command within command_timeout: drives commanded to zero")
+        elif missed:
+            self.diag.status(WARN, f"{missed} lockstep steps timed out (sim_time.command_timeout)")
+        elif self.state == _WAIT_GRAPH:
+            self.diag.status(OK, "waiting for a /joint_states subscriber and a command publisher")
+        else:
+            self.diag.status(OK, "running in " + ("sim time (clock source)" if self.sim_mode else "real time"))
+        _, y, _ = self.plant.true_state
+        u = self._cmd or (0.0, 0.0)
+        return [("mode", "sim time" if self.sim_mode else "real time"),
+                ("time since start [s]", f"{self.plant.t:.3f}"),
+                ("held command [m/s]", f"{u[0]:.4f}, {u[1]:.4f}"), ("swing phi [rad]", f"{y[2]:.5f}"),
+                ("gust", "none" if self.gust is None else f"{self.gust.amplitude:g} N from {self.gust.start:.3f} s "
+                                                           f"for {self.gust.duration:g} s")]
+
+
+def main(args=None) -> int:
+    return run_node(CraneSimNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
