@@ -1,0 +1,304 @@
+"""The feedback controller's logic without ROS: input matching, enable / stop state machine and watchdog.
+
+One command per state estimate (the estimator runs at the driver's rate). The estimate stamped t is paired with
+the feedforward sample that covers it, the one with stamp t_ff in (t - dt - tol, t + tol] (it holds u_d for
+[t_ff, t_ff + dt), Sect. 4). When the grids are offset (real time: driver and generator clocks are not aligned) the
+desired state is advanced to t with the sample's constant desired acceleration dv over the interval (Eq. 49):
+
+    y_d(t) = y_d + v_d tau + dv tau^2 / 2,   v_d(t) = v_d + dv tau,   tau = t - t_ff in [0, dt).
+
+Arrival order is free: if the estimate arrives first and its sample may still come (sim time: both are stamped
+t_k; the one of t_k - dt is on the edge of the window), the estimate waits and the command is computed when the
+sample arrives (trigger on whichever of the two arrives last). A newer estimate replaces one still waiting (counted
+as ``unanswered``).
+
+States: STOPPED (the command ramps to zero through the law's CommandLimiter, so within the rate limits, and is
+then held at zero) and TRACKING (FeedbackLaw). STOPPED -> TRACKING only by ``enable`` (or ``autostart``, armed
+until the first start or stop) and only from a consistent state: both inputs fresh and the estimate within
+``EnableTolerances`` of the desired state. TRACKING -> STOPPED by ``stop`` (e-stop), by the watchdog (an input
+older than ``input_timeout`` on the node clock, checked on every input and on ``tick``), by a controller error
+or by a clock jump; a fault stop stays until the next ``enable``. ``tick`` (a steady timer at the control rate)
+keeps publishing the ramp when estimates stop arriving.
+
+Times are integer ns on the node clock; physical values SI with y = (s, l, phi).
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+from ..core.control import ControllerError
+
+__all__ = ["FeedbackSupervisor", "FeedforwardBuffer", "EnableTolerances", "Command", "InputRejected",
+           "STOPPED", "TRACKING", "MATCH", "WAIT", "NONE", "advance"]
+
+STOPPED, TRACKING = "stopped", "tracking"
+MATCH, WAIT, NONE = "match", "wait", "none"
+
+
+class InputRejected(ValueError):
+    """An input dropped by the supervisor; ``kind`` names the counter (stamp_future, stamp_duplicate, ...)."""
+
+    def __init__(self, kind: str, message: str):
+        super().__init__(message)
+        self.kind = kind
+
+
+@dataclass(frozen=True)
+class EnableTolerances:
+    """Largest |estimate - desired| from which tracking may start."""
+
+    position: float = 0.05      #: m, trolley s and rope length l
+    angle: float = 0.05         #: rad, swing angle phi
+    velocity: float = 0.05      #: m/s, s' and l'
+    swing_rate: float = 0.1     #: rad/s, phi'
+
+
+@dataclass(frozen=True)
+class Command:
+    """A command to publish: u = (u_s, u_l) in m/s; ``kind`` 'track' or 'ramp'; ``t_ns`` the estimate stamp
+    it answers (None for a watchdog tick)."""
+
+    u: tuple
+    kind: str
+    t_ns: int | None
+    saturated: bool
+
+
+class _Desired:
+    """Feedforward advanced to the estimate time (the interface FeedbackLaw.command reads: y, v, dv, u)."""
+
+    __slots__ = ("t_ns", "y", "v", "dv", "u")
+
+    def __init__(self, t_ns, y, v, dv, u):
+        self.t_ns, self.y, self.v, self.dv, self.u = t_ns, y, v, dv, u
+
+
+def advance(ff, t_ns: int):
+    """Desired state of sample ``ff`` (t_ns, y, v, dv, u) at t_ns >= ff.t_ns (module docstring)."""
+    tau = (t_ns - ff.t_ns) * 1e-9
+    if tau == 0.0:
+        return ff
+    y = tuple(float(a + tau * (b + 0.5 * tau * c)) for a, b, c in zip(ff.y, ff.v, ff.dv))
+    v = tuple(float(b + tau * c) for b, c in zip(ff.v, ff.dv))
+    return _Desired(t_ns, y, v, ff.dv, ff.u)
+
+
+class FeedforwardBuffer:
+    """The last ``size`` feedforward samples, stamps strictly increasing."""
+
+    def __init__(self, size: int = 16):
+        self._buf = deque(maxlen=size)
+
+    def clear(self) -> None:
+        self._buf.clear()
+
+    @property
+    def newest(self):
+        return self._buf[-1] if self._buf else None
+
+    def add(self, ff) -> None:
+        if self._buf and ff.t_ns <= self._buf[-1].t_ns:
+            kind = "stamp_duplicate" if ff.t_ns == self._buf[-1].t_ns else "stamp_backwards"
+            raise InputRejected(kind, f"feedforward stamp {ff.t_ns * 1e-9:.6f} s is not after the previous "
+                                      f"{self._buf[-1].t_ns * 1e-9:.6f} s")
+        self._buf.append(ff)
+
+    def select(self, t_ns: int, dt_ns: int, tol_ns: int):
+        """(MATCH, sample) | (WAIT, None) | (NONE, None) for an estimate stamped t_ns (module docstring)."""
+        cover = None
+        for ff in reversed(self._buf):
+            if ff.t_ns <= t_ns + tol_ns:
+                cover = ff
+                break
+        newest = self.newest
+        if cover is not None and cover.t_ns > t_ns - dt_ns + tol_ns:
+            return MATCH, cover
+        if cover is not None and cover.t_ns > t_ns - dt_ns - tol_ns:
+            # one period before: the sample stamped t is due unless a later one arrived already (it was lost)
+            return (MATCH, cover) if newest.t_ns > t_ns + tol_ns else (WAIT, None)
+        if newest is None or newest.t_ns > t_ns + tol_ns:
+            return NONE, None        # no feedforward, or the estimate is older than the buffer
+        return WAIT, None            # the feedforward stream lags behind the estimate
+
+
+class FeedbackSupervisor:
+    """See the module docstring. ``law`` is a crane_sc.core.control.FeedbackLaw (its limiter also ramps)."""
+
+    def __init__(self, law, dt_ns: int, tol_ns: int, input_timeout_ns: int, future_tol_ns: int,
+                 tolerances: EnableTolerances = EnableTolerances(), autostart: bool = False,
+                 hold_when_stopped: bool = True):
+        self.law = law
+        self.dt_ns, self.tol_ns, self.timeout_ns = int(dt_ns), int(tol_ns), int(input_timeout_ns)
+        self.future_ns = int(future_tol_ns)
+        self.tolerances, self.autostart, self.hold = tolerances, bool(autostart), bool(hold_when_stopped)
+        self.buffer = FeedforwardBuffer()
+        self.state, self.reason, self.faulted = STOPPED, "disabled (waiting for ~/enable)", False
+        self._armed = self.autostart
+        self.pending = None          # (t_ns, y, v) waiting for its feedforward
+        self.last_estimate = None    # (t_ns, y, v)
+        self.est_arrival = self.ff_arrival = None   # node clock, ns
+        self._now_max = None
+        self.counts = dict.fromkeys(("commands", "tracking_commands", "ramp_commands", "saturated",
+                                     "unanswered", "advanced", "waited", "watchdog_trips", "controller_errors",
+                                     "clock_jumps", "ticks"), 0)
+
+    # ------------------------------------------------------------------------------------------ set-up
+    def set_law(self, law) -> None:
+        """Replace the law while stopped (mode or tuning change); the rate limit continues from the last command."""
+        if self.state == TRACKING:
+            raise RuntimeError("the feedback law can only change while stopped")
+        prev = self.law.limiter.previous
+        self.law = law
+        law.reset(prev)
+
+    @property
+    def previous(self) -> tuple:
+        """The last command (m/s)."""
+        return self.law.limiter.previous
+
+    # ------------------------------------------------------------------------------------------ inputs
+    def _clock(self, now_ns: int) -> None:
+        if self._now_max is not None and now_ns < self._now_max - self.dt_ns:
+            # the clock went back (simulation restarted): old stamps mean nothing any more
+            self.counts["clock_jumps"] += 1
+            self.buffer.clear()
+            self.pending = self.last_estimate = None
+            self.est_arrival = self.ff_arrival = None
+            if self.state == TRACKING:
+                self._stop("clock jumped back", fault=True)
+        self._now_max = now_ns if self._now_max is None else max(self._now_max, now_ns)
+
+    def _check_future(self, t_ns: int, now_ns: int, what: str) -> None:
+        if t_ns > now_ns + self.future_ns:
+            raise InputRejected("stamp_future", f"{what} stamp {t_ns * 1e-9:.6f} s is ahead of the clock "
+                                                f"{now_ns * 1e-9:.6f} s")
+
+    def on_feedforward(self, now_ns: int, ff) -> Command | None:
+        """A feedforward sample (t_ns, y, v, dv, u) arrived; returns the command it completes, if any."""
+        self._clock(now_ns)
+        self._check_future(ff.t_ns, now_ns, "feedforward")
+        self.buffer.add(ff)
+        self.ff_arrival = now_ns
+        return self._try(now_ns) if self.pending is not None else None
+
+    def on_estimate(self, now_ns: int, t_ns: int, y, v) -> Command | None:
+        """A state estimate (y, v) stamped t_ns arrived; returns its command, or None while it waits."""
+        self._clock(now_ns)
+        self._check_future(t_ns, now_ns, "estimate")
+        if self.last_estimate is not None and t_ns <= self.last_estimate[0]:
+            kind = "stamp_duplicate" if t_ns == self.last_estimate[0] else "stamp_backwards"
+            raise InputRejected(kind, f"estimate stamp {t_ns * 1e-9:.6f} s is not after the previous "
+                                      f"{self.last_estimate[0] * 1e-9:.6f} s")
+        if self.pending is not None:
+            self.counts["unanswered"] += 1
+        self.pending = self.last_estimate = (t_ns, y, v)
+        self.est_arrival = now_ns
+        return self._try(now_ns)
+
+    def tick(self, now_ns: int) -> Command | None:
+        """Watchdog at the control rate: trips on stale inputs; returns a ramp command while estimates stop."""
+        self._clock(now_ns)
+        self.counts["ticks"] += 1
+        est_stale, ff_stale = self._stale(self.est_arrival, now_ns), self._stale(self.ff_arrival, now_ns)
+        if self.state == TRACKING and (est_stale or ff_stale):
+            self.counts["watchdog_trips"] += 1
+            self._stop(f"watchdog: {'state estimate' if est_stale else 'feedforward'} older than "
+                       f"{self.timeout_ns * 1e-9:g} s", fault=True)
+        if est_stale and self.est_arrival is not None:   # estimates stopped (not: not started yet)
+            self.pending = None
+            return self._ramp(None)
+        return None
+
+    def _stale(self, arrival, now_ns: int) -> bool:
+        return arrival is None or now_ns - arrival > self.timeout_ns
+
+    # ------------------------------------------------------------------------------------------ commands
+    def _try(self, now_ns: int) -> Command | None:
+        t_ns, y, v = self.pending
+        status, ff = self.buffer.select(t_ns, self.dt_ns, self.tol_ns)
+        if status == WAIT and not self._stale(self.ff_arrival, now_ns):
+            self.counts["waited"] += 1
+            return None
+        self.pending = None
+        if status != MATCH:
+            if self.state == TRACKING:
+                self.counts["watchdog_trips"] += 1
+                self._stop(f"no feedforward for the estimate at {t_ns * 1e-9:.6f} s", fault=True)
+            return self._ramp(t_ns)
+        desired = advance(ff, t_ns)
+        if desired is not ff:
+            self.counts["advanced"] += 1
+        if self.state == STOPPED and self._armed and self.consistency_reason(y, v, desired) is None:
+            self._start()
+        if self.state == TRACKING:
+            try:
+                u = self.law.command(y, v, desired)
+            except ControllerError as exc:
+                self.counts["controller_errors"] += 1
+                self._stop(f"controller error: {exc}", fault=True)
+                return self._ramp(t_ns)
+            return self._emit(u, "track", t_ns)
+        return self._ramp(t_ns)
+
+    def _ramp(self, t_ns) -> Command | None:
+        was_zero = self.law.limiter.previous == (0.0, 0.0)
+        u = self.law.limiter.apply(0.0, 0.0)
+        if was_zero and not self.hold:
+            return None
+        return self._emit(u, "ramp", t_ns)
+
+    def _emit(self, u, kind: str, t_ns) -> Command:
+        sat = kind == "track" and bool(self.law.limiter.saturated)
+        self.counts["commands"] += 1
+        self.counts["tracking_commands" if kind == "track" else "ramp_commands"] += 1
+        if sat:
+            self.counts["saturated"] += 1
+        return Command((float(u[0]), float(u[1])), kind, t_ns, sat)
+
+    # ------------------------------------------------------------------------------------------ state
+    def consistency_reason(self, y, v, desired) -> str | None:
+        """Why tracking may not start from estimate (y, v) against the desired state, or None."""
+        tol = self.tolerances
+        checks = (("trolley position", y[0] - desired.y[0], tol.position, "m"),
+                  ("rope length", y[1] - desired.y[1], tol.position, "m"),
+                  ("swing angle", y[2] - desired.y[2], tol.angle, "rad"),
+                  ("trolley velocity", v[0] - desired.v[0], tol.velocity, "m/s"),
+                  ("rope velocity", v[1] - desired.v[1], tol.velocity, "m/s"),
+                  ("swing rate", v[2] - desired.v[2], tol.swing_rate, "rad/s"))
+        for name, err, lim, unit in checks:
+            if not abs(err) <= lim:
+                return f"{name} is {err:+.4g} {unit} off the desired state (limit {lim:g} {unit})"
+        return None
+
+    def enable(self, now_ns: int) -> tuple:
+        """Request tracking: (True, message) or (False, reason)."""
+        if self.state == TRACKING:
+            return True, "already tracking"
+        for name, arrival in (("state estimate", self.est_arrival), ("feedforward", self.ff_arrival)):
+            if self._stale(arrival, now_ns):
+                age = "never received" if arrival is None else f"{(now_ns - arrival) * 1e-9:.3f} s old"
+                return False, f"{name} is stale ({age}; timeout {self.timeout_ns * 1e-9:g} s)"
+        t_ns, y, v = self.last_estimate
+        status, ff = self.buffer.select(t_ns, self.dt_ns, self.tol_ns)
+        if status != MATCH:
+            ff = self.buffer.newest
+            if ff.t_ns > t_ns:
+                return False, "the feedforward is ahead of the last estimate (estimate lags); retry"
+        reason = self.consistency_reason(y, v, advance(ff, t_ns))
+        if reason:
+            return False, "inconsistent state: " + reason
+        self._start()
+        return True, "tracking"
+
+    def stop(self, reason: str = "stopped by ~/stop") -> None:
+        """E-stop: ramp to zero and stay stopped until ``enable``."""
+        self._stop(reason, fault=False)
+
+    def _start(self) -> None:
+        self.law.reset(self.law.limiter.previous)
+        self.state, self.reason, self.faulted, self._armed = TRACKING, "tracking", False, False
+
+    def _stop(self, reason: str, fault: bool) -> None:
+        self.state, self.reason, self._armed = STOPPED, reason, False
+        self.faulted = self.faulted or fault

@@ -1,0 +1,283 @@
+"""feedback_controller node, in process (sim time, tick by tick): equals FeedbackLaw, watchdog, services, drops."""
+import math
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from crane_sc.analysis.closed_loop import lab_plant_config
+from crane_sc.core.control import FeedbackLaw
+from crane_sc.core.feedforward import FeedforwardStream
+from crane_sc.core.flatness import flat_state
+from crane_sc.core.params import CraneParams, Limits
+from crane_sc.core.solvers import make_solver
+from crane_sc.core.trajectory import paper_trajectory
+from crane_sc.interfaces import ESTIMATE_JOINTS
+from crane_sc.nodes.conversions import feedforward_msg, joint_state_msg
+from crane_sc.nodes.feedback_controller import FeedbackController
+from crane_sc.nodes.qos import publisher_qos, subscription_qos
+from crane_sim.plant import CranePlant
+from ros_harness import SimClock, ros  # noqa: F401 - fixture
+
+DT_NS = 10_000_000
+DT = DT_NS * 1e-9
+T0_NS = 500 * 1_000_000_000   # sim time of step 0
+K0 = 20                       # steps at rest before the trajectory starts
+LIM = Limits()
+
+
+def offline_run(mode, n_steps, offset_ns=0, trolley_error=0.02, seed=1):
+    """The closed loop of one process with the core objects: messages to feed the node and the commands it
+    must produce. Estimates are the true plant state plus deterministic noise (so the feedback acts) and are
+    stamped ``offset_ns`` after the feedforward grid (the desired state is then advanced by the test itself)."""
+    p, traj = CraneParams(), paper_trajectory("paper1")
+    stream = FeedforwardStream(make_solver("gc3", p, DT))
+    ref = lambda k: traj.sample((k - K0) * DT)  # noqa: E731
+    stream.start(0.0, ref(0))
+    law = FeedbackLaw(mode, p, LIM, DT, schedule=True)
+    law.reset((0.0, 0.0))
+    plant = CranePlant(lab_plant_config(p, LIM, DT, noise=False))
+    y0 = flat_state(ref(0), p).y
+    plant.reset((y0[0] + trolley_error, y0[1], 0.0))
+    rng = np.random.default_rng(seed)
+    steps = []
+    for k in range(n_steps):
+        ff = stream.advance(ref(k + 1))
+        _, y, v = plant.true_state
+        y = np.asarray(y) + rng.normal(0.0, [5e-4, 5e-4, 2e-4])
+        v = np.asarray(v) + rng.normal(0.0, [2e-3, 2e-3, 1e-3])
+        tau = offset_ns * 1e-9
+        desired = type("D", (), dict(y=[a + tau * (b + 0.5 * tau * c) for a, b, c in zip(ff.y, ff.v, ff.dv)],
+                                     v=[b + tau * c for b, c in zip(ff.v, ff.dv)], dv=ff.dv, u=ff.u))
+        u = law.command(y, v, desired)
+        t_ns = T0_NS + k * DT_NS
+        steps.append((feedforward_msg(t_ns, ff.y, ff.v, ff.dv, ff.u, ff.rope_force),
+                      joint_state_msg(t_ns + offset_ns, ESTIMATE_JOINTS, y, v), np.array(u)))
+        plant.step(u)
+    return steps
+
+
+class Rig:
+    def __init__(self, ros, **params):
+        self.ros = ros
+        self.node = ros.add(FeedbackController, use_sim_time=True, **{"diagnostics.period": 0.1, **params})
+        self.ff_pub = ros.publisher(JointTrajectory, "/crane/feedforward", publisher_qos("feedforward"))
+        self.est_pub = ros.publisher(JointState, "/crane/state_estimate", publisher_qos("state_estimate"))
+        self.cmd = ros.recorder(Float64MultiArray, "/velocity_controller/commands", subscription_qos("commands"))
+        self.diag = ros.recorder(DiagnosticArray, "/diagnostics", subscription_qos("diagnostics"))
+        self.clock = SimClock(ros, T0_NS - DT_NS)
+        for ep in (self.ff_pub, self.est_pub, self.cmd.subscription):
+            assert ros.wait_matched(ep), "discovery timed out"
+        assert self.clock.wait_ready(self.node)
+        self.stop_cli = ros.helper.create_client(Trigger, "/feedback_controller/stop")
+        self.enable_cli = ros.helper.create_client(SetBool, "/feedback_controller/enable")
+
+    def set_time(self, t_ns):
+        self.clock.set(t_ns)
+        assert self.ros.wait_for(lambda: self.node.get_clock().now().nanoseconds == t_ns)
+
+    def counter(self, key):
+        return self.node.diag.counters[key]
+
+    def send(self, msg, kind):
+        """Publish one input and wait until the node took it (counted, valid or dropped)."""
+        key = "estimates" if kind == "est" else "feedforwards"
+        n = self.counter(key)
+        (self.est_pub if kind == "est" else self.ff_pub).publish(msg)
+        assert self.ros.wait_for(lambda: self.counter(key) > n), f"{kind} not received"
+
+    def step(self, ff_msg, est_msg, order=("ff", "est"), t_ns=None, expect=True):
+        """One period: clock to the stamp, both inputs in ``order``; returns the command (or None)."""
+        self.set_time(t_ns if t_ns is not None else ff_msg.header.stamp.sec * 10**9 + ff_msg.header.stamp.nanosec)
+        n = len(self.cmd)
+        for kind in order:
+            self.send(ff_msg if kind == "ff" else est_msg, kind)
+        if not expect:
+            return None
+        assert self.ros.wait_for(lambda: len(self.cmd) > n), "no command"
+        assert len(self.cmd) == n + 1, "exactly one command per estimate"
+        return np.array(self.cmd.last.data)
+
+    def call(self, client, request):
+        assert client.wait_for_service(timeout_sec=10.0)
+        fut = client.call_async(request)
+        assert self.ros.wait_for(fut.done, 10.0)
+        return fut.result()
+
+    def status(self):
+        sts = [s for a in self.diag.msgs for s in a.status if s.name == "crane_sc/feedback_controller"]
+        return sts[-1] if sts else None
+
+
+def within_limits(u):
+    return abs(u[0]) <= LIM.ds[1] + 1e-12 and abs(u[1]) <= LIM.dl[1] + 1e-12 and np.all(np.isfinite(u))
+
+
+@pytest.mark.parametrize("mode", ["sc", "lqr", "smc"])
+def test_commands_equal_feedback_law_with_random_arrival_order(ros, mode):  # noqa: F811
+    n = K0 + 700   # rest, then 7 s of trajectory 1 (all of its acceleration phase and most of the motion)
+    steps = offline_run(mode, n)
+    rig = Rig(ros, mode=mode, autostart=True)
+    rng = np.random.default_rng(7)
+    err = 0.0
+    for k, (ff, est, u_ref) in enumerate(steps):
+        # the very first estimate before any feedforward would be answered by the (zero) stopped command
+        order = ("ff", "est") if k == 0 or rng.random() < 0.5 else ("est", "ff")
+        u = rig.step(ff, est, order)
+        assert within_limits(u)
+        err = max(err, float(np.max(np.abs(u - u_ref))))
+    # same law code, same inputs; only the float64 message round trip separates them (exact in practice)
+    assert err <= 1e-12, err
+    sup = rig.node.supervisor
+    assert sup.state == "tracking" and sup.counts["tracking_commands"] == n and sup.counts["waited"] > 0
+    assert rig.counter("dropped") == 0 and sup.counts["unanswered"] == 0
+    # the feedback really acted: commands differ from the plain feedforward somewhere (sc: identical)
+    d = max(float(np.max(np.abs(np.array(e.data) - np.array(f.points[0].effort[:2])))) for (f, _, _), e in
+            zip(steps, rig.cmd.msgs[-n:]))
+    assert (d < 1e-12) if mode == "sc" else (d > 1e-3), d
+
+
+def test_offset_grids_advance_the_desired_state(ros):  # noqa: F811
+    # real time: the driver's stamps lie 4 ms after the generator's grid; the sample of t_k covers t_k + 4 ms
+    steps = offline_run("lqr", K0 + 300, offset_ns=4_000_000)
+    rig = Rig(ros, mode="lqr", autostart=True)
+    err = 0.0
+    for ff, est, u_ref in steps:
+        u = rig.step(ff, est, t_ns=est.header.stamp.sec * 10**9 + est.header.stamp.nanosec)
+        err = max(err, float(np.max(np.abs(u - u_ref))))
+    assert err <= 1e-12, err
+    assert rig.node.supervisor.counts["advanced"] == len(steps)
+
+
+def test_feedforward_after_estimate_gives_one_command_when_it_arrives(ros):  # noqa: F811
+    steps = offline_run("lqr", K0 + 100)
+    rig = Rig(ros, mode="lqr", autostart=True)
+    for ff, est, u_ref in steps[:K0 + 50]:
+        rig.step(ff, est)
+    ff, est, u_ref = steps[K0 + 50]
+    rig.set_time(T0_NS + (K0 + 50) * DT_NS)
+    n = len(rig.cmd)
+    rig.send(est, "est")             # the sample of t_k - dt is on the window's edge: the estimate waits
+    assert len(rig.cmd) == n and rig.node.supervisor.pending is not None
+    rig.send(ff, "ff")
+    assert ros.wait_for(lambda: len(rig.cmd) == n + 1)
+    assert np.max(np.abs(np.array(rig.cmd.last.data) - u_ref)) <= 1e-12
+    rig.send(est, "est")             # the same stamp again: dropped, no second command
+    assert rig.counter("dropped_stamp_duplicate") == 1 and len(rig.cmd) == n + 1
+
+
+def test_watchdog_ramps_to_zero_when_the_estimate_stops(ros):  # noqa: F811
+    steps = offline_run("lqr", K0 + 400)
+    rig = Rig(ros, mode="lqr", autostart=True)
+    for ff, est, _ in steps:
+        rig.step(ff, est)
+    u0 = np.array(rig.cmd.last.data)
+    assert abs(u0[0]) > 0.3, "mid-motion: the trolley command is large"
+    # estimates stop; the feedforward goes on; the node's timer (sim time) keeps publishing the ramp
+    n, t = len(rig.cmd), T0_NS + (len(steps) - 1) * DT_NS
+    n_commands = rig.node.supervisor.counts["commands"]
+    counts = rig.node.supervisor.counts
+    for j in range(1, 60):
+        t += DT_NS
+        ticks = counts["ticks"]
+        rig.set_time(t)
+        assert ros.wait_for(lambda: counts["ticks"] > ticks), "watchdog timer did not fire"
+        ros.wait_for(lambda: len(rig.cmd) - n == counts["commands"] - n_commands)
+        if j == 4:   # tripped after input_timeout = 3 periods (age 40 ms > 30 ms)
+            assert rig.node.supervisor.state == "stopped" and len(rig.cmd) == n + 1
+        elif j < 4:
+            assert rig.node.supervisor.state == "tracking" and len(rig.cmd) == n
+    ramp = [np.array(m.data) for m in rig.cmd.msgs[n:]]
+    assert rig.node.supervisor.state == "stopped" and rig.node.supervisor.faulted
+    # one ramp command per period, within the rate limit accel * dt = 0.03 m/s per period: from |u_s| = u0 it
+    # reaches zero after ceil(u0 / 0.03) periods, then zero is held (hold_when_stopped)
+    du = np.abs(np.diff(np.vstack([u0] + ramp), axis=0))
+    assert np.all(du <= 3.0 * DT + 1e-12), du.max()
+    n_ramp = math.ceil(abs(u0[0]) / (3.0 * DT) - 1e-9)
+    assert len(ramp) == 56 and np.all(ramp[n_ramp - 1] == 0.0) and np.any(ramp[n_ramp - 2] != 0.0), n_ramp
+    assert np.all(np.vstack(ramp[n_ramp:]) == 0.0)
+    assert all(within_limits(u) for u in ramp)
+    assert ros.wait_for(lambda: rig.status() is not None and rig.status().level == DiagnosticStatus.ERROR
+                        and "watchdog" in rig.status().message, 5.0)
+    kv = {v.key: v.value for v in rig.status().values}
+    assert kv["enabled"] == "False" and kv["watchdog_trips"] == "1" and kv["mode"] == "lqr"
+
+
+def test_stop_and_enable_services(ros):  # noqa: F811
+    steps = offline_run("lqr", K0 + 500)
+    rig = Rig(ros, mode="lqr")                       # no autostart: starts disabled, commands held at zero
+    for ff, est, _ in steps[:5]:
+        assert np.all(rig.step(ff, est) == 0.0)
+    res = rig.call(rig.enable_cli, SetBool.Request(data=True))
+    assert res.success, res.message
+    for ff, est, u_ref in steps[5:K0 + 400]:
+        u = rig.step(ff, est)
+    assert abs(u[0]) > 0.3
+    res = rig.call(rig.stop_cli, Trigger.Request())
+    assert res.success and rig.node.supervisor.state == "stopped" and not rig.node.supervisor.faulted
+    prev, last = u, steps[K0 + 399][1]
+    for ff, _, _ in steps[K0 + 400:K0 + 460]:        # inputs keep coming: ramp to zero, stay stopped
+        # the crane of this test stops where it is (an estimate frozen at the last position, at rest)
+        est = joint_state_msg(ff.header.stamp.sec * 10**9 + ff.header.stamp.nanosec, ESTIMATE_JOINTS,
+                              list(last.position), [0.0, 0.0, 0.0])
+        u = rig.step(ff, est)
+        assert np.all(np.abs(u - prev) <= 3.0 * DT + 1e-12) and np.all(np.abs(u) <= np.abs(prev) + 1e-12)
+        prev = u
+    assert np.all(u == 0.0)
+    # mid-motion the crane stands still while the desired state moves on: enabling is refused with a reason
+    res = rig.call(rig.enable_cli, SetBool.Request(data=True))
+    assert not res.success and "inconsistent state" in res.message and "off the desired state" in res.message
+    # stale inputs: refused too (the clock runs on without inputs)
+    rig.set_time(T0_NS + (K0 + 470) * DT_NS)
+    res = rig.call(rig.enable_cli, SetBool.Request(data=True))
+    assert not res.success and "stale" in res.message
+    assert ros.wait_for(lambda: rig.status() is not None and rig.status().level == DiagnosticStatus.WARN
+                        and "~/stop" in rig.status().message, 5.0)
+
+
+def test_parameters_change_only_while_stopped_and_bad_tuning_is_refused(ros):  # noqa: F811
+    steps = offline_run("lqr", K0 + 10)
+    rig = Rig(ros, mode="lqr", autostart=True)
+    for ff, est, _ in steps:
+        rig.step(ff, est)
+    (res,) = rig.node.set_parameters([Parameter("mode", value="smc")])
+    assert not res.successful and "only while stopped" in res.reason
+    (res,) = rig.node.set_parameters([Parameter("input_timeout", value=0.05)])   # not a law parameter
+    assert res.successful and rig.node.supervisor.timeout_ns == 50_000_000
+    rig.call(rig.stop_cli, Trigger.Request())
+    for param, reason in ((Parameter("lqr.r_diag", value=[0.0, 100.0]), "positive definite"),
+                          (Parameter("lqr.q_diag", value=[1.0, 2.0]), "6 finite numbers"),
+                          (Parameter("smc.kappa", value=[-1.0, 1.0]), "kappa must be positive"),
+                          (Parameter("mode", value="pid"), "must be one of")):
+        (res,) = rig.node.set_parameters([param])
+        assert not res.successful and reason in res.reason, (param.name, res.reason)
+    (res,) = rig.node.set_parameters([Parameter("mode", value="smc")])
+    assert res.successful and rig.node.supervisor.law.mode == "smc"
+
+
+def test_invalid_inputs_are_dropped_and_counted(ros):  # noqa: F811
+    steps = offline_run("lqr", K0 + 30)
+    rig = Rig(ros, mode="lqr", autostart=True)
+    for ff, est, _ in steps[:K0]:
+        rig.step(ff, est)
+    ff, est, u_ref = steps[K0]
+    rig.set_time(T0_NS + K0 * DT_NS)
+    n = len(rig.cmd)
+    bad_est = joint_state_msg(T0_NS + K0 * DT_NS, ESTIMATE_JOINTS, [math.nan, 4.0, 0.0], [0.0, 0.0, 0.0])
+    wrong = joint_state_msg(T0_NS + K0 * DT_NS, ("trolley", "hoist"), [15.0, 4.0], [0.0, 0.0])
+    future = joint_state_msg(T0_NS + (K0 + 100) * DT_NS, ESTIMATE_JOINTS, list(est.position), list(est.velocity))
+    bad_ff = feedforward_msg(T0_NS + K0 * DT_NS, [15.0, 4.0, math.inf], [0.0] * 3, [0.0] * 3, [0.0, 0.0], 126.0)
+    old = steps[K0 - 5][1]
+    for msg, kind in ((bad_est, "est"), (wrong, "est"), (future, "est"), (old, "est"), (bad_ff, "ff")):
+        rig.send(msg, kind)
+    assert len(rig.cmd) == n, "nothing is published for invalid inputs"
+    c = rig.node.diag.counters
+    assert (c["dropped_nonfinite"], c["dropped_names"], c["dropped_stamp_future"], c["dropped_stamp_backwards"],
+            c["dropped"]) == (2, 1, 1, 1, 5)
+    u = rig.step(ff, est)                  # the valid pair still gives the law's command
+    assert np.max(np.abs(u - u_ref)) <= 1e-12 and rig.node.supervisor.state == "tracking"
