@@ -1,0 +1,65 @@
+"""``crane-sc identify STEP.csv``: actuator time constant (and dead time) from a recorded velocity step response."""
+from __future__ import annotations
+
+import json
+import math
+
+from ..analysis import identify
+from .common import CLIError, positive
+
+
+def add_parser(sub) -> None:
+    ap = sub.add_parser("identify", help="fit the drive time constant tau from a velocity step response (CSV)",
+                        description=identify.__doc__.splitlines()[0])
+    ap.add_argument("csv", help="CSV with a header; row k: time t_k in s, command held over [t_k, t_k+1), "
+                                "velocity measured at t_k")
+    ap.add_argument("--t-column", default="t", help="time column (default %(default)s)")
+    ap.add_argument("--command-column", default="command",
+                    help="command column (default %(default)s; u_s or u_l for a crane-sc simulate CSV)")
+    ap.add_argument("--velocity-column", default="velocity",
+                    help="measured velocity column (default %(default)s; ds or dl for a crane-sc simulate CSV)")
+    ap.add_argument("--no-dead-time", action="store_true", help="fit tau only (dead time fixed to 0)")
+    ap.add_argument("--accel-limit", type=positive, default=3.0,
+                    help="drive acceleration limit in m/s^2 for the saturation warning (default %(default)s)")
+    ap.add_argument("--json", action="store_true", help="print the result as JSON")
+    ap.add_argument("--plot", metavar="FILE.png", help="draw the record and the fitted model")
+    ap.set_defaults(run=run)
+
+
+def _plot(path, t, u, v, fit) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    model = identify.simulate_drive(fit.dt, u, fit.tau, fit.dead_time, fit.v0)
+    fig, ax = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+    ax[0].step(t, u, where="post", color="k", lw=0.8, label="command (held)")
+    ax[0].plot(t, v, ".", ms=2, label="measured velocity")
+    ax[0].plot(t, model, lw=1, label=f"model, tau = {1e3 * fit.tau:.1f} ms, T_d = {1e3 * fit.dead_time:.1f} ms")
+    ax[1].plot(t, v - model, lw=0.7)
+    ax[0].set(ylabel="velocity", title="drive step response and first-order fit")
+    ax[1].set(xlabel="t in s", ylabel="residual")
+    for a in ax:
+        a.grid(True, alpha=0.3)
+    ax[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run(args) -> int:
+    try:
+        t, u, v = identify.load_step_csv(args.csv, args.t_column, args.command_column, args.velocity_column)
+        fit = identify.fit_time_constant(t, u, v, dead_time=not args.no_dead_time, accel_limit=args.accel_limit)
+    except identify.IdentificationError as exc:
+        raise CLIError(str(exc)) from None
+    if args.json:
+        d = {k: (None if isinstance(x, float) and math.isnan(x) else x) for k, x in fit.__dict__.items()}
+        d["warnings"] = list(fit.warnings)
+        print(json.dumps(d, indent=1))
+    else:
+        print(fit.summary())
+    if args.plot:
+        _plot(args.plot, t, u, v, fit)
+        print(f"wrote {args.plot}")
+    return 0
