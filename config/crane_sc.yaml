@@ -58,3 +58,71 @@ sc_feedforward:
       reference: /crane/reference
       feedforward: /crane/feedforward
       diagnostics: /diagnostics
+
+swing_estimator:
+  ros__parameters:
+    use_velocity: false            # also fuse s', l' of /joint_states
+    process_noise:                 # std of white accelerations (UKF process noise)
+      s: 0.05                      # m/s^2
+      l: 0.05                      # m/s^2
+      phi: 0.002                   # rad/s^2, small: trust the swing model near rest (crane_estimator/ukf.py)
+    measurement_noise:             # std of the sensors (the simulated laboratory crane: closed_loop.LAB_NOISE)
+      s: 0.0005                    # m
+      l: 0.0005                    # m
+      rope_force: 1.0              # N
+      ds: 0.002                    # m/s
+      dl: 0.002                    # m/s
+    initial:
+      at_rest: true                # the load hangs still at the first measurement (phi = 0, tight std)
+      swing_std: 0.05              # rad, phi std when the swing is unknown (and after a re-initialisation)
+      swing_rate_std: 0.05         # rad/s
+    stamp_tolerance: 0.001         # s, joint-state gaps must be n dt within this
+    rope_force_tolerance: 0.002    # s, rope force fused if its stamp is this close to the joint-state stamp
+    future_tolerance: 0.05         # s, stamps later than clock + this are dropped
+    max_gap: 0.5                   # s, longer gaps re-initialise the filter (shorter: n predicts)
+    resync_after: 10               # off-grid / backwards stamps in a row before re-initialising
+    command_timeout: 0.03          # s, older command -> drives taken as stopped (u = 0), as the driver watchdog
+    joint_states_timeout: 0.05     # s -> stale in /diagnostics
+    rope_force_timeout: 0.05       # s -> stale in /diagnostics
+    topics:
+      joint_states: /joint_states
+      rope_force: /rope_force
+      commands: /velocity_controller/commands
+      state_estimate: /crane/state_estimate
+      load_estimate: /crane/load_estimate
+      diagnostics: /diagnostics
+
+crane_sim:
+  ros__parameters:
+    plant:                         # the true crane; 0 = the shared crane.* value (set one for a model mismatch)
+      tau_s: 0.0                   # s
+      tau_l: 0.0                   # s
+      g: 0.0                       # m/s^2
+      load_mass: 0.0               # kg
+      substeps: 10                 # RK4 steps per period
+    # initial_load.{x, z} default to the trajectory generator's start (paper trajectory 1, 15 m / 4 m)
+    initial:
+      trolley_error: 0.0           # m, s0 = initial_load.x + this (paper trajectory 2: 0.5)
+      phi: 0.0                     # rad, initial swing angle
+      dphi: 0.0                    # rad/s
+    sensor_noise: true             # laboratory sensor noise and quantisation (closed_loop.LAB_SENSORS)
+    noise_seed: 0
+    gust:                          # horizontal force on the load; ~/apply_gust (std_srvs/Trigger) starts one now
+      start: -1.0                  # s after the start of a scheduled gust; < 0: none
+      duration: 1.0                # s
+      amplitude: 0.0               # N, + along +x
+    command_timeout: 0.03          # s without a valid command -> drives commanded to zero (3 periods)
+    max_catch_up: 10               # real-time mode: periods one late tick may step
+    sim_time:
+      publish_clock: false         # true: clock source, lockstep with the commands (others: use_sim_time:=true)
+      start: 1.0                   # s, first /clock value (a multiple of dt, > 0)
+      command_timeout: 0.5         # s wall to wait for a command before stepping anyway (missed step)
+      real_time_factor: 0.0        # 0: as fast as the graph answers; else at most this speed
+      wait_for_graph: true         # wait for a /joint_states subscriber and a command publisher first
+    topics:
+      commands: /velocity_controller/commands
+      joint_states: /joint_states
+      rope_force: /rope_force
+      true_state: /crane_sim/true_state
+      clock: /clock
+      diagnostics: /diagnostics

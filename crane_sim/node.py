@@ -8,8 +8,8 @@ over each period dt (zero-order hold); a message at t_k carries the state at t_k
 
 Time bases
   real time (``sim_time.publish_clock: false``): a timer on the node clock (wall, or an external /clock with
-    use_sim_time) steps the plant to its tick time t_k = origin + k dt with the command held then; a late timer
-    catches up by stepping several periods (at most ``max_catch_up``) and publishes once.
+    use_sim_time) steps the plant over [t_k-1, t_k), t_k = origin + k dt on the timer's phase, with the latest
+    command; a timer late by whole periods catches up (at most ``max_catch_up`` steps) and publishes once.
   sim time (``sim_time.publish_clock: true``): this node is the clock source. It publishes /clock t_k and the
     measurements at t_k (t_k = sim_time.start + k dt), then waits, spinning, for a new command (any command
     message received after that publish) or ``sim_time.command_timeout`` of wall time (a missed step: the plant
@@ -298,10 +298,16 @@ class CraneSimNode(Node):
                 self.origin, self.t_ns = now, now
                 self._publish()
                 return
-            n = (now - self.origin + self.dt_ns // 2) // self.dt_ns - self.k
-            if n <= 0:
-                self.diag.count("duplicate_ticks" if n == 0 else "clock_backwards")
+            since = now - (self.origin + self.k * self.dt_ns)
+            if since < self.dt_ns // 2:
+                self.diag.count("clock_backwards" if since < 0 else "duplicate_ticks")
                 return
+            n = since // self.dt_ns
+            if n == 0:
+                # timers fire late, never early: an on-time tick less than dt after the last state means the
+                # first tick (the origin) was late; learn the timer's phase
+                self.origin -= self.dt_ns - since
+                n = 1
             if n > self.params["max_catch_up"]:
                 skip = n - self.params["max_catch_up"]
                 self.diag.count("skipped_periods", skip)

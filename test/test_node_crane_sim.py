@@ -9,9 +9,12 @@ import time
 
 import numpy as np
 import pytest
+import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
+from rclpy.context import Context
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -24,9 +27,9 @@ from crane_sc.interfaces import MEASURED_JOINTS, QOS_CLOCK, QOS_SENSOR_PUB
 from crane_sc.nodes.conversions import estimate_from_msg, joint_state_from_msg, stamp_ns
 from crane_sc.nodes.parameters import ConfigurationError
 from crane_sc.nodes.qos import publisher_qos, qos_profile, subscription_qos
-from crane_sim.node import CraneSimNode, initial_state, plant_config_from_params
+from crane_sim.node import SPECS, CraneSimNode, initial_state, plant_config_from_params
 from crane_sim.plant import CranePlant, Gust
-from ros_harness import SimClock, ros  # noqa: F401 - fixture
+from ros_harness import REPO, SimClock, ros  # noqa: F401 - fixture
 
 DT_NS = 10_000_000
 DT = DT_NS * 1e-9
@@ -146,8 +149,10 @@ def test_real_time_mode_on_external_clock_with_watchdog(ros):  # noqa: F811
     clock = SimClock(ros, t0)
     rig = Rig(ros, use_sim_time=True, sensor_noise=False, **{"diagnostics.period": 0.1})
     assert clock.wait_ready(rig.node)
-    u, k_last = (0.5, 0.0), 29
+    u, k_last, k_late = (0.5, 0.0), 29, 20
     for k in range(k_last + 41):
+        if k == k_late + 1:
+            continue                         # the tick at t_21 came one period late: no measurement at t_21
         meas, y, v = rig.wait_js(t0 + k * DT_NS)
         rig.check_core(meas, y, v)
         if k <= k_last:
@@ -155,10 +160,13 @@ def test_real_time_mode_on_external_clock_with_watchdog(ros):  # noqa: F811
             rig.answer(u)
             assert ros.wait_for(lambda: rig.node.diag.counters["commands_received"] > n)
         rig.core_meas = rig.core.step(u if k <= k_last + 3 else (0.0, 0.0))
-        clock.set(clock.now_ns + DT_NS)      # the tick at t_k+1 steps the plant over [t_k, t_k+1)
+        if k == k_late:
+            rig.core_meas = rig.core.step(u)  # caught up: two periods with the held command
+        # the tick at t_k+1 steps the plant over [t_k, t_k+1); once, the timer fires a period late
+        clock.set(clock.now_ns + (2 if k == k_late else 1) * DT_NS)
     rig.check_core(*rig.wait_js(t0 + (k_last + 41) * DT_NS))
     c = rig.node.diag.counters
-    assert c["watchdog_stops"] == 1 and c["catch_up_steps"] == 0 and c["steps"] == k_last + 41
+    assert c["watchdog_stops"] == 1 and c["catch_up_steps"] == 1 and c["steps"] == k_last + 41
     assert abs(rig.core.true_state[2][0]) < 1e-3
 
 
@@ -221,3 +229,18 @@ def test_plant_parameters_default_to_the_shared_ones(ros):  # noqa: F811
     node = ros.add(CraneSimNode, **{"plant.tau_s": 0.05, "crane.load_mass": 20.0})
     p = node.plant.config.params
     assert (p.tau_s, p.tau_l, p.load_mass) == (0.05, 0.02, 20.0)
+
+
+def test_shipped_config_section_equals_the_defaults():
+    """config/crane_sc.yaml (/** and the node's section) loads and states exactly the SPECS defaults."""
+    ctx = Context()
+    rclpy.init(context=ctx, args=["--ros-args", "--params-file", str(REPO / "config" / "crane_sc.yaml")],
+               signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = CraneSimNode(context=ctx)
+        diff = {s.name: node.params[s.name] for s in SPECS if node.params[s.name] != s.default
+                or type(node.params[s.name]) is not type(s.default)}
+        node.destroy_node()
+    finally:
+        ctx.try_shutdown()
+    assert diff == {}, diff
