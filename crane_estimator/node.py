@@ -5,8 +5,8 @@ Triggered by /joint_states (the driver's rate): predict with the command the dri
 measurement, then update with s, l (and s', l' with ``use_velocity``) and the rope force of the same stamp.
 
 - Command: the latest valid /velocity_controller/commands [u_s, u_l], clipped to the velocity limits as the
-  drives do; none yet, or older than ``command_timeout``: u = 0 (the driver's watchdog stopped the drives, as
-  crane_sim does). The drive acceleration limits of the process model are ``limits.accel_*``, the same rows the
+  drives do; none yet, or older than ``command_timeout`` at the start of the period: u = 0 (the driver's
+  watchdog stopped the drives, judged as crane_sim does). The drive acceleration limits of the process model are ``limits.accel_*``, the same rows the
   simulated drives use (keep them equal on a real crane).
 - Stamps: a gap of n dt (within ``stamp_tolerance``) predicts n times (lost messages); a duplicate, a gap off
   the dt grid, a stamp going backwards or one later than clock + ``future_tolerance`` is dropped and counted;
@@ -200,9 +200,10 @@ class SwingEstimatorNode(Node):
         self.diag.count("commands")
         self._cmd, self._cmd_ns = clipped, self.get_clock().now().nanoseconds
 
-    def _held_command(self, now: int) -> tuple:
-        """The command the drives held over the last period (zero once the driver's watchdog stopped them)."""
-        stale = self._cmd is None or now - self._cmd_ns > self.cmd_timeout_ns
+    def _held_command(self, t_start: int) -> tuple:
+        """The command the drives held over the period from ``t_start`` (node clock, ns): the latest valid one,
+        or zero once it was older than command_timeout there (the driver's watchdog stopped the drives)."""
+        stale = self._cmd is None or t_start - self._cmd_ns > self.cmd_timeout_ns
         if stale and self._cmd is not None and not self._cmd_stale:
             self.diag.count("command_timeouts")
             self.get_logger().warn("no velocity command within command_timeout: predicting with u = 0",
@@ -265,7 +266,7 @@ class SwingEstimatorNode(Node):
             z["rope_force"] = self._force[1]
         else:
             self.diag.count("updates_without_force")
-        u = self._held_command(now)
+        u = self._held_command(now - self.dt_ns)   # age at the start of the period, as crane_sim judges it
         try:
             for _ in range(n):
                 self.estimator.predict(u)

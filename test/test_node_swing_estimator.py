@@ -165,6 +165,34 @@ def test_node_equals_core_estimator_on_paper1(ros, gc3_paper1):  # noqa: F811
     assert any("NIS min/mean/max/p99" in {x.key for x in s.values} for s in rig.statuses())
 
 
+def test_predicts_with_zero_once_the_driver_watchdog_stops_the_drives(ros):  # noqa: F811
+    """Commands stop after t_9: the drives hold the last one while its age at the start of a period is within
+    command_timeout (3 dt, as crane_sim judges it), then zero; the estimator predicts with the same inputs."""
+    rig = Rig(ros)
+    plant = CranePlant(lab_plant_config(P, L, DT, noise=True, seed=2))
+    m = plant.reset((12.0, 5.0, 0.0))
+    core = core_estimator()
+    core.reset((m.s, m.l, 0.0), (m.ds, m.dl, 0.0))
+    rig.clock.set(T0_NS)
+    rig.force(T0_NS, m.rope_force)
+    rig.measure(T0_NS, m)
+    err, u, k_last = 0.0, (0.4, -0.1), 9
+    for k in range(30):
+        if k <= k_last:
+            rig.command(u)
+        held = u if k <= k_last + 3 else (0.0, 0.0)
+        m = plant.step(held)
+        core.predict(held)
+        core.update(m)
+        rig.clock.set(T0_NS + (k + 1) * DT_NS)
+        assert ros.wait_for(lambda: rig.node.get_clock().now().nanoseconds == rig.clock.now_ns)
+        rig.force(rig.clock.now_ns, m.rope_force)
+        y, v = rig.measure(rig.clock.now_ns, m)
+        err = max(err, float(np.max(np.abs(y - core.y))), float(np.max(np.abs(v - core.v))))
+    assert err <= 1e-12, err
+    assert rig.node.diag.counters["command_timeouts"] == 1
+
+
 def test_divergence_resets_and_reinitialises(ros, monkeypatch):  # noqa: F811
     rig = Rig(ros)
     for k in range(20):
