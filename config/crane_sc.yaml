@@ -115,7 +115,7 @@ crane_sim:
     max_catch_up: 10               # real-time mode: periods one late tick may step
     sim_time:
       publish_clock: false         # true: clock source, lockstep with the commands (others: use_sim_time:=true)
-      start: 1.0                   # s, first /clock value (a multiple of dt, > 0)
+      start: 1.0                   # s, first /clock value (> 0; rounded up to a multiple of dt)
       command_timeout: 0.5         # s wall to wait for a command before stepping anyway (missed step)
       real_time_factor: 0.0        # 0: as fast as the graph answers; else at most this speed
       wait_for_graph: true         # wait for a /joint_states subscriber and a command publisher first

@@ -88,8 +88,9 @@ SPECS = (
               "counted)", (1, 1000), read_only=True),
     ParamSpec("sim_time.publish_clock", False, "true: be the clock source, publish /clock and run in lockstep "
               "with the commands; false: step on a timer of the node clock", read_only=True),
-    ParamSpec("sim_time.start", 1.0, "first /clock value in s: a multiple of dt and > 0 (rclpy reads time 0 as "
-              "'no clock yet'); other nodes' dt grids then line up with it", (1e-3, 1e6), read_only=True),
+    ParamSpec("sim_time.start", 1.0, "first /clock value in s, > 0 (rclpy reads time 0 as 'no clock yet'); "
+              "rounded up to a multiple of dt so that the other nodes' dt grids line up with it", (1e-3, 1e6),
+              read_only=True),
     ParamSpec("sim_time.command_timeout", 0.5, "wall s to wait for a new command after publishing the "
               "measurements; then the plant steps with the held command (missed step)", (1e-3, 60.0)),
     ParamSpec("sim_time.real_time_factor", 0.0, "0: step as soon as the graph answers; > 0: at most this many "
@@ -138,9 +139,6 @@ def _validate(v: dict) -> None:
     if not (lim.s[0] <= s0 <= lim.s[1] and lim.l[0] <= l0 <= lim.l[1]):
         raise ValueError(f"initial trolley position {s0:g} m / rope length {l0:g} m outside limits.s {lim.s} / "
                          f"limits.l {lim.l}")
-    dt_ns = _ns(1.0 / v["rate_hz"])
-    if _ns(v["sim_time.start"]) % dt_ns:
-        raise ValueError(f"sim_time.start = {v['sim_time.start']:g} s must be a multiple of dt = {dt_ns * 1e-9:g} s")
 
 
 class CraneSimNode(Node):
@@ -179,7 +177,7 @@ class CraneSimNode(Node):
         if self.sim_mode:
             self.pub_clock = self.create_publisher(Clock, v["topics.clock"], publisher_qos("clock"))
             self.answer_time = self.diag.stats("lockstep answer time [ms]")
-            self.t_ns = _ns(v["sim_time.start"])
+            self.t_ns = -(-_ns(v["sim_time.start"]) // self.dt_ns) * self.dt_ns   # on the dt grid of the others
             self.state = _WAIT_GRAPH
             if not v["sim_time.wait_for_graph"]:
                 self._begin_lockstep()

@@ -214,7 +214,6 @@ def test_real_time_factor_caps_the_speed(ros):  # noqa: F811
 
 @pytest.mark.parametrize("params, match", [
     (dict(use_sim_time=True, **{"sim_time.publish_clock": True}), "clock source"),
-    ({"sim_time.start": 1.005}, "multiple of dt"),
     ({"initial.trolley_error": 6.0}, "outside limits"),      # s0 = 21 m beyond the 20 m rail
     ({"plant.tau_s": 0.0, "crane.tau_s": 0.0}, None),        # type-ranged: refused by rclpy (below 1e-4)
 ])
@@ -226,9 +225,11 @@ def test_configuration_is_refused_with_a_reason(ros, params, match):  # noqa: F8
 
 
 def test_plant_parameters_default_to_the_shared_ones(ros):  # noqa: F811
-    node = ros.add(CraneSimNode, **{"plant.tau_s": 0.05, "crane.load_mass": 20.0})
+    node = ros.add(CraneSimNode, **{"plant.tau_s": 0.05, "crane.load_mass": 20.0, "rate_hz": 30.0,
+                                    "sim_time.publish_clock": True})
     p = node.plant.config.params
     assert (p.tau_s, p.tau_l, p.load_mass) == (0.05, 0.02, 20.0)
+    assert node.t_ns == 31 * 33_333_333, "sim_time.start 1 s rounded up onto the 30 Hz grid"
 
 
 def test_shipped_config_section_equals_the_defaults():
