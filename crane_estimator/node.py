@@ -29,7 +29,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from crane_sc.analysis.closed_loop import LAB_NOISE
+from crane_sc.core.params import SensorNoise
 from crane_sc.interfaces import MEASURED_JOINTS
 from crane_sc.nodes.conversions import (MessageError, command_from_msg, estimate_msg, joint_state_from_msg,
                                         point_msg, rope_force_from_msg)
@@ -40,6 +40,9 @@ from crane_sc.nodes.qos import publisher_qos, subscription_qos
 from crane_sc.nodes.runner import run_node
 
 from .ukf import EstimatorDivergedError, MeasurementNoise, SwingEstimator
+
+#: the estimator's default measurement noise: the simulated laboratory crane's sensors
+LAB_NOISE = MeasurementNoise.from_sensors(SensorNoise())
 
 __all__ = ["SwingEstimatorNode", "SPECS", "main", "estimator_from_params"]
 

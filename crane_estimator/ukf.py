@@ -29,7 +29,7 @@ from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from crane_sc.core import model
-from crane_sc.core.params import STATE_NAMES, CraneParams, Limits
+from crane_sc.core.params import STATE_NAMES, CraneParams, Limits, SensorNoise
 
 __all__ = ["EstimatorError", "EstimatorDivergedError", "MeasurementNoise", "SwingEstimator",
            "STATE", "MEASUREMENT_NAMES"]
@@ -79,6 +79,15 @@ class MeasurementNoise:
     def __post_init__(self) -> None:
         for f in fields(self):
             _pos(getattr(self, f.name), f"MeasurementNoise.{f.name}")
+
+    @classmethod
+    def from_sensors(cls, sensors: SensorNoise) -> "MeasurementNoise":
+        """Standard deviations matching ``sensors``: the larger of the noise and the quantisation noise
+        (resolution / sqrt(12)); with the laboratory sensors the noise dominates."""
+        q = lambda std, res: max(std, res / math.sqrt(12.0), 1e-9)  # noqa: E731
+        return cls(s=q(sensors.s, sensors.s_resolution), l=q(sensors.l, sensors.l_resolution),
+                   rope_force=q(sensors.rope_force, sensors.rope_force_resolution), ds=q(sensors.ds, 0.0),
+                   dl=q(sensors.dl, 0.0))
 
 
 def _wrap(a: float) -> float:

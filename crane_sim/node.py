@@ -37,8 +37,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from crane_sc.analysis.closed_loop import lab_plant_config
-from crane_sc.core.params import CraneParams
+from crane_sc.core.params import CraneParams, SensorNoise
 from crane_sc.interfaces import MEASURED_JOINTS
 from crane_sc.nodes.conversions import (MessageError, clock_msg, command_from_msg, estimate_msg, joint_state_msg,
                                         wrench_msg)
@@ -74,7 +73,7 @@ SPECS = (
               read_only=True),
     ParamSpec("initial.dphi", 0.0, "initial swing rate phi0' in rad/s", (-10.0, 10.0), read_only=True),
     ParamSpec("sensor_noise", True, "add the laboratory sensor noise and quantisation "
-              "(crane_sc.analysis.closed_loop.LAB_SENSORS) to /joint_states and /rope_force", read_only=True),
+              "(crane_sc.core.params.SensorNoise defaults) to /joint_states and /rope_force", read_only=True),
     ParamSpec("noise_seed", 0, "seed of the sensor noise (same seed, same noise)", (0, 2 ** 31 - 1),
               read_only=True),
     ParamSpec("gust.start", -1.0, "s after the simulation start at which a scheduled gust begins; < 0: none",
@@ -121,8 +120,9 @@ def plant_params(v: dict) -> CraneParams:
 
 def plant_config_from_params(v: dict, disturbance=None) -> PlantConfig:
     """The PlantConfig the node simulates for parameter values ``v`` (laboratory sensors, limits.* end stops)."""
-    return lab_plant_config(plant_params(v), limits(v), _ns(1.0 / v["rate_hz"]) * 1e-9, noise=v["sensor_noise"],
-                            seed=v["noise_seed"], substeps=v["plant.substeps"], disturbance=disturbance)
+    return PlantConfig.for_crane(plant_params(v), limits(v), _ns(1.0 / v["rate_hz"]) * 1e-9,
+                                 SensorNoise() if v["sensor_noise"] else None, seed=v["noise_seed"],
+                                 substeps=v["plant.substeps"], disturbance=disturbance)
 
 
 def initial_state(v: dict) -> tuple:

@@ -34,7 +34,7 @@ from typing import Callable, Optional, Union
 import numpy as np
 
 from crane_sc.core import model
-from crane_sc.core.params import CraneParams, Limits
+from crane_sc.core.params import CraneParams, Limits, SensorNoise
 
 __all__ = ["PlantError", "SensorChannel", "Gust", "PlantConfig", "Measurement", "CranePlant"]
 
@@ -154,6 +154,21 @@ class PlantConfig:
             raise PlantError("PlantConfig.rope end stops must be positive lengths")
         if self.disturbance is not None and not callable(self.disturbance):
             raise PlantError("PlantConfig.disturbance must be None, a Gust or a callable f(t) -> N")
+
+    @classmethod
+    def for_crane(cls, params: Optional[CraneParams] = None, limits: Optional[Limits] = None, dt: float = 0.01,
+                  sensors: Optional[SensorNoise] = SensorNoise(), seed: Optional[int] = 0, **kw) -> "PlantConfig":
+        """A crane with true ``params``, drive limits and end stops from ``limits`` and ``sensors`` noise
+        (None: ideal sensors); the default is the simulated laboratory crane."""
+        limits = limits or Limits()
+        ch = {}
+        if sensors is not None:
+            ch = dict(s_sensor=SensorChannel(sensors.s, sensors.s_resolution),
+                      l_sensor=SensorChannel(sensors.l, sensors.l_resolution),
+                      ds_sensor=SensorChannel(sensors.ds), dl_sensor=SensorChannel(sensors.dl),
+                      force_sensor=SensorChannel(sensors.rope_force, sensors.rope_force_resolution))
+        return cls(params=params or CraneParams(), dt=dt, velocity_limits=limits.velocity, accel_limits=limits.accel,
+                   rail=limits.s, rope=limits.l, seed=seed, **ch, **kw)
 
 
 @dataclass(frozen=True)

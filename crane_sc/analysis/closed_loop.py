@@ -21,13 +21,13 @@ import numpy as np
 
 from crane_estimator.ukf import MeasurementNoise, SwingEstimator
 from crane_sim.experiments import FIG4_DRIVE_TIME, FIG4_START, FIG4_WAIT_TIME, disturbance_experiment_inputs
-from crane_sim.plant import CranePlant, PlantConfig, SensorChannel
+from crane_sim.plant import CranePlant, PlantConfig
 
 from ..core import model
 from ..core.control import FeedbackLaw
 from ..core.feedforward import FeedforwardStream
 from ..core.flatness import flat_state
-from ..core.params import CraneParams, Limits
+from ..core.params import CraneParams, Limits, SensorNoise
 from ..core.solvers import make_solver
 from ..core.trajectory import Stationary
 from .metrics import run_metrics
@@ -37,21 +37,15 @@ __all__ = ["CONTROLLERS", "LAB_SENSORS", "LoopResult", "make_controller", "lab_p
 
 CONTROLLERS = ("sc", "sc+lqr", "smc", "lqr")
 
-#: Sensor noise of a laboratory crane as simulated by default (std, resolution): encoders 0.5 mm / 0.1 mm,
-#: encoder velocities 2 mm/s, load cell 1 N / 0.1 N.
-LAB_SENSORS = dict(s_sensor=SensorChannel(5e-4, 1e-4), l_sensor=SensorChannel(5e-4, 1e-4),
-                   ds_sensor=SensorChannel(2e-3, 0.0), dl_sensor=SensorChannel(2e-3, 0.0),
-                   force_sensor=SensorChannel(1.0, 0.1))
-LAB_NOISE = MeasurementNoise(s=5e-4, l=5e-4, rope_force=1.0, ds=2e-3, dl=2e-3)
+#: Sensors of the simulated laboratory crane (crane_sc.core.params.SensorNoise defaults) and the matching UKF noise.
+LAB_SENSORS = SensorNoise()
+LAB_NOISE = MeasurementNoise.from_sensors(LAB_SENSORS)
 
 
 def lab_plant_config(params: CraneParams | None = None, limits: Limits | None = None, dt: float = 0.01,
                      noise: bool = True, seed: int = 0, **kw) -> PlantConfig:
     """Plant with the laboratory sensor noise (or none), the given true parameters and limits."""
-    limits = limits or Limits()
-    sensors = LAB_SENSORS if noise else {}
-    return PlantConfig(params=params or CraneParams(), dt=dt, velocity_limits=limits.velocity,
-                       accel_limits=limits.accel, rail=limits.s, rope=limits.l, seed=seed, **sensors, **kw)
+    return PlantConfig.for_crane(params, limits, dt, LAB_SENSORS if noise else None, seed, **kw)
 
 
 #: controller name -> FeedbackLaw mode

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field, fields, replace
 
 __all__ = [
     "STATE_NAMES", "JOINT_NAMES", "SWING_JOINT", "INPUT_NAMES", "G_STANDARD",
-    "CraneParams", "Limits", "ParameterError",
+    "CraneParams", "Limits", "SensorNoise", "ParameterError",
 ]
 
 #: Order of the generalized coordinates y = [s, l, phi] (Eq. 1); v = y' uses the same order.
@@ -102,3 +102,27 @@ class Limits:
 
     def with_(self, **changes) -> "Limits":
         return replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Sensors of the crane: white-noise standard deviation and quantisation step of each channel (SI units).
+
+    The default is the simulated laboratory crane: absolute encoders on trolley and winch (s, l), their
+    velocities as joint_state_broadcaster publishes them, and the load cell in the rope (F_S).
+    """
+
+    s: float = 5e-4            #: trolley position noise, m
+    l: float = 5e-4            #: rope length noise, m
+    ds: float = 2e-3           #: trolley velocity noise, m/s
+    dl: float = 2e-3           #: rope velocity noise, m/s
+    rope_force: float = 1.0    #: load cell noise, N
+    s_resolution: float = 1e-4           #: encoder resolution, m
+    l_resolution: float = 1e-4           #: encoder resolution, m
+    rope_force_resolution: float = 0.1   #: load cell resolution, N
+
+    def __post_init__(self) -> None:
+        _check_finite(self)
+        for f in fields(self):
+            if getattr(self, f.name) < 0.0:
+                raise ParameterError(f"SensorNoise.{f.name} must be >= 0, got {getattr(self, f.name)!r}")
