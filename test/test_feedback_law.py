@@ -52,3 +52,33 @@ def test_feedback_acts_against_an_error_and_bad_modes_are_refused():
         assert u[0] < 0.0, mode
     with pytest.raises(ControllerConfigError):
         FeedbackLaw("pid", P, L, DT)
+
+
+def test_travel_guard_stops_the_trolley_before_the_rail_end():
+    """A feedforward that keeps asking for 1 m/s towards the rail end: the commanded trolley decelerates in time
+    and the simulated trolley (drive lag, rate limits) stops inside the rail, short of the end stop."""
+    from crane_sim.plant import CranePlant, PlantConfig
+
+    lim = L.with_(s=(0.0, 13.0))
+    plant = CranePlant(PlantConfig.for_crane(P, lim, DT, sensors=None))
+    plant.reset((11.0, 5.0, 0.0))
+    law = FeedbackLaw("sc", P, lim, DT)
+    s_max = 0.0
+    for _ in range(800):
+        _, y, v = plant.true_state
+        u = law.command(y, v, sample(y=y, u=(1.0, 0.0)))
+        assert abs(u[0]) <= 3.0
+        plant.step(u)
+        s_max = max(s_max, plant.true_state[1][0])
+    _, y, v = plant.true_state
+    assert 12.9 < y[0] < 13.0 - 0.04 + 1e-3 and abs(v[0]) < 1e-3 and s_max < 13.0  # stopped at the margin
+    # commanding away from the end is still allowed
+    assert law.command(y, v, sample(y=y, u=(-0.5, 0.0)))[0] < 0.0
+
+
+def test_travel_guard_bounds_and_bad_positions():
+    law = FeedbackLaw("sc", P, L, DT)
+    law.limiter.set_position(20.0, 5.0)  # at the rail end: nothing further
+    assert law.limiter.travel_bounds(0)[1] == 0.0 and law.limiter.travel_bounds(0)[0] < -1.0
+    with pytest.raises(ControllerInputError):
+        law.limiter.set_position(math.nan, 5.0)

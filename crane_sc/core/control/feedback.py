@@ -93,7 +93,12 @@ class FeedbackLaw:
         return None if self._smc is None else self._smc.last_surface
 
     def command(self, y, v, ff) -> tuple:
-        """(u_s, u_l) in m/s from the estimate (y, v) and the feedforward sample ``ff`` for this period."""
+        """(u_s, u_l) in m/s from the estimate (y, v) and the feedforward sample ``ff`` for this period.
+
+        Every command is velocity-, rate- and travel-limited: towards an end of the rail or the rope range it is
+        capped so that the axis can still stop before it (CommandLimiter.set_position).
+        """
+        self.limiter.set_position(float(y[0]), float(y[1]))
         if self.mode == "sc":
             u = check_vector(ff.u, 2, "u_d")
             return self.limiter.apply(u[0], u[1])

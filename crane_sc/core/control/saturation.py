@@ -74,11 +74,22 @@ class CommandLimiter:
         Limit |u_k - u_{k-1}| <= accel * dt (per joint), relative to the previous *emitted* command.
     """
 
-    def __init__(self, limits: Limits, dt: float, rate_limit: bool = True):
+    def __init__(self, limits: Limits, dt: float, rate_limit: bool = True, travel_margin: float = 0.05,
+                 stop_lag: float | None = None):
         if not isinstance(limits, Limits):
             raise ControllerConfigError("limits must be a crane_sc.core.params.Limits")
         self.dt = check_dt(dt)
         self.rate_limit = bool(rate_limit)
+        # Travel guard (end stops of rail and rope, limits.s and limits.l): with the position set by
+        # set_position, the command towards an end is capped so that the axis can still stop ``travel_margin``
+        # (m) before it, decelerating at half the rate limit after ``stop_lag`` s (one period plus the drive lag).
+        if not (math.isfinite(travel_margin) and travel_margin >= 0.0):
+            raise ControllerConfigError(f"travel_margin must be >= 0 m, got {travel_margin!r}")
+        self._travel = ((float(limits.s[0]) + travel_margin, float(limits.s[1]) - travel_margin),
+                        (float(limits.l[0]) + travel_margin, float(limits.l[1]) - travel_margin))
+        self._decel = (0.5 * float(limits.accel[0]), 0.5 * float(limits.accel[1]))
+        self._lag = 3.0 * self.dt if stop_lag is None else float(stop_lag)
+        self._pos = None
         self._lo = (float(limits.ds[0]), float(limits.dl[0]))
         self._hi = (float(limits.ds[1]), float(limits.dl[1]))
         self._du = (float(limits.accel[0]) * self.dt, float(limits.accel[1]) * self.dt)
@@ -90,6 +101,23 @@ class CommandLimiter:
         """Set the previous command (m/s) the rate limit refers to, e.g. the drives' current command."""
         self._prev = check_vector(u_prev, 2, "u_prev")
         self.saturated = False
+
+    def set_position(self, s: float, l: float) -> None:
+        """Current trolley position s and rope length l in m for the travel guard of the next ``apply``."""
+        if not (math.isfinite(s) and math.isfinite(l)):
+            raise ControllerInputError(f"position for the travel guard is not finite: ({s!r}, {l!r})")
+        self._pos = (s, l)
+
+    def travel_bounds(self, i: int) -> tuple:
+        """(min, max) velocity in m/s axis i may be commanded at the last set position (travel guard)."""
+        if self._pos is None:
+            return -math.inf, math.inf
+        lo, hi = self._travel[i]
+        a, T, x = self._decel[i], self._lag, self._pos[i]
+
+        def vmax(d):  # largest v with v T + v^2 / (2 a) <= d
+            return 0.0 if d <= 0.0 else a * (math.sqrt(T * T + 2.0 * d / a) - T)
+        return -vmax(x - lo), vmax(hi - x)
 
     @property
     def previous(self) -> tuple:
@@ -105,6 +133,9 @@ class CommandLimiter:
         for i in (0, 1):
             c = out[i]
             lo, hi = self._lo[i], self._hi[i]
+            if self._pos is not None:
+                tlo, thi = self.travel_bounds(i)
+                lo, hi = max(lo, min(tlo, 0.0)), min(hi, max(thi, 0.0))
             if self.rate_limit:
                 # The rate window is intersected with the velocity range, so a previous command outside the
                 # range (reset from a faster drive) still converges into it.
