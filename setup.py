@@ -27,6 +27,8 @@ setup(
             "crane-sc = crane_sc.cli.main:main",
             "trajectory_generator = crane_sc.nodes.trajectory_generator:main",
             "sc_feedforward = crane_sc.nodes.sc_feedforward:main",
+            "feedback_controller = crane_sc.nodes.feedback_controller:main",
+            "crane_bringup = crane_sc.bringup:main",
             "swing_estimator = crane_estimator.node:main",
             "crane_sim = crane_sim.node:main",
         ],

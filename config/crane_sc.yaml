@@ -59,6 +59,36 @@ sc_feedforward:
       feedforward: /crane/feedforward
       diagnostics: /diagnostics
 
+feedback_controller:
+  ros__parameters:
+    mode: lqr                      # sc (u = u_d) | lqr (SC+LQR, Eq. 37-39) | smc (Eq. 40-49); only while stopped
+    autostart: false               # true: track as soon as the inputs are fresh and consistent (the bringup sets it)
+    hold_when_stopped: true        # keep publishing zero commands while stopped
+    input_timeout: 0.03            # s (node clock), older estimate / feedforward -> stop, ramp to zero (3 periods)
+    stamp_tolerance: 1.0e-6        # s, matching window of the feedforward (t - dt - tol, t + tol]
+    stamp_future_tolerance: 0.05   # s, inputs stamped later than clock + this are dropped
+    enable:                        # tracking starts only this close to the desired state
+      max_position_error: 0.05     # m, s and l
+      max_angle_error: 0.05        # rad, phi
+      max_velocity_error: 0.05     # m/s, s' and l'
+      max_swing_rate_error: 0.1    # rad/s, phi'
+    lqr:                           # Eq. 37, Table 3; gains scheduled on the desired rope length
+      q_diag: [1000.0, 1000.0, 1000.0, 1000.0, 1000.0, 1000.0]   # on [s, l, phi, s', l', phi'] errors (SI)
+      r_diag: [100.0, 100.0]       # on [u_s, u_l] (m/s)
+      grid_step: 0.1               # m, rope-length spacing of the precomputed gains
+    smc:                           # Eq. 40-42, Table 3 (2x2 matrices row-major)
+      theta_a: [1.0, 0.0, 0.0, 1.0]
+      lambda_a: [0.5, 0.0, 0.0, 0.5]   # 1/s
+      theta_u: [1.5, 0.0]          # m
+      lambda_u: [-5.0, 0.0]        # m/s
+      kappa: [1.0, 1.0]            # m/s^2
+      phi: [1.0, 0.0, 0.0, 1.0]    # m/s, boundary layer
+    topics:
+      feedforward: /crane/feedforward
+      state_estimate: /crane/state_estimate
+      commands: /velocity_controller/commands
+      diagnostics: /diagnostics
+
 swing_estimator:
   ros__parameters:
     use_velocity: false            # also fuse s', l' of /joint_states

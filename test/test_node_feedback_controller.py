@@ -45,16 +45,22 @@ def offline_run(mode, n_steps, offset_ns=0, trolley_error=0.02, seed=1):
     y0 = flat_state(ref(0), p).y
     plant.reset((y0[0] + trolley_error, y0[1], 0.0))
     rng = np.random.default_rng(seed)
-    steps = []
+    steps, ff_prev = [], None
     for k in range(n_steps):
         ff = stream.advance(ref(k + 1))
         _, y, v = plant.true_state
         y = np.asarray(y) + rng.normal(0.0, [5e-4, 5e-4, 2e-4])
         v = np.asarray(v) + rng.normal(0.0, [2e-3, 2e-3, 1e-3])
-        tau = offset_ns * 1e-9
+        # desired state at the estimate time: constant acceleration over the interval; u_d and dv (for
+        # [t_k, t_k+1)) shifted by tau with the backward difference to the previous sample
+        tau, r = offset_ns * 1e-9, offset_ns / DT_NS
+        shift = lambda a, b: [x + r * (x - w) for x, w in zip(a, b)] if ff_prev else list(a)  # noqa: E731
         desired = type("D", (), dict(y=[a + tau * (b + 0.5 * tau * c) for a, b, c in zip(ff.y, ff.v, ff.dv)],
-                                     v=[b + tau * c for b, c in zip(ff.v, ff.dv)], dv=ff.dv, u=ff.u))
+                                     v=[b + tau * c for b, c in zip(ff.v, ff.dv)],
+                                     dv=shift(ff.dv, ff_prev.dv if ff_prev else ()),
+                                     u=shift(ff.u, ff_prev.u if ff_prev else ())))
         u = law.command(y, v, desired)
+        ff_prev = ff if offset_ns else None
         t_ns = T0_NS + k * DT_NS
         steps.append((feedforward_msg(t_ns, ff.y, ff.v, ff.dv, ff.u, ff.rope_force),
                       joint_state_msg(t_ns + offset_ns, ESTIMATE_JOINTS, y, v), np.array(u)))

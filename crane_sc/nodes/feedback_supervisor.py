@@ -5,7 +5,12 @@ the feedforward sample that covers it, the one with stamp t_ff in (t - dt - tol,
 [t_ff, t_ff + dt), Sect. 4). When the grids are offset (real time: driver and generator clocks are not aligned) the
 desired state is advanced to t with the sample's constant desired acceleration dv over the interval (Eq. 49):
 
-    y_d(t) = y_d + v_d tau + dv tau^2 / 2,   v_d(t) = v_d + dv tau,   tau = t - t_ff in [0, dt).
+    y_d(t) = y_d + v_d tau + dv tau^2 / 2,   v_d(t) = v_d + dv tau,   tau = t - t_ff in [0, dt),
+
+and the interval quantities u_d and dv, which belong to [t_ff, t_ff + dt) while the command is held over
+[t, t + dt), are shifted by tau with the backward difference of the previous sample (stamp t_ff - dt):
+u_d(t) = u_d + (tau / dt) (u_d - u_d,prev), likewise dv. Without it the feedforward acts tau late, and a
+whole period late costs about 12 mm of load error on trajectory 1 instead of 1.5 mm (NUMERICS.md).
 
 Arrival order is free: if the estimate arrives first and its sample may still come (sim time: both are stamped
 t_k; the one of t_k - dt is on the edge of the window), the estimate waits and the command is computed when the
@@ -74,14 +79,20 @@ class _Desired:
         self.t_ns, self.y, self.v, self.dv, self.u = t_ns, y, v, dv, u
 
 
-def advance(ff, t_ns: int):
-    """Desired state of sample ``ff`` (t_ns, y, v, dv, u) at t_ns >= ff.t_ns (module docstring)."""
+def advance(ff, t_ns: int, prev=None, dt_ns: int | None = None):
+    """Desired state of sample ``ff`` (t_ns, y, v, dv, u) at t_ns >= ff.t_ns; u and dv shifted with the previous
+    sample ``prev`` (stamp ff.t_ns - dt_ns) when given (module docstring)."""
     tau = (t_ns - ff.t_ns) * 1e-9
     if tau == 0.0:
         return ff
     y = tuple(float(a + tau * (b + 0.5 * tau * c)) for a, b, c in zip(ff.y, ff.v, ff.dv))
     v = tuple(float(b + tau * c) for b, c in zip(ff.v, ff.dv))
-    return _Desired(t_ns, y, v, ff.dv, ff.u)
+    u, dv = ff.u, ff.dv
+    if prev is not None:
+        r = (t_ns - ff.t_ns) / dt_ns
+        u = tuple(float(a + r * (a - b)) for a, b in zip(ff.u, prev.u))
+        dv = tuple(float(a + r * (a - b)) for a, b in zip(ff.dv, prev.dv))
+    return _Desired(t_ns, y, v, dv, u)
 
 
 class FeedforwardBuffer:
@@ -120,6 +131,15 @@ class FeedforwardBuffer:
         if newest is None or newest.t_ns > t_ns + tol_ns:
             return NONE, None        # no feedforward, or the estimate is older than the buffer
         return WAIT, None            # the feedforward stream lags behind the estimate
+
+    def before(self, ff, dt_ns: int, tol_ns: int):
+        """The sample one period before ``ff`` (None if it was not received)."""
+        for other in reversed(self._buf):
+            if other.t_ns < ff.t_ns - dt_ns - tol_ns:
+                return None
+            if abs(other.t_ns - (ff.t_ns - dt_ns)) <= tol_ns:
+                return other
+        return None
 
 
 class FeedbackSupervisor:
@@ -226,7 +246,7 @@ class FeedbackSupervisor:
                 self.counts["watchdog_trips"] += 1
                 self._stop(f"no feedforward for the estimate at {t_ns * 1e-9:.6f} s", fault=True)
             return self._ramp(t_ns)
-        desired = advance(ff, t_ns)
+        desired = self._advance(ff, t_ns)
         if desired is not ff:
             self.counts["advanced"] += 1
         if self.state == STOPPED and self._armed and self.consistency_reason(y, v, desired) is None:
@@ -255,6 +275,11 @@ class FeedbackSupervisor:
         if sat:
             self.counts["saturated"] += 1
         return Command((float(u[0]), float(u[1])), kind, t_ns, sat)
+
+    def _advance(self, ff, t_ns: int):
+        if t_ns == ff.t_ns:
+            return ff
+        return advance(ff, t_ns, self.buffer.before(ff, self.dt_ns, self.tol_ns), self.dt_ns)
 
     # ------------------------------------------------------------------------------------------ state
     def consistency_reason(self, y, v, desired) -> str | None:
@@ -285,7 +310,7 @@ class FeedbackSupervisor:
             ff = self.buffer.newest
             if ff.t_ns > t_ns:
                 return False, "the feedforward is ahead of the last estimate (estimate lags); retry"
-        reason = self.consistency_reason(y, v, advance(ff, t_ns))
+        reason = self.consistency_reason(y, v, self._advance(ff, t_ns))
         if reason:
             return False, "inconsistent state: " + reason
         self._start()

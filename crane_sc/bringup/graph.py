@@ -1,0 +1,248 @@
+"""``crane_bringup``: the whole crane_sc graph as five processes, one plan, recorded and evaluated.
+
+Phases: start (the five nodes, crane_sc.bringup.processes), readiness (discovery counts of every stream, then data
+on the feedforward and estimate streams, then ``/feedback_controller/enable`` until it reports tracking - waits
+on events, never fixed sleeps), plan (``--trajectory`` as /crane/trajectory_request or ``--goal`` as /crane/goal;
+the generator's /crane/plan_status must say ``accepted``), record until the plan ``finished`` plus ``--settle``
+(or ``--duration`` after acceptance; node clock, so sim time under ``--sim-time``), stop every process, evaluate
+(crane_sc.bringup.recorder) and write CSV + JSON + PNG. A hard wall-clock ``--deadline`` bounds everything;
+Ctrl-C / SIGTERM stop the run in order. Exit code 0: the plan ran and no node died; 1: a node died, the plan was
+refused or did not finish, the controller stopped on a fault or the run could not be evaluated; 130: interrupted.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+from ..core.params import Limits
+from .processes import NODE_MODULES, GraphProcesses, cpu_seconds, params_file
+
+__all__ = ["CONTROLLERS", "build_parser", "run", "node_arguments"]
+
+#: --controller -> feedback_controller ``mode``
+CONTROLLERS = {"sc": "sc", "sc+lqr": "lqr", "smc": "smc"}
+EXIT_OK, EXIT_FAILED, EXIT_INTERRUPTED = 0, 1, 130
+
+
+class RunFailed(Exception):
+    """The run cannot go on; the message says why."""
+
+
+def _point(text: str):
+    try:
+        x, z = (float(c) for c in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,Z in m, got {text!r}") from None
+    return x, z
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="crane_bringup", description=__doc__.splitlines()[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    what = ap.add_mutually_exclusive_group()
+    what.add_argument("--trajectory", choices=("paper1", "paper2", "paper3"), default="paper1",
+                      help="the paper's trajectory, sent as /crane/trajectory_request")
+    what.add_argument("--goal", type=_point, metavar="X,Z", help="load goal in m (z down), sent as /crane/goal")
+    ap.add_argument("--controller", choices=sorted(CONTROLLERS), default="sc+lqr")
+    ap.add_argument("--sim-time", action="store_true", help="crane_sim publishes /clock in lockstep with the "
+                    "commands, the other nodes use_sim_time:=true (default: real time)")
+    ap.add_argument("--rate-hz", type=float, default=None, help="control rate of every node (default: the YAML's)")
+    ap.add_argument("--duration", type=float, default=None, help="s to record after the plan was accepted "
+                    "(default: until it finished, plus --settle)")
+    ap.add_argument("--settle", type=float, default=3.0, help="s recorded after the plan finished")
+    ap.add_argument("--out-dir", default="results/bringup", help="CSV, JSON, PNG and the node logs go here")
+    ap.add_argument("--params-file", default=None, help="node parameters (default: crane_sc.yaml of the code "
+                    "that runs: source checkout, else the installed share/crane_sc/config)")
+    ap.add_argument("-p", "--param", action="append", default=[], metavar="NODE:NAME:=VALUE",
+                    help="extra parameter override for one node (repeatable)")
+    ap.add_argument("--startup-timeout", type=float, default=30.0, help="wall s for discovery and readiness")
+    ap.add_argument("--deadline", type=float, default=300.0, help="hard wall-clock limit of the whole run in s")
+    ap.add_argument("--no-plot", action="store_true", help="skip the PNG")
+    return ap
+
+
+def node_arguments(name: str, args, params: Path) -> list:
+    """--ros-args of node ``name`` (after the params file, so that these overrides win)."""
+    out = ["--params-file", str(params)]
+    if args.rate_hz is not None:
+        out += ["-p", f"rate_hz:={float(args.rate_hz)!r}"]
+        if name == "swing_estimator":   # stamp tolerances must stay below dt/2
+            tol = min(1e-3, 0.4 / args.rate_hz)
+            out += ["-p", f"swing_estimator:stamp_tolerance:={tol!r}",
+                    "-p", f"swing_estimator:rope_force_tolerance:={min(2e-3, tol)!r}"]
+    if name == "crane_sim":
+        out += ["-p", f"crane_sim:sim_time.publish_clock:={'true' if args.sim_time else 'false'}"]
+    else:
+        out += ["-p", f"use_sim_time:={'true' if args.sim_time else 'false'}"]
+    if name == "feedback_controller":
+        out += ["-p", f"feedback_controller:mode:={CONTROLLERS[args.controller]}",
+                "-p", "feedback_controller:autostart:=true"]
+    for p in args.param:
+        if p.split(":", 1)[0] == name:
+            out += ["-p", p]
+    return out
+
+
+class _Run:
+    """One bringup run: processes, the recorder and the readiness / plan / record phases."""
+
+    def __init__(self, args):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.parameter import Parameter
+        from rclpy.signals import SignalHandlerOptions
+
+        from .recorder import GraphRecorder
+
+        self.args, self.rclpy = args, rclpy
+        self.stop = threading.Event()
+        self.wall_deadline = time.monotonic() + args.deadline
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        self.rec = GraphRecorder(parameter_overrides=[Parameter("use_sim_time", value=bool(args.sim_time))])
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.rec)
+        self.procs = None
+        self.cpu0 = {}
+
+    def spin_until(self, predicate, timeout_s: float, what: str, clock: str = "wall") -> None:
+        """Spin until ``predicate()``; RunFailed on timeout (wall or node clock), a dead node or the deadline."""
+        rec = self.rec
+        t_end = time.monotonic() + timeout_s if clock == "wall" else None
+        n_end = None
+        while not predicate():
+            if self.stop.is_set():
+                raise KeyboardInterrupt
+            dead = self.procs.dead()
+            if dead:
+                raise RunFailed("node died: " + ", ".join(f"{n} (exit code {c})" for n, c in dead))
+            if time.monotonic() > self.wall_deadline:
+                raise RunFailed(f"hard deadline of {self.args.deadline:g} s reached while waiting for {what}")
+            if clock == "wall" and time.monotonic() > t_end:
+                raise RunFailed(f"timed out after {timeout_s:g} s waiting for {what}")
+            if clock == "node":
+                now = rec.get_clock().now().nanoseconds
+                if now and n_end is None:
+                    n_end = now + int(timeout_s * 1e9)
+                if n_end is not None and now > n_end:
+                    raise RunFailed(f"timed out after {timeout_s:g} s (node clock) waiting for {what}")
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def spin_for(self, seconds: float) -> None:
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end and not self.stop.is_set():
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def status_since(self, index: int, events=("accepted", "refused")):
+        for _, text in self.rec.plan_status[index:]:
+            if text.split(" ", 1)[0] in events:
+                return text
+        return None
+
+    def execute(self) -> dict:
+        from geometry_msgs.msg import PointStamped
+        from std_msgs.msg import String
+        from std_srvs.srv import SetBool
+
+        from ..nodes.qos import publisher_qos
+
+        args, rec = self.args, self.rec
+        params = Path(args.params_file) if args.params_file else params_file()
+        out = Path(args.out_dir)
+        self.procs = GraphProcesses(out / "logs")
+        for name, module in NODE_MODULES.items():
+            self.procs.start(name, module, node_arguments(name, args, params))
+        print(f"crane_bringup: started {', '.join(f'{n} ({p})' for n, p in self.procs.pids().items())}; "
+              f"params {params}; logs in {out / 'logs'}", flush=True)
+        if args.goal is None:
+            pub = rec.create_publisher(String, "/crane/trajectory_request", publisher_qos("trajectory_request"))
+            msg = String(data=args.trajectory)
+        else:
+            pub = rec.create_publisher(PointStamped, "/crane/goal", publisher_qos("goal"))
+            msg = PointStamped()
+            msg.point.x, msg.point.z = args.goal
+        rec.recording = True
+        t_up = time.monotonic()
+        self.spin_until(lambda: all(c > 0 for c in rec.counts().values()) and pub.get_subscription_count() > 0,
+                        args.startup_timeout, "discovery of every stream")
+        self.spin_until(lambda: rec.feedforward and rec.estimate and rec.truth, args.startup_timeout,
+                        "feedforward and state estimate data")
+        enable = rec.create_client(SetBool, "/feedback_controller/enable")
+        reply = None
+        while reply is None or not reply.success:
+            self.spin_until(enable.service_is_ready, args.startup_timeout, "the controller's ~/enable service")
+            fut = enable.call_async(SetBool.Request(data=True))
+            self.spin_until(fut.done, args.startup_timeout, "the ~/enable reply")
+            reply = fut.result()
+            if not reply.success:
+                if time.monotonic() - t_up > args.startup_timeout:
+                    raise RunFailed(f"feedback_controller refuses to track: {reply.message}")
+                self.spin_for(0.2)   # retry interval: the desired and estimated states converge meanwhile
+        print(f"crane_bringup: graph ready in {time.monotonic() - t_up:.1f} s (controller: {reply.message}); "
+              f"sending {args.goal if args.goal is not None else repr(args.trajectory)}", flush=True)
+        self.cpu0 = {n: (cpu_seconds(p), time.monotonic()) for n, p in self.procs.pids().items()}
+        i0 = len(rec.plan_status)
+        pub.publish(msg)
+        self.spin_until(lambda: self.status_since(i0) is not None, args.startup_timeout, "the plan status")
+        text = self.status_since(i0)
+        print(f"crane_bringup: {text}", flush=True)
+        if text.startswith("refused"):
+            raise RunFailed(f"plan refused: {text}")
+        if args.duration is not None:
+            t_stop = rec.get_clock().now().nanoseconds + int(args.duration * 1e9)
+            self.spin_until(lambda: rec.get_clock().now().nanoseconds >= t_stop, args.duration * 10 + 60,
+                            "the end of --duration", clock="node")
+        else:
+            self.spin_until(lambda: self.status_since(i0, ("finished",)) is not None, 600.0, "the plan to finish",
+                            clock="node")
+            t_stop = rec.get_clock().now().nanoseconds + int(args.settle * 1e9)
+            self.spin_until(lambda: rec.get_clock().now().nanoseconds >= t_stop, args.settle * 10 + 60,
+                            "the settle time", clock="node")
+        return {n: (100.0 * (cpu_seconds(p) - self.cpu0[n][0]) / (time.monotonic() - self.cpu0[n][1])
+                    if cpu_seconds(p) is not None and self.cpu0[n][0] is not None else math.nan)
+                for n, p in self.procs.pids().items()}
+
+    def close(self) -> dict:
+        codes = self.procs.stop_all() if self.procs is not None else {}
+        self.executor.shutdown(timeout_sec=2.0)
+        self.rec.destroy_node()
+        self.rclpy.try_shutdown()
+        return codes
+
+
+def run(args) -> int:
+    """Run the graph as ``args`` (build_parser) say; returns the exit code."""
+    from .report import finish
+
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    if os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST":
+        os.environ.pop("ROS_LOCALHOST_ONLY", None)
+    r = _Run(args)
+    previous = {s: signal.signal(s, lambda *_: r.stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    failure, cpu, code = None, {}, EXIT_OK
+    try:
+        cpu = r.execute()
+        dead = r.procs.dead()
+        if dead:
+            failure = "node died: " + ", ".join(f"{n} (exit code {c})" for n, c in dead)
+    except RunFailed as exc:
+        failure = str(exc)
+    except KeyboardInterrupt:
+        failure, code = "interrupted", EXIT_INTERRUPTED
+    finally:
+        pids = r.procs.pids() if r.procs is not None else {}
+        logs = {n: p.log_path for n, p in r.procs.nodes.items()} if r.procs is not None else {}
+        exit_codes = r.close()
+        for s, h in previous.items():
+            signal.signal(s, h)
+    ok = finish(r.rec, args, Limits(), failure, cpu, pids, exit_codes, logs)
+    return code if code else (EXIT_OK if ok else EXIT_FAILED)
+
+
+def main(argv=None) -> int:
+    return run(build_parser().parse_args(argv))

@@ -1,0 +1,180 @@
+"""The five crane_sc nodes as separate processes: command lines, environment, process groups, hard deadline.
+
+Each node runs as ``python -m <module> --ros-args --params-file <crane_sc.yaml> -p use_sim_time:=...`` in its own
+process group (``start_new_session``) with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless the caller chose a
+range, and with PR_SET_PDEATHSIG = SIGTERM so that a child never outlives a bringup that was killed. ``stop_all``
+sends SIGTERM to every group, waits up to ``grace_s`` and SIGKILLs what is left; it runs on a normal end, on
+Ctrl-C, on an exception and when the hard deadline expires, so nothing is left behind.
+"""
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import crane_sc
+
+__all__ = ["NODE_MODULES", "NodeProcess", "GraphProcesses", "params_file", "source_root", "node_env",
+           "cpu_seconds"]
+
+#: node name -> module run with ``python -m`` (the console scripts of setup.py call the same ``main``)
+NODE_MODULES = {
+    "trajectory_generator": "crane_sc.nodes.trajectory_generator",
+    "sc_feedforward": "crane_sc.nodes.sc_feedforward",
+    "feedback_controller": "crane_sc.nodes.feedback_controller",
+    "swing_estimator": "crane_estimator.node",
+    "crane_sim": "crane_sim.node",
+}
+
+_PR_SET_PDEATHSIG = 1
+
+
+def source_root() -> Path | None:
+    """The repository root if crane_sc is imported from a source checkout (config/ and package.xml beside it)."""
+    root = Path(crane_sc.__file__).resolve().parents[1]
+    return root if (root / "package.xml").is_file() and (root / "config" / "crane_sc.yaml").is_file() else None
+
+
+def params_file() -> Path:
+    """config/crane_sc.yaml matching the code that runs: the source tree's when crane_sc is imported from a
+    checkout, else the installed share/crane_sc/config (ament index, then sys.prefix)."""
+    root = source_root()
+    if root is not None:
+        return root / "config" / "crane_sc.yaml"
+    candidates = []
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+        try:
+            candidates.append(Path(get_package_share_directory("crane_sc")) / "config" / "crane_sc.yaml")
+        except (PackageNotFoundError, KeyError, ValueError):
+            pass
+    except ImportError:
+        pass
+    candidates.append(Path(sys.prefix) / "share" / "crane_sc" / "config" / "crane_sc.yaml")
+    for c in candidates:
+        if c.is_file():
+            return c
+    raise FileNotFoundError("crane_sc.yaml not found in the installed share/crane_sc/config nor in a source "
+                            f"checkout (looked at {[str(c) for c in candidates]}); pass --params-file")
+
+
+def node_env(base=None) -> dict:
+    """Environment of a node process: loopback discovery unless set, unbuffered output, the source tree on
+    PYTHONPATH when running from a checkout."""
+    env = dict(os.environ if base is None else base)
+    if not env.get("ROS_AUTOMATIC_DISCOVERY_RANGE"):
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        env.pop("ROS_LOCALHOST_ONLY", None)   # deprecated; would print warnings next to the new variable
+    env["PYTHONUNBUFFERED"] = "1"
+    root = source_root()
+    if root is not None:
+        parts = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p and Path(p).resolve() != root]
+        env["PYTHONPATH"] = os.pathsep.join([str(root)] + parts)
+    return env
+
+
+def _child_setup() -> None:
+    # runs in the child between fork and exec: die with the parent (Linux; silently skipped elsewhere)
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
+
+
+def cpu_seconds(pid: int) -> float | None:
+    """User + system CPU time of ``pid`` in s from /proc/<pid>/stat (None if it is gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+@dataclass
+class NodeProcess:
+    name: str
+    cmd: list
+    log_path: Path
+    proc: subprocess.Popen | None = None
+    exit_code: int | None = None
+    _log: object = field(default=None, repr=False)
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def poll(self):
+        if self.proc is not None and self.exit_code is None:
+            self.exit_code = self.proc.poll()
+        return self.exit_code
+
+    def tail(self, n: int = 15) -> str:
+        try:
+            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-n:])
+        except OSError:
+            return ""
+
+
+class GraphProcesses:
+    """Start node processes, watch them, stop them all (SIGTERM, then SIGKILL after ``grace_s``)."""
+
+    def __init__(self, log_dir: Path, env: dict | None = None, grace_s: float = 5.0):
+        self.log_dir = Path(log_dir)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.env = node_env(env)
+        self.grace_s = float(grace_s)
+        self.nodes: dict = {}
+
+    def start(self, name: str, module: str, ros_args) -> NodeProcess:
+        cmd = [sys.executable, "-m", module, "--ros-args", *ros_args]
+        node = NodeProcess(name, cmd, self.log_dir / f"{name}.log")
+        node._log = open(node.log_path, "w")
+        node._log.write("$ " + " ".join(cmd) + "\n")
+        node._log.flush()
+        node.proc = subprocess.Popen(cmd, env=self.env, stdout=node._log, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_child_setup)
+        self.nodes[name] = node
+        return node
+
+    def dead(self) -> list:
+        """Nodes that have exited (name, exit code)."""
+        return [(n.name, n.exit_code) for n in self.nodes.values() if n.poll() is not None]
+
+    def pids(self) -> dict:
+        return {n.name: n.pid for n in self.nodes.values()}
+
+    def _signal(self, node: NodeProcess, sig) -> None:
+        if node.poll() is None:
+            try:
+                os.killpg(node.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def stop_all(self) -> dict:
+        """SIGTERM every group, wait up to grace_s, SIGKILL the rest; returns name -> exit code."""
+        for node in self.nodes.values():
+            self._signal(node, signal.SIGTERM)
+        deadline = time.monotonic() + self.grace_s
+        for node in self.nodes.values():
+            try:
+                node.proc.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
+        for node in self.nodes.values():
+            if node.poll() is None:
+                self._signal(node, signal.SIGKILL)
+                try:
+                    node.proc.wait(5.0)
+                except subprocess.TimeoutExpired:
+                    pass
+            node.poll()
+            if node._log is not None:
+                node._log.close()
+                node._log = None
+        return {n.name: n.exit_code for n in self.nodes.values()}

@@ -1,0 +1,108 @@
+"""The bringup's result: evaluation of the recording, the printed summary and the CSV / JSON / PNG files."""
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..analysis.metrics import format_metrics
+from .recorder import CSV_COLUMNS, evaluate
+
+__all__ = ["finish", "format_timing", "controller_fault"]
+
+_NS = 1_000_000_000
+
+
+def _dt(rec) -> float:
+    stamps = np.array([r[0] for r in rec.reference], dtype=float)
+    if len(stamps) < 2:
+        raise ValueError("too few reference messages to find the control period")
+    return float(np.median(np.diff(stamps))) / _NS
+
+
+def controller_fault(rec) -> str | None:
+    """Why the feedback controller stopped on a fault, from its latest diagnostics, or None."""
+    st = rec.diagnostics.get("crane_sc/feedback_controller")
+    if st is None:
+        return "no diagnostics from feedback_controller"
+    trips = st["values"].get("watchdog_trips", "0")
+    if st["level"] == 2 or trips != "0" or st["values"].get("controller_errors", "0") != "0":
+        return f"feedback_controller: {st['message']} (watchdog trips {trips})"
+    return None
+
+
+def _ms(d: dict) -> str:
+    return "/".join("-" if math.isnan(d[k]) else f"{d[k]:.3f}" for k in ("p50", "p99", "max"))
+
+
+def format_timing(t: dict) -> str:
+    return "\n".join([
+        f"command stream: {t['commands']} commands in {t['periods']} periods, missed cycles {t['missed_cycles']}, "
+        f"extra commands {t['extra_commands']}",
+        f"command period (publish times) p50/p99/max {_ms(t['command_period_ms'])} ms; jitter |period - dt| "
+        f"p50/p99/max {_ms(t['command_jitter_ms'])} ms",
+        f"latency /joint_states -> command p50/p99/max {_ms(t['latency_joint_states_to_command_ms'])} ms "
+        f"({t['latency_joint_states_to_command_ms']['n']} matched)",
+    ])
+
+
+def _write_csv(path: Path, run) -> None:
+    cols = np.column_stack([run.t, run.z_d, run.z, run.y, run.v, run.y_hat, run.u, run.u_d])
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(CSV_COLUMNS)
+        for row in cols:
+            w.writerow([f"{x:.10g}" for x in row])
+
+
+def finish(rec, args, limits, failure, cpu, pids, exit_codes, logs) -> bool:
+    """Evaluate, print and write the results; True if the run succeeded."""
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    what = "goal_{:g}_{:g}".format(*args.goal) if args.goal is not None else args.trajectory
+    stem = f"graph_{what}_{args.controller.replace('+', '-')}"
+    run, metrics = None, {}
+    try:
+        run, metrics = evaluate(rec, _dt(rec), limits, args.settle)
+    except ValueError as exc:
+        failure = failure or f"cannot evaluate the run: {exc}"
+    if failure is None:
+        failure = controller_fault(rec)
+    ok = failure is None
+    result = {
+        "ok": ok, "failure": failure,
+        "meta": {"trajectory": None if args.goal is not None else args.trajectory,
+                 "goal": list(args.goal) if args.goal is not None else None, "controller": args.controller,
+                 "sim_time": bool(args.sim_time), "rate_hz": args.rate_hz, "settle_s": args.settle},
+        "metrics": metrics, "cpu_percent": cpu, "pids": pids, "exit_codes": exit_codes,
+        "diagnostics": rec.diagnostics, "plan_status": [t for _, t in rec.plan_status],
+        "logs": {n: str(p) for n, p in logs.items()},
+    }
+    (out / f"{stem}.json").write_text(json.dumps(result, indent=1, default=str))
+    base = "sim time" if args.sim_time else "real time"
+    print(f"\ncrane_bringup: {what}, {args.controller.upper()}, {base}: " + ("ok" if ok else f"FAILED: {failure}"))
+    if run is not None:
+        _write_csv(out / f"{stem}.csv", run)
+        print(format_metrics(metrics))
+        print(format_timing(metrics["timing"]))
+        if not args.no_plot:
+            from ..analysis.plots import plot_runs
+            plot_runs({f"graph {args.controller.upper()}": run}, str(out / f"{stem}.png"),
+                      f"{what}, {args.controller.upper()}, ROS graph ({base})")
+    if cpu:
+        print("CPU per node [%]: " + ", ".join(f"{n} {c:.1f}" for n, c in cpu.items()))
+    for name, code in exit_codes.items():
+        if code not in (0, None):
+            print(f"{name} exited with code {code}; last log lines:\n{_tail(logs.get(name))}")
+    print(f"wrote {out / stem}.json" + (f"/.csv{'' if args.no_plot else '/.png'}" if run is not None else ""))
+    return ok
+
+
+def _tail(path, n: int = 12) -> str:
+    try:
+        return "\n".join(Path(path).read_text(errors="replace").splitlines()[-n:])
+    except (OSError, TypeError):
+        return ""
