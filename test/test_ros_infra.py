@@ -33,6 +33,9 @@ def test_run_time_parameter_changes_are_validated_with_reasons(ros):  # noqa: F8
         (Parameter("planning.mode", value="fast"), "must be one of"),                # choices
         (Parameter("planning.tf_min", value=200.0), "tf_min < planning.tf_max"),      # cross-field
         (Parameter("limits.s_max", value=-1.0), "min < max"),                        # Limits check
+        (Parameter("limits.ds_max", value=5.0), "beyond the hardware limit"),        # wider than the drive
+        (Parameter("limits.s_max", value=25.0), "beyond the hardware limit"),        # past the end stop
+        (Parameter("hardware.ds_max", value=5.0), "read-only"),
         (Parameter("planning.tf_max", value=100), "Wrong parameter type"),           # int for a float
     ]
     for param, reason in cases:
@@ -41,6 +44,8 @@ def test_run_time_parameter_changes_are_validated_with_reasons(ros):  # noqa: F8
     assert gen.options.mean_speed == 0.3 and gen.options.tf_min == 0.5   # unchanged
     (res,) = gen.set_parameters([Parameter("planning.mean_speed", value=0.5)])
     assert res.successful and gen.options.mean_speed == 0.5
+    (res,) = gen.set_parameters([Parameter("limits.ds_max", value=1.5)])   # narrower than the drive: fine
+    assert res.successful and gen.limits.ds == (-1.5, 1.5)
 
 
 def test_remote_caller_receives_the_reason(ros):  # noqa: F811

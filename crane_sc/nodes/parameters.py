@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 
-from ..core.params import CraneParams, Limits
+from ..core.params import CraneParams, Limits, ParameterError
 from ..interfaces import topic
 
 __all__ = ["ParamSpec", "NodeParameters", "ConfigurationError", "topic_spec", "CRANE_SPECS", "LIMIT_SPECS",
@@ -92,7 +92,25 @@ LIMIT_SPECS = (
     ParamSpec("limits.accel_l_max", 3.0, "largest |rope acceleration l''| in m/s^2", (0.001, 100.0)),
     ParamSpec("limits.min_rope_force", 0.0, "smallest admissible rope force F_S in N (paper: F_S > 0)",
               (0.0, 1e6)),
+    # What the machine can do (end stops, drive ratings): read-only; the operating limits above must lie within.
+    ParamSpec("hardware.s_min", 0.0, "rail end stop (low) in m; limits.s_min must not be below", (-100.0, 100.0),
+              read_only=True),
+    ParamSpec("hardware.s_max", 20.0, "rail end stop (high) in m; limits.s_max must not be above",
+              (-100.0, 100.0), read_only=True),
+    ParamSpec("hardware.l_min", 3.0, "shortest rope the winch allows in m", (0.1, 100.0), read_only=True),
+    ParamSpec("hardware.l_max", 12.0, "longest rope the winch allows in m", (0.1, 100.0), read_only=True),
+    ParamSpec("hardware.ds_max", 3.0, "trolley drive rating |s'| in m/s", (0.001, 10.0), read_only=True),
+    ParamSpec("hardware.dl_max", 2.0, "winch drive rating |l'| in m/s", (0.001, 10.0), read_only=True),
+    ParamSpec("hardware.accel_s_max", 3.0, "trolley drive rating |s''| in m/s^2", (0.001, 100.0), read_only=True),
+    ParamSpec("hardware.accel_l_max", 3.0, "winch drive rating |l''| in m/s^2", (0.001, 100.0), read_only=True),
 )
+
+#: operating limit -> (hardware limit, sense): the operating range must lie inside what the machine can do
+_WITHIN_HARDWARE = {"limits.s_min": ("hardware.s_min", 1), "limits.s_max": ("hardware.s_max", -1),
+                    "limits.l_min": ("hardware.l_min", 1), "limits.l_max": ("hardware.l_max", -1),
+                    "limits.ds_max": ("hardware.ds_max", -1), "limits.dl_max": ("hardware.dl_max", -1),
+                    "limits.accel_s_max": ("hardware.accel_s_max", -1),
+                    "limits.accel_l_max": ("hardware.accel_l_max", -1)}
 
 
 def crane_params(values: dict) -> CraneParams:
@@ -102,7 +120,11 @@ def crane_params(values: dict) -> CraneParams:
 
 
 def limits(values: dict) -> Limits:
-    """Limits from ``limits.*`` values (raises ParameterError, a ValueError, with the reason)."""
+    """Limits from ``limits.*`` values (raises ParameterError, a ValueError, with the reason), checked against
+    the ``hardware.*`` ratings when the node declares them: a limit wider than the machine is refused."""
+    for key, (hw, sense) in _WITHIN_HARDWARE.items():
+        if hw in values and sense * (values[key] - values[hw]) < 0.0:
+            raise ParameterError(f"{key} = {values[key]:g} is beyond the hardware limit {hw} = {values[hw]:g}")
     sym = lambda key: (-values[key], values[key])  # noqa: E731 - symmetric ranges of Table 2
     return Limits(phi=sym("limits.phi_max"), dphi=sym("limits.dphi_max"),
                   l=(values["limits.l_min"], values["limits.l_max"]), dl=sym("limits.dl_max"),
