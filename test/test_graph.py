@@ -1,0 +1,159 @@
+"""The whole graph as five processes through crane_bringup: paper trajectory 1 in sim time, and clean stops."""
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from ros_harness import REPO
+
+INSTALLED = os.environ.get("CRANE_SC_REQUIRE_INSTALLED") == "1"
+
+
+class Bringup:
+    """crane_bringup in its own process group with a hard deadline; output collected line by line."""
+
+    def __init__(self, args, deadline_s=120.0):
+        env = dict(os.environ)
+        if INSTALLED:   # `make test`: the installed console script, config from share/crane_sc
+            cmd = [os.path.join(os.path.dirname(sys.executable), "crane_bringup")]
+        else:
+            cmd = [sys.executable, "-m", "crane_sc.bringup"]
+            env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in env.get("PYTHONPATH", "").split(
+                os.pathsep) if p])
+        self.proc = subprocess.Popen(cmd + list(args), env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     text=True, start_new_session=True)
+        self.lines, self._cond = [], threading.Condition()
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+        self._killer = threading.Timer(deadline_s, lambda: self.signal_group(signal.SIGKILL))
+        self._killer.start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            with self._cond:
+                self.lines.append(line.rstrip("\n"))
+                self._cond.notify_all()
+
+    @property
+    def output(self):
+        with self._cond:
+            return "\n".join(self.lines)
+
+    def wait_line(self, pattern, timeout=60.0):
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while True:
+                for ln in self.lines:
+                    m = re.search(pattern, ln)
+                    if m:
+                        return m
+                if time.monotonic() > deadline or self.proc.poll() is not None:
+                    return None
+                self._cond.wait(0.1)
+
+    def signal_group(self, sig):
+        try:
+            os.killpg(self.proc.pid, sig)
+        except ProcessLookupError:
+            pass
+
+    def wait(self, timeout):
+        try:
+            return self.proc.wait(timeout)
+        finally:
+            self._killer.cancel()
+            self._reader.join(5.0)
+
+    def close(self):
+        if self.proc.poll() is None:
+            self.signal_group(signal.SIGKILL)
+            self.proc.wait(10.0)
+        self._killer.cancel()
+
+
+@pytest.fixture
+def bringup():
+    started = []
+
+    def start(args, deadline_s=120.0):
+        b = Bringup(args, deadline_s)
+        started.append(b)
+        return b
+    yield start
+    for b in started:
+        b.close()
+
+
+def alive(pid: int) -> bool:
+    """True if ``pid`` still runs one of our nodes (a reused pid running something else does not count)."""
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as fh:
+            cmd = fh.read().decode(errors="replace")
+    except OSError:
+        return False
+    return "crane_sc" in cmd or "crane_sim" in cmd or "crane_estimator" in cmd
+
+
+def started_pids(b):
+    m = b.wait_line(r"crane_bringup: started (.*); params", 60.0)
+    assert m, b.output
+    return {name: int(pid) for name, pid in re.findall(r"(\w+) \((\d+)\)", m.group(1))}
+
+
+def test_graph_tracks_paper1_in_sim_time_with_one_command_per_period(bringup, tmp_path):
+    t0 = time.monotonic()
+    b = bringup(["--sim-time", "--trajectory", "paper1", "--controller", "sc+lqr", "--settle", "2",
+                 "--out-dir", str(tmp_path), "--no-plot", "--deadline", "100"])
+    code = b.wait(110.0)
+    wall = time.monotonic() - t0
+    assert code == 0, b.output
+    res = json.loads((tmp_path / "graph_paper1_sc-lqr.json").read_text())
+    m, timing = res["metrics"], res["metrics"]["timing"]
+    print(f"\ngraph (sim time): max {1e3 * m['max_load_error_m']:.2f} mm, RMS {1e3 * m['rms_load_error_m']:.2f} mm; "
+          f"{timing['commands']} commands in {timing['periods']} periods; latency "
+          f"{timing['latency_joint_states_to_command_ms']}; {wall:.1f} s wall")
+    # Measured: graph 1.5-2.8 mm max, 1.0-1.4 mm RMS over 8 runs. The offline loop (the same objects in one
+    # process, run_closed_loop(paper1, 'sc+lqr', 'ukf', schedule=True)) gives 1.9-4.1 mm max, 0.9-2.0 mm RMS over
+    # sensor-noise seeds 0-5; the graph's noise realisation relative to the motion differs from run to run
+    # (the motion starts at another sim time), so the bound is the offline spread plus margin: 5 mm / 2.5 mm.
+    # A feedforward applied one period late gives about 12 mm (NUMERICS.md).
+    assert m["max_load_error_m"] < 5e-3 and m["rms_load_error_m"] < 2.5e-3, m
+    assert m["residual_swing_deg"] < 0.1 and not m["limit_violations"]
+    # lockstep: every period of the evaluated window has exactly one command, no stamp is missing
+    assert timing["missed_cycles"] == 0 and timing["extra_commands"] == 0, timing
+    assert timing["commands"] == timing["periods"] >= int((10.0 + 2.0) / 0.01), timing
+    ctrl = res["diagnostics"]["crane_sc/feedback_controller"]["values"]
+    assert ctrl["watchdog_trips"] == "0" and ctrl["dropped"] == "0" and ctrl["unanswered"] == "0"
+    assert res["exit_codes"] == {name: 0 for name in res["pids"]}, res["exit_codes"]
+    assert not [n for n, pid in res["pids"].items() if alive(pid)], "node processes left behind"
+    rows = np.loadtxt(tmp_path / "graph_paper1_sc-lqr.csv", delimiter=",", skiprows=1)
+    assert np.allclose(np.diff(rows[:, 0]), 0.01, atol=1e-9), "truth samples must be contiguous on the dt grid"
+
+
+def test_ctrl_c_stops_every_process(bringup, tmp_path):
+    b = bringup(["--sim-time", "--out-dir", str(tmp_path), "--no-plot", "--deadline", "60"], deadline_s=90.0)
+    pids = started_pids(b)
+    assert set(pids) == {"trajectory_generator", "sc_feedforward", "feedback_controller", "swing_estimator",
+                         "crane_sim"}
+    assert b.wait_line(r"graph ready", 60.0), b.output
+    os.kill(b.proc.pid, signal.SIGINT)     # Ctrl-C to the bringup only (not to its children's groups)
+    assert b.wait(30.0) == 130, b.output
+    assert "FAILED: interrupted" in b.output
+    assert not [n for n, pid in pids.items() if alive(pid)], "node processes left behind"
+
+
+def test_a_dying_node_fails_the_run_and_the_rest_is_stopped(bringup, tmp_path):
+    b = bringup(["--sim-time", "--out-dir", str(tmp_path), "--no-plot", "--deadline", "60"], deadline_s=90.0)
+    pids = started_pids(b)
+    assert b.wait_line(r"accepted", 60.0), b.output
+    os.kill(pids["swing_estimator"], signal.SIGKILL)
+    assert b.wait(30.0) == 1, b.output
+    assert "node died: swing_estimator (exit code -9)" in b.output
+    assert not [n for n, pid in pids.items() if alive(pid)], "node processes left behind"
