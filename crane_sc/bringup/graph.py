@@ -23,7 +23,7 @@ from pathlib import Path
 from ..core.params import Limits
 from .processes import NODE_MODULES, GraphProcesses, cpu_seconds, params_file
 
-__all__ = ["CONTROLLERS", "build_parser", "run", "node_arguments"]
+__all__ = ["CONTROLLERS", "add_arguments", "build_parser", "run", "main", "node_arguments"]
 
 #: --controller -> feedback_controller ``mode``
 CONTROLLERS = {"sc": "sc", "sc+lqr": "lqr", "smc": "smc"}
@@ -42,9 +42,8 @@ def _point(text: str):
     return x, z
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="crane_bringup", description=__doc__.splitlines()[0],
-                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+def add_arguments(ap: argparse.ArgumentParser, out_dir: str = "results/bringup") -> None:
+    """The bringup's options (also those of ``crane-sc demo``)."""
     what = ap.add_mutually_exclusive_group()
     what.add_argument("--trajectory", choices=("paper1", "paper2", "paper3"), default="paper1",
                       help="the paper's trajectory, sent as /crane/trajectory_request")
@@ -56,7 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float, default=None, help="s to record after the plan was accepted "
                     "(default: until it finished, plus --settle)")
     ap.add_argument("--settle", type=float, default=3.0, help="s recorded after the plan finished")
-    ap.add_argument("--out-dir", default="results/bringup", help="CSV, JSON, PNG and the node logs go here")
+    ap.add_argument("--out-dir", default=out_dir, help="CSV, JSON, PNG and the node logs go here")
     ap.add_argument("--params-file", default=None, help="node parameters (default: crane_sc.yaml of the code "
                     "that runs: source checkout, else the installed share/crane_sc/config)")
     ap.add_argument("-p", "--param", action="append", default=[], metavar="NODE:NAME:=VALUE",
@@ -64,6 +63,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--startup-timeout", type=float, default=30.0, help="wall s for discovery and readiness")
     ap.add_argument("--deadline", type=float, default=300.0, help="hard wall-clock limit of the whole run in s")
     ap.add_argument("--no-plot", action="store_true", help="skip the PNG")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="crane_bringup", description=__doc__.splitlines()[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    add_arguments(ap)
     return ap
 
 

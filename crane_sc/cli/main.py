@@ -8,10 +8,10 @@ from ..core.feasibility import InfeasibleTrajectoryError
 from ..core.params import ParameterError
 from ..core.solvers import SolverError
 from ..core.trajectory import TrajectoryError
-from . import compare, feedforward, identify, plot, reproduce, simulate
+from . import compare, demo, feedforward, identify, plot, reproduce, simulate
 from .common import CLIError
 
-SUBCOMMANDS = (feedforward, simulate, reproduce, compare, identify, plot)
+SUBCOMMANDS = (feedforward, simulate, reproduce, compare, identify, plot, demo)
 
 
 def build_parser() -> argparse.ArgumentParser:
