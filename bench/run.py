@@ -6,8 +6,9 @@ import sys
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import feedforward  # noqa: E402
+import graph  # noqa: E402
 
-SECTIONS = {"feedforward": feedforward}
+SECTIONS = {"feedforward": feedforward, "graph": graph}
 
 
 def main():

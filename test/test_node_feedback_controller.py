@@ -18,7 +18,7 @@ from crane_sc.core.params import CraneParams, Limits
 from crane_sc.core.solvers import make_solver
 from crane_sc.core.trajectory import paper_trajectory
 from crane_sc.interfaces import ESTIMATE_JOINTS
-from crane_sc.nodes.conversions import feedforward_msg, joint_state_msg
+from crane_sc.nodes.conversions import feedforward_from_msg, feedforward_msg, joint_state_msg
 from crane_sc.nodes.feedback_controller import FeedbackController
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
 from crane_sim.plant import CranePlant
@@ -287,3 +287,42 @@ def test_invalid_inputs_are_dropped_and_counted(ros):  # noqa: F811
             c["dropped"]) == (2, 1, 1, 1, 5)
     u = rig.step(ff, est)                  # the valid pair still gives the law's command
     assert np.max(np.abs(u - u_ref)) <= 1e-12 and rig.node.supervisor.state == "tracking"
+
+
+def test_a_lost_feedforward_sample_is_bridged_by_the_one_before(ros):  # noqa: F811
+    steps = offline_run("lqr", K0 + 150)
+    rig = Rig(ros, mode="lqr", autostart=True)
+    law = FeedbackLaw("lqr", CraneParams(), LIM, DT, schedule=True)
+    law.reset((0.0, 0.0))
+    ffs = [feedforward_from_msg(f) for f, _, _ in steps]
+    lost = K0 + 100                    # mid-motion; its feedforward never arrives
+    err = 0.0
+    for k, (ff, est, _) in enumerate(steps):
+        if k == lost:
+            rig.set_time(T0_NS + k * DT_NS)
+            n = len(rig.cmd)
+            rig.send(est, "est")      # waits: the sample of t_k - dt is on the window's edge
+            assert len(rig.cmd) == n
+            continue
+        if k == lost + 1:
+            # sample k + 1 shows that sample k is lost: the waiting estimate of t_k is answered with sample k - 1
+            # advanced by dt (constant acceleration; u_d and dv shifted with the backward difference)
+            rig.set_time(T0_NS + k * DT_NS)
+            n = len(rig.cmd)
+            rig.send(ff, "ff")
+            assert ros.wait_for(lambda: len(rig.cmd) == n + 1)
+            a, b, y, v = ffs[lost - 1], ffs[lost - 2], steps[lost][1].position, steps[lost][1].velocity
+            desired = type("D", (), dict(y=[p + DT * (q + 0.5 * DT * c) for p, q, c in zip(a.y, a.v, a.dv)],
+                                         v=[q + DT * c for q, c in zip(a.v, a.dv)],
+                                         dv=[2 * c - d for c, d in zip(a.dv, b.dv)],
+                                         u=[2 * c - d for c, d in zip(a.u, b.u)]))
+            err = max(err, float(np.max(np.abs(np.array(rig.cmd.last.data) - law.command(y, v, desired)))))
+            rig.send(est, "est")
+            assert ros.wait_for(lambda: len(rig.cmd) == n + 2)
+            u = np.array(rig.cmd.last.data)
+        else:
+            u = rig.step(ff, est)
+        err = max(err, float(np.max(np.abs(u - law.command(est.position, est.velocity, ffs[k])))))
+    assert err <= 1e-12, err
+    sup = rig.node.supervisor
+    assert sup.state == "tracking" and sup.counts["watchdog_trips"] == 0 and sup.counts["advanced"] == 1

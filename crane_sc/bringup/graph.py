@@ -63,6 +63,9 @@ def add_arguments(ap: argparse.ArgumentParser, out_dir: str = "results/bringup")
     ap.add_argument("--startup-timeout", type=float, default=30.0, help="wall s for discovery and readiness")
     ap.add_argument("--deadline", type=float, default=300.0, help="hard wall-clock limit of the whole run in s")
     ap.add_argument("--no-plot", action="store_true", help="skip the PNG")
+    ap.add_argument("--record", choices=("all", "timing"), default="all", help="timing: record only /joint_states, "
+                    "the estimate and the commands (light, for benchmarks: no tracking metrics), from the moment "
+                    "the plan is accepted")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -103,13 +106,14 @@ class _Run:
         from rclpy.parameter import Parameter
         from rclpy.signals import SignalHandlerOptions
 
-        from .recorder import GraphRecorder
+        from .recorder import TIMING_TOPICS, GraphRecorder
 
         self.args, self.rclpy = args, rclpy
         self.stop = threading.Event()
         self.wall_deadline = time.monotonic() + args.deadline
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-        self.rec = GraphRecorder(parameter_overrides=[Parameter("use_sim_time", value=bool(args.sim_time))])
+        self.rec = GraphRecorder(topics=TIMING_TOPICS if args.record == "timing" else None,
+                                 parameter_overrides=[Parameter("use_sim_time", value=bool(args.sim_time))])
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.rec)
         self.procs = None
@@ -171,12 +175,13 @@ class _Run:
             pub = rec.create_publisher(PointStamped, "/crane/goal", publisher_qos("goal"))
             msg = PointStamped()
             msg.point.x, msg.point.z = args.goal
+        full = args.record == "all"
         rec.recording = True
         t_up = time.monotonic()
         self.spin_until(lambda: all(c > 0 for c in rec.counts().values()) and pub.get_subscription_count() > 0,
                         args.startup_timeout, "discovery of every stream")
-        self.spin_until(lambda: rec.feedforward and rec.estimate and rec.truth, args.startup_timeout,
-                        "feedforward and state estimate data")
+        self.spin_until(lambda: rec.estimate and rec.commands and (rec.feedforward and rec.truth or not full),
+                        args.startup_timeout, "feedforward, state estimate and command data")
         enable = rec.create_client(SetBool, "/feedback_controller/enable")
         reply = None
         while reply is None or not reply.success:
@@ -190,7 +195,7 @@ class _Run:
                 self.spin_for(0.2)   # retry interval: the desired and estimated states converge meanwhile
         print(f"crane_bringup: graph ready in {time.monotonic() - t_up:.1f} s (controller: {reply.message}); "
               f"sending {args.goal if args.goal is not None else repr(args.trajectory)}", flush=True)
-        self.cpu0 = {n: (cpu_seconds(p), time.monotonic()) for n, p in self.procs.pids().items()}
+        self.cpu0 = {n: (cpu_seconds(p), time.monotonic()) for n, p in self._cpu_pids().items()}
         i0 = len(rec.plan_status)
         pub.publish(msg)
         self.spin_until(lambda: self.status_since(i0) is not None, args.startup_timeout, "the plan status")
@@ -198,6 +203,9 @@ class _Run:
         print(f"crane_bringup: {text}", flush=True)
         if text.startswith("refused"):
             raise RunFailed(f"plan refused: {text}")
+        if not full:   # timing only: from the accepted plan on
+            for rows in (rec.estimate, rec.commands, rec.joint_states):
+                rows.clear()
         if args.duration is not None:
             t_stop = rec.get_clock().now().nanoseconds + int(args.duration * 1e9)
             self.spin_until(lambda: rec.get_clock().now().nanoseconds >= t_stop, args.duration * 10 + 60,
@@ -210,7 +218,10 @@ class _Run:
                             "the settle time", clock="node")
         return {n: (100.0 * (cpu_seconds(p) - self.cpu0[n][0]) / (time.monotonic() - self.cpu0[n][1])
                     if cpu_seconds(p) is not None and self.cpu0[n][0] is not None else math.nan)
-                for n, p in self.procs.pids().items()}
+                for n, p in self._cpu_pids().items()}
+
+    def _cpu_pids(self) -> dict:
+        return {**self.procs.pids(), "crane_bringup (recorder)": os.getpid()}
 
     def close(self) -> dict:
         codes = self.procs.stop_all() if self.procs is not None else {}

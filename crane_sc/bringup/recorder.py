@@ -38,7 +38,10 @@ from ..interfaces import QosIntent
 #: the recorder wants every sample: reliable (matches every crane_sc publisher) and a deep queue
 _RECORD_QOS = QosIntent("reliable", "volatile", 200, "recording")
 
-__all__ = ["GraphRecorder", "evaluate", "percentiles", "CSV_COLUMNS"]
+__all__ = ["GraphRecorder", "evaluate", "evaluate_timing", "percentiles", "CSV_COLUMNS", "TIMING_TOPICS"]
+
+#: what ``--record timing`` subscribes (a light recorder for benchmarks at high rates)
+TIMING_TOPICS = ("joint_states", "state_estimate", "commands", "diagnostics", "plan_status")
 
 CSV_COLUMNS = ("t", "zd_x", "zd_z", "z_x", "z_z", "s", "l", "phi", "ds", "dl", "dphi", "s_hat", "l_hat", "phi_hat",
                "u_s", "u_l", "ud_s", "ud_l")
@@ -47,7 +50,7 @@ CSV_COLUMNS = ("t", "zd_x", "zd_z", "z_x", "z_z", "s", "l", "phi", "ds", "dl", "
 class GraphRecorder(Node):
     """Subscribes the graph's topics (default names of crane_sc.interfaces) and keeps everything in lists."""
 
-    def __init__(self, **kw):
+    def __init__(self, topics=None, **kw):
         super().__init__("crane_bringup_recorder", **kw)
         self.reference, self.feedforward, self.truth, self.estimate = [], [], [], []
         self.joint_states, self.commands, self.plan_status = [], [], []
@@ -65,6 +68,8 @@ class GraphRecorder(Node):
                              ("commands", Float64MultiArray, self._on_command),
                              ("diagnostics", DiagnosticArray, self._on_diagnostics),
                              ("plan_status", String, self._on_status)):
+            if topics is not None and key not in topics:
+                continue
             qos = subscription_qos(key) if key == "plan_status" else qos_profile(_RECORD_QOS)
             self.subs[key] = self.create_subscription(typ, topic(key).name, cb, qos)
 
@@ -186,8 +191,18 @@ def evaluate(rec: GraphRecorder, dt: float, limits, settle_s: float) -> tuple:
     run = SimpleNamespace(t=t, z_d=z_d, z=z, y=y, v=v, y_hat=y_hat, u=u, u_d=u_d)
     m = run_metrics(t, z_d, z, y[:, 2], u, y, tf=(t_end - t_start) * 1e-9, limits=limits)
     m["motion_time_s"] = float((t_end - t_start) * 1e-9)
-    m["timing"] = _timing(rec, est, cmd, answer, t_ns, dt_ns)
+    m["timing"] = _timing(rec, est, cmd, answer, t_ns[0], t_ns[-1], len(t_ns), dt_ns)
     return run, m
+
+
+def evaluate_timing(rec: GraphRecorder, dt: float) -> dict:
+    """Timing of a recording of /joint_states, /crane/state_estimate and the commands only (``TIMING_TOPICS``):
+    every estimate recorded; a period is missed when its stamp has no estimate or no command."""
+    if not (rec.estimate and rec.commands):
+        raise ValueError(f"nothing to evaluate: {len(rec.estimate)} estimates, {len(rec.commands)} commands")
+    est, cmd, dt_ns = np.array(rec.estimate, dtype=float), np.array(rec.commands, dtype=float), dt * 1e9
+    lo, hi = est[0, 0], est[-1, 0]
+    return _timing(rec, est, cmd, _answers(est, cmd), lo, hi, int(round((hi - lo) / dt_ns)) + 1, dt_ns)
 
 
 def _answers(est, cmd) -> dict:
@@ -203,12 +218,13 @@ def _answers(est, cmd) -> dict:
     return out
 
 
-def _timing(rec, est, cmd, answer, t_ns, dt_ns) -> dict:
-    """Missed cycles, command periods and joint_states -> command latency over the evaluated stamps t_ns."""
-    rows = [i for i, s in enumerate(est[:, 0]) if t_ns[0] <= s <= t_ns[-1]]
+def _timing(rec, est, cmd, answer, lo, hi, n_periods, dt_ns) -> dict:
+    """Missed cycles, command periods and joint_states -> command latency over the stamps [lo, hi] that hold
+    ``n_periods`` periods."""
+    rows = [i for i, s in enumerate(est[:, 0]) if lo <= s <= hi]
     n_cmd = [len(answer.get(i, ())) for i in rows]
-    missing_stamps = len(t_ns) - len(rows)     # truth samples without an estimate (estimator skipped one)
-    out = {"periods": int(len(t_ns)), "estimates": len(rows), "commands": int(sum(n_cmd)),
+    missing_stamps = max(n_periods - len(rows), 0)   # periods without an estimate (a measurement was skipped)
+    out = {"periods": int(n_periods), "estimates": len(rows), "commands": int(sum(n_cmd)),
            "missed_cycles": int(sum(1 for n in n_cmd if n == 0) + missing_stamps),
            "extra_commands": int(sum(max(n - 1, 0) for n in n_cmd))}
     used = [answer[i][0] for i in rows if answer.get(i)]

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.metrics import format_metrics
-from .recorder import CSV_COLUMNS, evaluate
+from .recorder import CSV_COLUMNS, evaluate, evaluate_timing
 
 __all__ = ["finish", "format_timing", "controller_fault"]
 
@@ -17,9 +17,10 @@ _NS = 1_000_000_000
 
 
 def _dt(rec) -> float:
-    stamps = np.array([r[0] for r in rec.reference], dtype=float)
+    """The control period in s from the message stamps (reference, else estimates)."""
+    stamps = np.array([r[0] for r in (rec.reference or rec.estimate)], dtype=float)
     if len(stamps) < 2:
-        raise ValueError("too few reference messages to find the control period")
+        raise ValueError("too few messages to find the control period")
     return float(np.median(np.diff(stamps))) / _NS
 
 
@@ -66,7 +67,10 @@ def finish(rec, args, limits, failure, cpu, pids, exit_codes, logs) -> bool:
     stem = f"graph_{what}_{args.controller.replace('+', '-')}"
     run, metrics = None, {}
     try:
-        run, metrics = evaluate(rec, _dt(rec), limits, args.settle)
+        if getattr(args, "record", "all") == "timing":
+            metrics = {"timing": evaluate_timing(rec, _dt(rec))}
+        else:
+            run, metrics = evaluate(rec, _dt(rec), limits, args.settle)
     except ValueError as exc:
         failure = failure or f"cannot evaluate the run: {exc}"
     if failure is None:
@@ -87,7 +91,9 @@ def finish(rec, args, limits, failure, cpu, pids, exit_codes, logs) -> bool:
     if run is not None:
         _write_csv(out / f"{stem}.csv", run)
         print(format_metrics(metrics))
+    if "timing" in metrics:
         print(format_timing(metrics["timing"]))
+    if run is not None:
         if not args.no_plot:
             from ..analysis.plots import plot_runs
             plot_runs({f"graph {args.controller.upper()}": run}, str(out / f"{stem}.png"),

@@ -15,7 +15,8 @@ whole period late costs about 12 mm of load error on trajectory 1 instead of 1.5
 Arrival order is free: if the estimate arrives first and its sample may still come (sim time: both are stamped
 t_k; the one of t_k - dt is on the edge of the window), the estimate waits and the command is computed when the
 sample arrives (trigger on whichever of the two arrives last). A newer estimate replaces one still waiting (counted
-as ``unanswered``).
+as ``unanswered``). If the covering sample is missing from the stream (a later one arrived: the generator skipped
+a tick), the sample before the gap is advanced, up to ``input_timeout`` before t.
 
 States: STOPPED (the command ramps to zero through the law's CommandLimiter, so within the rate limits, and is
 then held at zero) and TRACKING (FeedbackLaw). STOPPED -> TRACKING only by ``enable`` (or ``autostart``, armed
@@ -115,8 +116,11 @@ class FeedforwardBuffer:
                                       f"{self._buf[-1].t_ns * 1e-9:.6f} s")
         self._buf.append(ff)
 
-    def select(self, t_ns: int, dt_ns: int, tol_ns: int):
-        """(MATCH, sample) | (WAIT, None) | (NONE, None) for an estimate stamped t_ns (module docstring)."""
+    def select(self, t_ns: int, dt_ns: int, tol_ns: int, reach_ns: int = 0):
+        """(MATCH, sample) | (WAIT, None) | (NONE, None) for an estimate stamped t_ns (module docstring).
+
+        ``reach_ns``: when the sample covering t is missing from the stream (a later one arrived already: the
+        generator skipped a tick), an older sample up to this far before t is used, advanced to t."""
         cover = None
         for ff in reversed(self._buf):
             if ff.t_ns <= t_ns + tol_ns:
@@ -129,6 +133,8 @@ class FeedforwardBuffer:
             # one period before: the sample stamped t is due unless a later one arrived already (it was lost)
             return (MATCH, cover) if newest.t_ns > t_ns + tol_ns else (WAIT, None)
         if newest is None or newest.t_ns > t_ns + tol_ns:
+            if cover is not None and t_ns - cover.t_ns <= reach_ns:
+                return MATCH, cover  # a gap in the feedforward stream: extrapolate the sample before it
             return NONE, None        # no feedforward, or the estimate is older than the buffer
         return WAIT, None            # the feedforward stream lags behind the estimate
 
@@ -152,7 +158,8 @@ class FeedbackSupervisor:
         self.dt_ns, self.tol_ns, self.timeout_ns = int(dt_ns), int(tol_ns), int(input_timeout_ns)
         self.future_ns = int(future_tol_ns)
         self.tolerances, self.autostart, self.hold = tolerances, bool(autostart), bool(hold_when_stopped)
-        self.buffer = FeedforwardBuffer()
+        # keep the samples of twice the input timeout: a late estimate still finds the sample of its stamp
+        self.buffer = FeedforwardBuffer(max(16, 2 * self.timeout_ns // self.dt_ns + 2))
         self.state, self.reason, self.faulted = STOPPED, "disabled (waiting for ~/enable)", False
         self._armed = self.autostart
         self.pending = None          # (t_ns, y, v) waiting for its feedforward
@@ -236,7 +243,7 @@ class FeedbackSupervisor:
     # ------------------------------------------------------------------------------------------ commands
     def _try(self, now_ns: int) -> Command | None:
         t_ns, y, v = self.pending
-        status, ff = self.buffer.select(t_ns, self.dt_ns, self.tol_ns)
+        status, ff = self.buffer.select(t_ns, self.dt_ns, self.tol_ns, self.timeout_ns)
         if status == WAIT and not self._stale(self.ff_arrival, now_ns):
             self.counts["waited"] += 1
             return None

@@ -1,0 +1,86 @@
+"""Real-time ROS graph (crane_bringup, five node processes): command period jitter, latency, CPU per node.
+
+For each control rate the whole graph runs in real time on paper trajectory 1 (SC+LQR) and is recorded for the
+duration after the plan was accepted, with the light recorder (``--record timing``: /joint_states, the state
+estimate and the commands only). Jitter = |command period - dt| from the controller's publish times (DDS source
+timestamps); latency = publish time of a command minus that of the /joint_states message of the estimate it
+answered (driver -> estimator -> controller); CPU = (utime + stime) / wall of each process from /proc/<pid>/stat;
+missed = periods whose measurement got no command (estimate skipped or unanswered).
+
+    python bench/graph.py [--duration 60] [--quick] [--rates 100 500]
+"""
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+RATES = (100.0, 500.0)
+NODES = ("trajectory_generator", "sc_feedforward", "feedback_controller", "swing_estimator", "crane_sim",
+         "crane_bringup (recorder)")
+
+
+def _bringup(rate: float, duration: float, out: Path) -> dict:
+    env = dict(os.environ)
+    env.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 101))   # no crosstalk with another run at once
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    cmd = [sys.executable, "-m", "crane_sc.bringup", "--rate-hz", str(rate), "--duration", str(duration),
+           "--record", "timing", "--no-plot", "--out-dir", str(out), "--deadline", str(duration + 120.0)]
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=duration + 180.0)
+    path = out / "graph_paper1_sc-lqr.json"
+    if not path.is_file():
+        raise RuntimeError(f"bringup at {rate:g} Hz wrote no result:\n{proc.stdout[-2000:]}")
+    return json.loads(path.read_text())
+
+
+def run(duration: float = 60.0, rates=RATES):
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="crane_sc_bench_graph_") as tmp:
+        for rate in rates:
+            res = _bringup(rate, duration, Path(tmp) / f"{rate:g}")
+            t = res["metrics"].get("timing", {})
+            rows.append(dict(rate=rate, duration=duration, ok=res["ok"], failure=res["failure"], timing=t,
+                             cpu=res["cpu_percent"]))
+    return rows
+
+
+def _f(d, key):
+    v = d.get(key, float("nan")) if d else float("nan")
+    return f"{v:.2f}"
+
+
+def print_table(rows):
+    print("ROS graph in real time (crane_bringup, paper1, SC+LQR): command jitter |period - dt|, "
+          "/joint_states -> command latency, CPU per process")
+    print(f"{'rate':>6}{'dur s':>7}{'jitter p50/p99/max ms':>24}{'latency p50/p99/max ms':>25}"
+          f"{'missed/periods':>16}  controller")
+    for r in rows:
+        t = r["timing"]
+        jit, lat = t.get("command_jitter_ms", {}), t.get("latency_joint_states_to_command_ms", {})
+        print(f"{r['rate']:>5g}H{r['duration']:>7g}{'/'.join(_f(jit, k) for k in ('p50', 'p99', 'max')):>24}"
+              f"{'/'.join(_f(lat, k) for k in ('p50', 'p99', 'max')):>25}"
+              f"{str(t.get('missed_cycles', '-')) + '/' + str(t.get('periods', '-')):>16}  "
+              + ("ok" if r["ok"] else f"FAILED: {r['failure']}"))
+    print(f"{'CPU %':>6}" + "".join(f"{n.split(' ')[0][:14]:>15}" for n in NODES))
+    for r in rows:
+        print(f"{r['rate']:>5g}H" + "".join(f"{r['cpu'].get(n, float('nan')):>15.1f}" for n in NODES))
+    for r in rows:
+        total = sum(v for v in r["cpu"].values() if v == v)
+        print(f"{r['rate']:g} Hz: all processes together {total:.0f} % of one core ({os.cpu_count()} cores here)")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=60.0, help="s recorded per rate (default %(default)s)")
+    ap.add_argument("--quick", action="store_true", help="10 s per rate")
+    ap.add_argument("--rates", type=float, nargs="+", default=list(RATES), help="control rates in Hz")
+    args = ap.parse_args()
+    print_table(run(10.0 if args.quick else args.duration, args.rates))
+
+
+if __name__ == "__main__":
+    main()
