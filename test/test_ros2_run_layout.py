@@ -131,11 +131,14 @@ def _stub(monkeypatch):
     class Obj:
         def __init__(self, *args, **kw):
             self.args, self.kw = args, kw
+
     class LaunchConfiguration:
         def __init__(self, name):
             self.name = name
+
         def perform(self, context):
             return context[self.name]
+
     mods = {"launch": dict(LaunchDescription=Obj), "launch.actions": dict(DeclareLaunchArgument=Obj,
                                                                          OpaqueFunction=Obj),
             "launch.substitutions": dict(LaunchConfiguration=LaunchConfiguration),

@@ -12,7 +12,6 @@ refused or did not finish, the controller stopped on a fault or the run could no
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import signal
