@@ -27,6 +27,8 @@ __all__ = ["CONTROLLERS", "add_arguments", "build_parser", "run", "main", "node_
 #: --controller -> feedback_controller ``mode``
 CONTROLLERS = {"sc": "sc", "sc+lqr": "lqr", "smc": "smc"}
 EXIT_OK, EXIT_FAILED, EXIT_INTERRUPTED = 0, 1, 130
+#: nodes whose counters are reported for the run (node_counters)
+_COUNTED = ("crane_sc/crane_sim", "crane_sc/feedback_controller", "crane_sc/swing_estimator")
 
 
 class RunFailed(Exception):
@@ -76,7 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def node_arguments(name: str, args, params: Path) -> list:
     """--ros-args of node ``name`` (after the params file, so that these overrides win)."""
-    out = ["--params-file", str(params)]
+    # diagnostics at 4 Hz: the run's counters are taken from the statuses around the plan (node_counters)
+    out = ["--params-file", str(params), "-p", "diagnostics.period:=0.25"]
     if args.rate_hz is not None:
         out += ["-p", f"rate_hz:={float(args.rate_hz)!r}"]
         if name == "swing_estimator":   # stamp tolerances must stay below dt/2
@@ -194,6 +197,8 @@ class _Run:
                 self.spin_for(0.2)   # retry interval: the desired and estimated states converge meanwhile
         print(f"crane_bringup: graph ready in {time.monotonic() - t_up:.1f} s (controller: {reply.message}); "
               f"sending {args.goal if args.goal is not None else repr(args.trajectory)}", flush=True)
+        self._fresh_diagnostics()
+        rec.diag_base = {k: dict(v) for k, v in rec.diagnostics.items()}   # the counters as the plan is sent
         self.cpu0 = {n: (cpu_seconds(p), time.monotonic()) for n, p in self._cpu_pids().items()}
         i0 = len(rec.plan_status)
         pub.publish(msg)
@@ -215,9 +220,22 @@ class _Run:
             t_stop = rec.get_clock().now().nanoseconds + int(args.settle * 1e9)
             self.spin_until(lambda: rec.get_clock().now().nanoseconds >= t_stop, args.settle * 10 + 60,
                             "the settle time", clock="node")
-        return {n: (100.0 * (cpu_seconds(p) - self.cpu0[n][0]) / (time.monotonic() - self.cpu0[n][1])
-                    if cpu_seconds(p) is not None and self.cpu0[n][0] is not None else math.nan)
-                for n, p in self._cpu_pids().items()}
+        cpu = {n: (100.0 * (cpu_seconds(p) - self.cpu0[n][0]) / (time.monotonic() - self.cpu0[n][1])
+                   if cpu_seconds(p) is not None and self.cpu0[n][0] is not None else math.nan)
+               for n, p in self._cpu_pids().items()}
+        self._fresh_diagnostics()
+        return cpu
+
+    def _fresh_diagnostics(self) -> None:
+        """Wait for one more status from every counted node (4 Hz), so that counters refer to now."""
+        rec = self.rec
+        seq = dict(rec.diag_seq)
+        try:
+            self.spin_until(lambda: all(rec.diag_seq.get(k, 0) > seq.get(k, 0) for k in _COUNTED), 3.0,
+                            "fresh diagnostics")
+        except RunFailed as exc:
+            if "node died" in str(exc):
+                raise   # otherwise: counters of the last status received
 
     def _cpu_pids(self) -> dict:
         return {**self.procs.pids(), "crane_bringup (recorder)": os.getpid()}

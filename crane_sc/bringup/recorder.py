@@ -54,7 +54,9 @@ class GraphRecorder(Node):
         super().__init__("crane_bringup_recorder", **kw)
         self.reference, self.feedforward, self.truth, self.estimate = [], [], [], []
         self.joint_states, self.commands, self.plan_status = [], [], []
-        self.diagnostics: dict = {}
+        self.diagnostics: dict = {}     # latest DiagnosticStatus per name as a dict
+        self.diag_seq: dict = {}        # how many statuses of each name arrived
+        self.diag_base: dict = {}       # the statuses when the plan was accepted
         self.recording = False
         # epochs keep the ns values small enough for exact float64 arrays (1.8e18 ns would round to 256 ns)
         self.stamp0 = None                       # first message stamp (node clock of the publishers)
@@ -123,6 +125,7 @@ class GraphRecorder(Node):
 
     def _on_diagnostics(self, msg):
         for st in msg.status:
+            self.diag_seq[st.name] = self.diag_seq.get(st.name, 0) + 1
             self.diagnostics[st.name] = dict(level=int.from_bytes(st.level, "little") if isinstance(
                 st.level, bytes) else int(st.level), message=st.message, values={v.key: v.value for v in st.values})
 
@@ -191,7 +194,8 @@ def evaluate(rec: GraphRecorder, dt: float, limits, settle_s: float) -> tuple:
     run = SimpleNamespace(t=t, z_d=z_d, z=z, y=y, v=v, y_hat=y_hat, u=u, u_d=u_d)
     m = run_metrics(t, z_d, z, y[:, 2], u, y, tf=(t_end - t_start) * 1e-9, limits=limits)
     m["motion_time_s"] = float((t_end - t_start) * 1e-9)
-    m["timing"] = _timing(rec, est, cmd, answer, t_ns[0], t_ns[-1], len(t_ns), dt_ns)
+    m["timing"] = _timing(rec, est, cmd, answer, t_ns[0], t_ns[-1], int(round((t_ns[-1] - t_ns[0]) / dt_ns)) + 1,
+                          dt_ns)
     return run, m
 
 
@@ -220,17 +224,27 @@ def _answers(est, cmd) -> dict:
 
 def _timing(rec, est, cmd, answer, lo, hi, n_periods, dt_ns) -> dict:
     """Missed cycles, command periods and joint_states -> command latency over the stamps [lo, hi] that hold
-    ``n_periods`` periods."""
+    ``n_periods`` periods.
+
+    Under load the recorder can lose samples (a reliable keep-last writer drops what a slow reader has not taken).
+    A period is therefore judged only when the next recorded estimate is exactly one period later: then the
+    commands published between the two are the answers to it. The nodes' own counters (``node_counters``) are
+    the authoritative count."""
     rows = [i for i, s in enumerate(est[:, 0]) if lo <= s <= hi]
-    n_cmd = [len(answer.get(i, ())) for i in rows]
-    missing_stamps = max(n_periods - len(rows), 0)   # periods without an estimate (a measurement was skipped)
-    out = {"periods": int(n_periods), "estimates": len(rows), "commands": int(sum(n_cmd)),
-           "missed_cycles": int(sum(1 for n in n_cmd if n == 0) + missing_stamps),
+    ver = [i for i in rows if i + 1 < len(est) and abs(est[i + 1, 0] - est[i, 0] - dt_ns) < 0.5 * dt_ns]
+    n_cmd = [len(answer.get(i, ())) for i in ver]
+    out = {"periods": int(n_periods), "estimates_recorded": len(rows),
+           "recorder_lost": int(max(n_periods - len(rows), 0)), "periods_judged": len(ver),
+           "commands": int(sum(n_cmd)), "missed_cycles": int(sum(1 for n in n_cmd if n == 0)),
            "extra_commands": int(sum(max(n - 1, 0) for n in n_cmd))}
-    used = [answer[i][0] for i in rows if answer.get(i)]
-    win = cmd[used] if used else np.zeros((0, 4))
-    clock_period = np.diff(win[:, 0])
-    pub_period = np.diff(win[:, 1])
+    rows = ver
+    # periods between the answers of consecutive periods (both judged and answered)
+    judged = set(rows)
+    pairs = [(answer[i][0], answer[i + 1][0]) for i in rows if answer.get(i) and answer.get(i + 1)
+             and i + 1 in judged]
+    a, b = (np.array([p[0] for p in pairs], dtype=int), np.array([p[1] for p in pairs], dtype=int))
+    clock_period = cmd[b, 0] - cmd[a, 0] if len(pairs) else np.zeros(0)
+    pub_period = cmd[b, 1] - cmd[a, 1] if len(pairs) else np.zeros(0)
     out["command_period_node_clock_ms"] = percentiles(clock_period, 1e-6)
     out["command_period_ms"] = percentiles(pub_period, 1e-6)
     out["command_jitter_node_clock_ms"] = percentiles(np.abs(clock_period - dt_ns), 1e-6)

@@ -35,13 +35,44 @@ def controller_fault(rec) -> str | None:
     return None
 
 
+#: node -> counters whose change over the run is reported (node_counters)
+COUNTERS = {"crane_sim": ("steps", "missed_steps", "commands_received", "invalid_commands", "watchdog_stops",
+                          "skipped_periods", "catch_up_steps"),
+            "swing_estimator": ("received", "published", "dropped", "resets"),
+            "feedback_controller": ("estimates", "commands", "tracking_commands", "ramp_commands", "unanswered",
+                                    "dropped", "watchdog_trips", "saturated", "advanced", "waited")}
+
+
+def node_counters(rec) -> dict:
+    """Change of the nodes' counters between the plan's acceptance and the end (authoritative counts)."""
+    out = {}
+    for node, keys in COUNTERS.items():
+        name = f"crane_sc/{node}"
+        end, base = rec.diagnostics.get(name), rec.diag_base.get(name)
+        if end is None:
+            continue
+        b = base["values"] if base else {}
+        out[node] = {k: int(end["values"][k]) - int(b.get(k, 0)) for k in keys if k in end["values"]}
+    return out
+
+
 def _ms(d: dict) -> str:
     return "/".join("-" if math.isnan(d[k]) else f"{d[k]:.3f}" for k in ("p50", "p99", "max"))
 
 
-def format_timing(t: dict) -> str:
-    return "\n".join([
-        f"command stream: {t['commands']} commands in {t['periods']} periods, missed cycles {t['missed_cycles']}, "
+def format_timing(t: dict, counters: dict | None = None) -> str:
+    lines = []
+    if counters:
+        sim, ctl = counters.get("crane_sim", {}), counters.get("feedback_controller", {})
+        lines.append(f"nodes during the run: crane_sim {sim.get('steps', '-')} steps, {sim.get('missed_steps', '-')} "
+                     f"lockstep timeouts, {sim.get('catch_up_steps', '-')} catch-up steps, "
+                     f"{sim.get('commands_received', '-')} commands received; "
+                     f"feedback_controller {ctl.get('estimates', '-')} estimates -> {ctl.get('commands', '-')} "
+                     f"commands, {ctl.get('unanswered', '-')} unanswered, {ctl.get('watchdog_trips', '-')} "
+                     "watchdog trips")
+    return "\n".join(lines + [
+        f"recorded command stream: {t['commands']} commands for {t['periods_judged']} judged periods of "
+        f"{t['periods']} (recorder lost {t['recorder_lost']} estimates), missed cycles {t['missed_cycles']}, "
         f"extra commands {t['extra_commands']}",
         f"command period (publish times) p50/p99/max {_ms(t['command_period_ms'])} ms; jitter |period - dt| "
         f"p50/p99/max {_ms(t['command_jitter_ms'])} ms",
@@ -75,6 +106,7 @@ def finish(rec, args, limits, failure, cpu, pids, exit_codes, logs) -> bool:
         failure = failure or f"cannot evaluate the run: {exc}"
     if failure is None:
         failure = controller_fault(rec)
+    metrics["node_counters"] = node_counters(rec)
     ok = failure is None
     result = {
         "ok": ok, "failure": failure,
@@ -92,7 +124,7 @@ def finish(rec, args, limits, failure, cpu, pids, exit_codes, logs) -> bool:
         _write_csv(out / f"{stem}.csv", run)
         print(format_metrics(metrics))
     if "timing" in metrics:
-        print(format_timing(metrics["timing"]))
+        print(format_timing(metrics["timing"], metrics["node_counters"]))
     if run is not None:
         if not args.no_plot:
             from ..analysis.plots import plot_runs
