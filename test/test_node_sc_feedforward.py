@@ -153,8 +153,9 @@ def test_solver_fault_reports_error_and_restarts_only_at_rest(ros):  # noqa: F81
     ts = times(300)
     for k in range(150):
         rig.send(ref(traj, ts, k))
-    # the reference jumps by 1 m within one step: the solver's solution is implausible (SolverDivergedError)
-    jumped = [traj.sample(ts[150 + j]) + np.array([[1.0, 0.0]] + [[0.0, 0.0]] * 4) for j in range(3)]
+    # the reference continues (point 0) but asks for 1 m within the next step: the solver's solution is
+    # implausible (SolverDivergedError)
+    jumped = [traj.sample(ts[150 + j]) + np.array([[float(j > 0), 0.0]] + [[0.0, 0.0]] * 4) for j in range(3)]
     rig.send(reference_msg(T0_NS + 150 * DT_NS, DT_NS, jumped), expect_output=False)
     assert rig.node.diag.counters["solver_errors"] == 1 and rig.node.faulted
     assert ros.wait_for(lambda: (rig.latest_status() is not None
@@ -168,3 +169,19 @@ def test_solver_fault_reports_error_and_restarts_only_at_rest(ros):  # noqa: F81
     # recovered: no longer ERROR (WARN is possible here: no further reference arrives, so it goes stale)
     assert ros.wait_for(lambda: rig.latest_status().level in (DiagnosticStatus.OK, DiagnosticStatus.WARN)
                         and "running" in rig.latest_status().message, 5.0)
+
+
+def test_reference_discontinuity_restarts_the_solver_from_the_new_reference(ros):  # noqa: F811
+    """The generator re-synchronised to where the crane stopped: the rest reference jumps; the solver restarts
+    there (counted) instead of faulting, and its output is the rest state at the new position."""
+    rig = Rig(ros)
+    traj = paper_trajectory("paper1")
+    ts = times(300)
+    for k in range(200):
+        rig.send(ref(traj, ts, k))
+    here = traj.sample(ts[120])[0] + (0.05, 0.0)
+    rest = [np.vstack([here, np.zeros((4, 2))])] * 3
+    out = rig.send(reference_msg(T0_NS + 200 * DT_NS, DT_NS, rest))
+    c = rig.node.diag.counters
+    assert c["discontinuities"] == 1 and c["restarts"] == 2 and c["solver_errors"] == 0 and not rig.node.faulted
+    assert np.allclose(out.u, 0.0, atol=1e-12) and np.allclose(out.y, (here[0], here[1], 0.0), atol=1e-12)

@@ -10,7 +10,9 @@ Recovery rules (the state machine of ``ReferenceFollower``):
   the flat parameterisation, exact at rest or moving; jerk and snap by finite differences of the three
   accelerations), then step with point 1 and publish.
 - RUNNING: stamp t_k = previous + dt -> step with point 1; previous + 2 dt (one message lost) -> bridge: step with
-  point 0, then point 1. A duplicate stamp is dropped. A stamp off the dt grid, going backwards or jumping by more
+  point 0, then point 1. Point 0 must continue the previous message (its point 1, or point 2 after a loss) to
+  ``JUMP_TOL``: a reference that jumps (the generator re-synchronised to where the crane stopped, or garbage)
+  restarts the solver from point 0 instead of asking it for the impossible motion (kind 'discontinuity'). A duplicate stamp is dropped. A stamp off the dt grid, going backwards or jumping by more
   than 2 dt is dropped and sends the stream to START (the next message restarts it).
 - FAULT (after a SolverError): nothing is published (the feedback controller's watchdog stops the crane) until a
   reference whose three points are all at rest (z' = z'' = 0) arrives; that one restarts the solver as in START.
@@ -34,6 +36,8 @@ __all__ = ["ReferenceFollower", "FeedforwardOutput", "ReferenceRejected", "sampl
 START, RUNNING, FAULT = "start", "running", "fault"
 #: |z'|, |z''| below this (m/s, m/s^2) count as rest (the generator sends exact zeros at rest)
 REST_TOL = 1e-12
+#: largest difference (m, m/s, m/s^2) between a message's point 0 and the previous message's sample of that time
+JUMP_TOL = 1e-6
 
 
 class ReferenceRejected(ValueError):
@@ -58,6 +62,7 @@ class FeedforwardOutput:
     residual: float      #: ||F||_max after the last step (Eq. 35)
     steps: int           #: solver steps taken for this message (2 when a lost message was bridged)
     restarted: bool      #: the solver was reset from point 0 for this message
+    discontinuity: bool = False  #: ... because the reference jumped (see JUMP_TOL)
 
 
 def sample_from_points(points, dt: float, j: int) -> np.ndarray:
@@ -94,6 +99,8 @@ class ReferenceFollower:
         self.state = START
         self.last_ns = None
         self.fault_reason = ""
+        self._ahead = None   # the previous message's points 1 and 2: z_d(t_k+1), z_d(t_k+2)
+        self.discontinuities = 0
 
     def restart(self) -> None:
         """Force a restart from the next message (e.g. after a parameter change)."""
@@ -114,7 +121,13 @@ class ReferenceFollower:
                 return self._anomaly("stamp_backwards", f"reference stamp went back by {-n} steps")
             if n > 2:
                 return self._anomaly("stamp_jump", f"reference stamp jumped by {n} steps ({n - 1} lost)")
+            if np.max(np.abs(np.asarray(points[0]) - self._ahead[n - 1])) > JUMP_TOL:
+                self.discontinuities += 1
+                out = self._start(t_ns, points)   # restart from the new reference (at rest after a resync)
+                out.discontinuity = True
+                return out
             self.last_ns = t_ns
+            self._ahead = np.array(points[1:3])
             try:
                 if n == 2:
                     self._step(sample_from_points(points, self.dt, 0))
@@ -146,6 +159,7 @@ class ReferenceFollower:
         except SolverError as exc:
             self._fault(exc)
         self.state, self.last_ns = RUNNING, t_ns
+        self._ahead = np.array(points[1:3])
         return FeedforwardOutput(t_ns, *out, steps=1, restarted=True)
 
     def _step(self, ref):

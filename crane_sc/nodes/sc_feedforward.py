@@ -45,7 +45,7 @@ SPECS = (
 
 _DROP_KINDS = ("names", "size", "nonfinite", "timing", "stamp_duplicate", "stamp_backwards", "stamp_jump",
                "stamp_off_grid", "waiting_for_rest", "infeasible")
-_COUNTERS = ("received", "published", "restarts", "bridged", "solver_errors", "dropped") + tuple(
+_COUNTERS = ("received", "published", "restarts", "discontinuities", "bridged", "solver_errors", "dropped") + tuple(
     "dropped_" + k for k in _DROP_KINDS)
 
 
@@ -124,6 +124,10 @@ class ScFeedforward(Node):
             self.diag.status(ERROR, f"solver fault, no feedforward until a reference at rest: {exc}")
             self.get_logger().error(f"solver fault: {exc}", throttle_duration_sec=1.0)
             return
+        if out.discontinuity:
+            self.diag.count("discontinuities")
+            self.get_logger().warn("reference jumped; solver restarted from the new reference",
+                                   throttle_duration_sec=1.0)
         if out.restarted:
             self.diag.count("restarts")
             self.diag.status(OK, f"running ({self.solver.name})")
