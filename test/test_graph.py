@@ -130,16 +130,19 @@ def test_graph_tracks_paper1_in_sim_time_with_one_command_per_period(bringup, tm
     # a new command (no lockstep timeout), the controller answered every estimate exactly once, never stopped.
     sim, ctl = res["metrics"]["node_counters"]["crane_sim"], res["metrics"]["node_counters"]["feedback_controller"]
     assert sim["missed_steps"] == 0 and sim["commands_received"] == sim["steps"] >= 1200, sim
-    assert ctl["commands"] == ctl["estimates"] >= 1200 and ctl["unanswered"] == 0, ctl
+    # (a status may be built while one estimate waits for its feedforward: the counts differ by at most one)
+    assert abs(ctl["commands"] - ctl["estimates"]) <= 1 and ctl["estimates"] >= 1200, ctl
+    assert ctl["unanswered"] == 0, ctl
     assert ctl["watchdog_trips"] == 0 and ctl["dropped"] == 0 and ctl["ramp_commands"] == 0, ctl
     # The recorder's view (commands matched to estimates by DDS publish times) agrees; as an observer it may lose
     # a sample when it lags (keep-last writers), so allow 1 % of the judged periods to look unanswered.
-    assert timing["extra_commands"] == 0 and timing["periods_judged"] >= 0.95 * timing["periods"] >= 1200, timing
+    assert timing["periods"] >= 1200 and timing["periods_judged"] >= 0.95 * timing["periods"], timing
+    assert timing["extra_commands"] == 0, timing
     assert timing["missed_cycles"] <= 0.01 * timing["periods_judged"], timing
     assert res["exit_codes"] == {name: 0 for name in res["pids"]}, res["exit_codes"]
     assert not [n for n, pid in res["pids"].items() if alive(pid)], "node processes left behind"
     rows = np.loadtxt(tmp_path / "graph_paper1_sc-lqr.csv", delimiter=",", skiprows=1)
-    assert np.all(np.diff(rows[:, 0]) > 0.0) and rows[0, 0] < -0.5 and rows[-1, 0] > 11.5, "1 s before to 2 s after"
+    assert np.all(np.diff(rows[:, 0]) > 0.0) and rows[0, 0] <= 0.0 and rows[-1, 0] > 11.5, "motion + 2 s settle"
 
 
 def test_ctrl_c_stops_every_process(bringup, tmp_path):

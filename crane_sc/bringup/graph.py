@@ -248,6 +248,17 @@ class _Run:
         return codes
 
 
+def _hard_exit(r) -> None:
+    print(f"crane_bringup: hard deadline of {r.args.deadline:g} s + 15 s passed; killing everything", flush=True)
+    if r.procs is not None:
+        for node in r.procs.nodes.values():
+            try:
+                os.killpg(node.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+    os._exit(EXIT_FAILED)
+
+
 def run(args) -> int:
     """Run the graph as ``args`` (build_parser) say; returns the exit code."""
     from .report import finish
@@ -257,6 +268,10 @@ def run(args) -> int:
         os.environ.pop("ROS_LOCALHOST_ONLY", None)
     r = _Run(args)
     previous = {s: signal.signal(s, lambda *_: r.stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    # backstop if the orderly path hangs: kill every node group, then this process
+    backstop = threading.Timer(args.deadline + 15.0, _hard_exit, args=(r,))
+    backstop.daemon = True
+    backstop.start()
     failure, cpu, code = None, {}, EXIT_OK
     try:
         cpu = r.execute()
@@ -271,6 +286,7 @@ def run(args) -> int:
         pids = r.procs.pids() if r.procs is not None else {}
         logs = {n: p.log_path for n, p in r.procs.nodes.items()} if r.procs is not None else {}
         exit_codes = r.close()
+        backstop.cancel()
         for s, h in previous.items():
             signal.signal(s, h)
     ok = finish(r.rec, args, Limits(), failure, cpu, pids, exit_codes, logs)

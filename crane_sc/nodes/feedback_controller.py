@@ -44,7 +44,7 @@ SPECS = (
     ParamSpec("mode", "lqr", "feedback law: sc (u = u_d), lqr (SC+LQR, Eq. 37-39) or smc (Eq. 40-49); "
               "changeable only while stopped", choices=MODES),
     ParamSpec("autostart", False, "start tracking by itself as soon as the inputs are fresh and consistent "
-              "(once; after a stop ~/enable is needed)"),
+              "(once; after a stop ~/enable is needed)", read_only=True),
     ParamSpec("hold_when_stopped", True, "keep publishing zero commands while stopped (feeds the driver's command "
               "watchdog and the simulator's lockstep); false: silent once the ramp reached zero"),
     ParamSpec("input_timeout", 0.03, "s (node clock) after which an input counts as stale: tracking stops and "
