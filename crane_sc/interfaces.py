@@ -166,7 +166,7 @@ _TOPIC_LIST = (
     TopicSpec("true_state", "/crane_sim/true_state", "sensor_msgs/msg/JointState", QOS_SENSOR_PUB, QOS_SENSOR_SUB,
               ("crane_sim",), ("evaluation",), "trolley, hoist, swing: y (m, m, rad), v (m/s, m/s, rad/s)"),
     TopicSpec("state_estimate", "/crane/state_estimate", "sensor_msgs/msg/JointState", QOS_SENSOR_PUB,
-              QOS_SENSOR_SUB, ("swing_estimator",), ("feedback_controller",),
+              QOS_SENSOR_SUB, ("swing_estimator",), ("feedback_controller", "trajectory_generator"),
               "trolley, hoist, swing: estimated y (m, m, rad), v (m/s, m/s, rad/s)"),
     TopicSpec("load_estimate", "/crane/load_estimate", "geometry_msgs/msg/PointStamped", QOS_SENSOR_PUB,
               QOS_SENSOR_SUB, ("swing_estimator",), ("operator",),

@@ -234,3 +234,40 @@ def test_goal_before_the_first_clock_is_refused(ros):  # noqa: F811
     assert ros.wait_matched(goal_pub) and ros.wait_matched(status.subscription)
     goal_pub.publish(point_msg(0, 14.0, 5.0))
     assert ros.wait_for(lambda: any("no time yet" in m.data for m in status.msgs), 5.0)
+
+
+def test_resync_holds_where_the_crane_stopped_and_refuses_when_unsafe(rig):
+    """~/resync: after a stop the reference holds at the estimated load position (not the old plan)."""
+    from sensor_msgs.msg import JointState
+    from std_srvs.srv import Trigger
+
+    from crane_sc.nodes.conversions import estimate_msg
+
+    est_pub = rig.ros.publisher(JointState, "/crane/state_estimate", publisher_qos("state_estimate"))
+    assert rig.ros.wait_matched(est_pub)
+    client = rig.ros.helper.create_client(Trigger, "/trajectory_generator/resync")
+    assert client.wait_for_service(timeout_sec=5.0)
+
+    def call():
+        fut = client.call_async(Trigger.Request())
+        assert rig.ros.wait_for(fut.done, 5.0)
+        return fut.result()
+
+    assert not call().success                                  # no estimate yet
+    rig.request("paper1")
+    rig.wait_status("accepted")
+    rig.tick(300)                                              # moving
+    y, v = (14.2, 4.3, 0.01), (-0.3, 0.2, 0.0)
+    est_pub.publish(estimate_msg(rig.clock.now_ns, y, v))
+    assert rig.ros.wait_for(lambda: rig.gen._estimate is not None, 5.0)
+    r = call()
+    assert not r.success and "moves" in r.message               # the load still moves
+    y, v = (14.2, 4.3, 0.001), (0.0, 0.0, 0.0)
+    est_pub.publish(estimate_msg(rig.clock.now_ns, y, v))
+    assert rig.ros.wait_for(lambda: rig.gen._estimate[2] == 0.0, 5.0)
+    r = call()
+    assert r.success, r.message
+    rig.tick(2)
+    x, z = 14.2 + 4.3 * math.sin(0.001), 4.3 * math.cos(0.001)    # Eq. 50
+    assert_at_rest(rig.refs.last, x, z)
+    assert rig.gen.diag.counters["resyncs"] == 1

@@ -116,6 +116,12 @@ class ReferencePlanner:
             rest = seg.final
         return rest_sample(rest)
 
+    def hold(self, position) -> None:
+        """Drop every plan and rest at ``position`` (x, z) in m from now on (re-synchronise to the crane)."""
+        with self._lock:
+            self._segments = []
+            self._rest = np.asarray(position, dtype=float).copy()
+
     def busy(self, t_ns: int) -> bool:
         """True if a plan is running or scheduled at or after t."""
         with self._lock:

@@ -9,6 +9,12 @@ the 100 Hz stream. While the reference is at rest, a new plan starts at the firs
 While moving, the plan starts at a fixed grid time t_s = next tick + ``planning.lead_time``, from the desired
 state z_d(t_s) of the running plan, so the reference stays C4; if planning takes longer than the lead time the
 goal is refused (raise the lead time). A newer goal supersedes a plan still being computed.
+
+Re-synchronisation (std_srvs/Trigger ``~/resync``): after a stop the crane is at rest somewhere off the plan.
+The service drops every plan and holds the reference at rest where the crane's load is now (from
+/crane/state_estimate, Eq. 50), so that tracking resumes from the current state and a new goal is planned from
+there - never by jumping back onto the old reference. Refused with a reason when the estimate is stale or the
+load is still moving.
 """
 from __future__ import annotations
 
@@ -20,10 +26,13 @@ from concurrent.futures import ThreadPoolExecutor
 
 from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
+from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from .conversions import MessageError, point_from_msg, reference_msg
+from ..core.model import load_state
+from .conversions import MessageError, estimate_from_msg, point_from_msg, reference_msg
 from .diagnostics import NodeDiagnostics
 from .parameters import CRANE_SPECS, LIMIT_SPECS, NodeParameters, ParamSpec, crane_params, limits, topic_spec
 from .qos import publisher_qos, subscription_qos
@@ -53,15 +62,19 @@ SPECS = (
               (0.0, 5.0)),
     ParamSpec("planning.start_tolerance", 1e-3, "distance in m beyond which a paper trajectory gets an approach "
               "line from the current load position", (1e-6, 1.0)),
+    ParamSpec("resync.max_speed", 0.02, "~/resync only when the estimated load speed is below this, m/s",
+              (1e-4, 1.0)),
+    ParamSpec("resync.estimate_timeout", 0.5, "~/resync needs a state estimate younger than this, s",
+              (0.01, 60.0)),
     ParamSpec("diagnostics.period", 1.0, "period of /diagnostics in s (steady clock)", (0.05, 60.0),
               read_only=True),
     *CRANE_SPECS, *LIMIT_SPECS,
     topic_spec("reference"), topic_spec("goal"), topic_spec("trajectory_request"), topic_spec("plan_status"),
-    topic_spec("diagnostics"),
+    topic_spec("state_estimate"), topic_spec("diagnostics"),
 )
 
 _COUNTERS = ("published", "goals", "requests", "invalid_messages", "accepted", "refused", "superseded", "finished",
-             "duplicate_ticks", "missed_ticks", "clock_jumps")
+             "duplicate_ticks", "missed_ticks", "clock_jumps", "resyncs")
 
 
 def _options(v: dict) -> PlanningOptions:
@@ -103,6 +116,10 @@ class TrajectoryGenerator(Node):
         self.create_subscription(PointStamped, v["topics.goal"], self._on_goal, subscription_qos("goal"))
         self.create_subscription(String, v["topics.trajectory_request"], self._on_request,
                                  subscription_qos("trajectory_request"))
+        self._estimate = None   # (arrival clock ns, load (x, z), load speed m/s)
+        self.create_subscription(JointState, v["topics.state_estimate"], self._on_estimate,
+                                 subscription_qos("state_estimate"))
+        self.create_service(Trigger, "~/resync", self._on_resync)
         self.diag = NodeDiagnostics(self, v["topics.diagnostics"], _COUNTERS, v["diagnostics.period"],
                                     extra=self._diag_extra)
         self.tick_monitor = self.diag.loop("tick", self.dt)
@@ -176,6 +193,38 @@ class TrajectoryGenerator(Node):
         args = (self.crane, self.limits, self.options, self.dt)
         self._schedule(self._new_id(), f"request {text.strip()!r}",
                        lambda initial: plan_request(text, initial, *args), need_rest=True)
+
+    def _on_estimate(self, msg: JointState) -> None:
+        try:
+            _, y, v = estimate_from_msg(msg)
+        except MessageError:
+            self.diag.count("invalid_messages")
+            return
+        x2, z2, dx2, dz2 = load_state(y, v)
+        self._estimate = (self.get_clock().now().nanoseconds, (x2, z2), math.hypot(dx2, dz2))
+
+    def _on_resync(self, _request, response):
+        v = self.params.values
+        est, now = self._estimate, self.get_clock().now().nanoseconds
+        if est is None or now - est[0] > v["resync.estimate_timeout"] * 1e9:
+            response.success, response.message = False, "no recent state estimate: cannot tell where the load is"
+        elif est[2] > v["resync.max_speed"]:
+            response.success = False
+            response.message = f"the load still moves at {est[2]:.3f} m/s; stop the crane first"
+        elif goal_range_reason(est[1], self.limits):
+            response.success, response.message = False, "load outside the workspace: " + goal_range_reason(
+                est[1], self.limits)
+        else:
+            with self._lock:
+                self._generation += 1   # plans being computed refer to the old reference
+                self.planner.hold(est[1])
+                self.diag.count("resyncs")
+                pid = self._new_id()
+                self._status("accepted", pid, "resync: at rest at ({:.3f}, {:.3f}) m".format(*est[1]))
+            response.success, response.message = True, "holding at ({:.3f}, {:.3f}) m".format(*est[1])
+        if not response.success:
+            self._refuse(self._new_id(), "resync: " + response.message)
+        return response
 
     def _no_clock(self) -> bool:
         if self.get_clock().now().nanoseconds != 0:
