@@ -1,4 +1,4 @@
-"""``crane-sc``: offline tools of the crane_sc package (no ROS needed)."""
+"""``crane-sc``: tools of the crane_sc package; all but ``demo`` run offline without ROS."""
 from __future__ import annotations
 
 import argparse

@@ -9,7 +9,10 @@ Infrastructure (reused by every node):
 ROS-free logic (plain classes, tested without rclpy):
     reference_planner    - the generator's plan queue, goal/request planning (min-time, feasibility)
     feedforward_stream   - the servo-constraint solver driven by the reference stream (reset/step/recovery)
-Nodes:
-    trajectory_generator - /crane/goal, /crane/trajectory_request -> /crane/reference at rate_hz
+    feedforward_matching - which feedforward sample serves a state estimate (stamps, offset grids, gaps)
+    feedback_supervisor  - enable / stop / watchdog state machine around the FeedbackLaw
+Nodes (crane_estimator.node and crane_sim.node are the other two):
+    trajectory_generator - /crane/goal, /crane/trajectory_request -> /crane/reference at rate_hz; ~/resync
     sc_feedforward       - /crane/reference -> /crane/feedforward (GC3/RC3, Sect. 3-4)
+    feedback_controller  - /crane/feedforward + /crane/state_estimate -> /velocity_controller/commands
 """
