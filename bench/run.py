@@ -5,10 +5,11 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+import control_period  # noqa: E402
 import feedforward  # noqa: E402
 import graph  # noqa: E402
 
-SECTIONS = {"feedforward": feedforward, "graph": graph}
+SECTIONS = {"feedforward": feedforward, "control_period": control_period, "graph": graph}
 
 
 def main():
