@@ -5,7 +5,8 @@ duration after the plan was accepted, with the light recorder (``--record timing
 estimate and the commands only). Jitter = |command period - dt| from the controller's publish times (DDS source
 timestamps); latency = publish time of a command minus that of the /joint_states message of the estimate it
 answered (driver -> estimator -> controller); CPU = (utime + stime) / wall of each process from /proc/<pid>/stat;
-missed = periods whose measurement got no command (estimate skipped or unanswered).
+missed = periods whose measurement got no command (estimate skipped or unanswered). Each rate runs twice, side by
+side: normal scheduling and SCHED_FIFO (``crane_bringup --rt-priority``; root or CAP_SYS_NICE, else skipped).
 
     python bench/graph.py [--duration 60] [--quick] [--rates 100 500]
 """
@@ -23,13 +24,15 @@ NODES = ("trajectory_generator", "sc_feedforward", "feedback_controller", "swing
          "crane_bringup (recorder)")
 
 
-def _bringup(rate: float, duration: float, out: Path) -> dict:
+def _bringup(rate: float, duration: float, out: Path, rt_priority=None) -> dict:
     env = dict(os.environ)
     env.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 101))   # no crosstalk with another run at once
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
     cmd = [sys.executable, "-m", "crane_sc.bringup", "--rate-hz", str(rate), "--duration", str(duration),
            "--record", "timing", "--no-plot", "--out-dir", str(out), "--deadline", str(duration + 120.0)]
+    if rt_priority is not None:
+        cmd += ["--rt-priority", str(rt_priority)]
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=duration + 180.0)
     path = out / "graph_paper1_sc-lqr.json"
     if not path.is_file():
@@ -41,11 +44,21 @@ def run(duration: float = 60.0, rates=RATES):
     rows = []
     with tempfile.TemporaryDirectory(prefix="crane_sc_bench_graph_") as tmp:
         for rate in rates:
-            res = _bringup(rate, duration, Path(tmp) / f"{rate:g}")
-            t = res["metrics"].get("timing", {})
-            rows.append(dict(rate=rate, duration=duration, ok=res["ok"], failure=res["failure"], timing=t,
-                             cpu=res["cpu_percent"]))
+            for sched, prio in (("normal", None), ("fifo", 20 if _can_fifo() else None)):
+                if sched == "fifo" and prio is None:
+                    continue
+                res = _bringup(rate, duration, Path(tmp) / f"{rate:g}{sched}", prio)
+                t = res["metrics"].get("timing", {})
+                rows.append(dict(rate=rate, sched=sched, duration=duration, ok=res["ok"], failure=res["failure"],
+                                 timing=t, cpu=res["cpu_percent"]))
     return rows
+
+
+def _can_fifo() -> bool:
+    try:
+        return os.sched_get_priority_max(os.SCHED_FIFO) > 0 and (os.geteuid() == 0)
+    except (AttributeError, OSError):
+        return False
 
 
 def _f(d, key):
@@ -56,21 +69,23 @@ def _f(d, key):
 def print_table(rows):
     print("ROS graph in real time (crane_bringup, paper1, SC+LQR): command jitter |period - dt|, "
           "/joint_states -> command latency, CPU per process")
-    print(f"{'rate':>6}{'dur s':>7}{'jitter p50/p99/max ms':>24}{'latency p50/p99/max ms':>25}"
+    print(f"{'rate':>6}{'sched':>7}{'dur s':>7}{'jitter p50/p99/max ms':>24}{'latency p50/p99/max ms':>25}"
           f"{'missed/periods':>16}  controller")
     for r in rows:
         t = r["timing"]
         jit, lat = t.get("command_jitter_ms", {}), t.get("latency_joint_states_to_command_ms", {})
-        print(f"{r['rate']:>5g}H{r['duration']:>7g}{'/'.join(_f(jit, k) for k in ('p50', 'p99', 'max')):>24}"
+        print(f"{r['rate']:>5g}H{r['sched']:>7}{r['duration']:>7g}"
+              f"{'/'.join(_f(jit, k) for k in ('p50', 'p99', 'max')):>24}"
               f"{'/'.join(_f(lat, k) for k in ('p50', 'p99', 'max')):>25}"
               f"{str(t.get('missed_cycles', '-')) + '/' + str(t.get('periods', '-')):>16}  "
               + ("ok" if r["ok"] else f"FAILED: {r['failure']}"))
-    print(f"{'CPU %':>6}" + "".join(f"{n.split(' ')[0][:14]:>15}" for n in NODES))
+    print(f"{'CPU %':>13}" + "".join(f"{n.split(' ')[0][:14]:>15}" for n in NODES))
     for r in rows:
-        print(f"{r['rate']:>5g}H" + "".join(f"{r['cpu'].get(n, float('nan')):>15.1f}" for n in NODES))
+        print(f"{r['rate']:>5g}H{r['sched']:>7}" + "".join(f"{r['cpu'].get(n, float('nan')):>15.1f}" for n in NODES))
     for r in rows:
         total = sum(v for v in r["cpu"].values() if v == v)
-        print(f"{r['rate']:g} Hz: all processes together {total:.0f} % of one core ({os.cpu_count()} cores here)")
+        print(f"{r['rate']:g} Hz {r['sched']}: all processes together {total:.0f} % of one core "
+              f"({os.cpu_count()} cores here)")
 
 
 def main():

@@ -5,7 +5,8 @@ on the feedforward and estimate streams, then ``/feedback_controller/enable`` un
 on events, never fixed sleeps), plan (``--trajectory`` as /crane/trajectory_request or ``--goal`` as /crane/goal;
 the generator's /crane/plan_status must say ``accepted``), record until the plan ``finished`` plus ``--settle``
 (or ``--duration`` after acceptance; node clock, so sim time under ``--sim-time``), stop every process, evaluate
-(crane_sc.bringup.recorder) and write CSV + JSON + PNG. A hard wall-clock ``--deadline`` bounds everything;
+(crane_sc.bringup.recorder) and write CSV + JSON + PNG; ``--bag DIR`` also records every crane topic into a
+rosbag2 bag (crane_sc.bringup.bag). A hard wall-clock ``--deadline`` bounds everything;
 Ctrl-C / SIGTERM stop the run in order. Exit code 0: the plan ran and no node died; 1: a node died, the plan was
 refused or did not finish, the controller stopped on a fault or the run could not be evaluated; 130: interrupted.
 """
@@ -64,9 +65,15 @@ def add_arguments(ap: argparse.ArgumentParser, out_dir: str = "results/bringup")
     ap.add_argument("--startup-timeout", type=float, default=30.0, help="wall s for discovery and readiness")
     ap.add_argument("--deadline", type=float, default=300.0, help="hard wall-clock limit of the whole run in s")
     ap.add_argument("--no-plot", action="store_true", help="skip the PNG")
+    ap.add_argument("--rt-priority", type=int, default=None, metavar="1-99", choices=range(1, 100),
+                    help="run the node processes with real-time SCHED_FIFO scheduling at this priority (needs root "
+                         "or CAP_SYS_NICE; cuts the p99 command jitter under CPU contention)")
     ap.add_argument("--record", choices=("all", "timing"), default="all", help="timing: record only /joint_states, "
                     "the estimate and the commands (light, for benchmarks: no tracking metrics), from the moment "
                     "the plan is accepted")
+    ap.add_argument("--bag", metavar="DIR", default=None, help="also record every crane topic of the run, from "
+                    "the start of the nodes, into a new rosbag2 bag (MCAP) in DIR (crane_sc.bringup.bag); "
+                    "ros2 bag play, Foxglove, PlotJuggler and `crane-sc plot DIR` read it")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -120,6 +127,10 @@ class _Run:
         self.executor.add_node(self.rec)
         self.procs = None
         self.cpu0 = {}
+        self.bag = None
+        if getattr(args, "bag", None):
+            from .bag import BagRecorder, bag_topics
+            self.bag = BagRecorder(self.rec, args.bag, bag_topics(bool(args.sim_time)))
 
     def spin_until(self, predicate, timeout_s: float, what: str, clock: str = "wall") -> None:
         """Spin until ``predicate()``; RunFailed on timeout (wall or node clock), a dead node or the deadline."""
@@ -165,7 +176,7 @@ class _Run:
         args, rec = self.args, self.rec
         params = Path(args.params_file) if args.params_file else params_file()
         out = Path(args.out_dir)
-        self.procs = GraphProcesses(out / "logs")
+        self.procs = GraphProcesses(out / "logs", rt_priority=args.rt_priority)
         for name, module in NODE_MODULES.items():
             self.procs.start(name, module, node_arguments(name, args, params))
         print(f"crane_bringup: started {', '.join(f'{n} ({p})' for n, p in self.procs.pids().items())}; "
@@ -243,6 +254,11 @@ class _Run:
     def close(self) -> dict:
         codes = self.procs.stop_all() if self.procs is not None else {}
         self.executor.shutdown(timeout_sec=2.0)
+        if self.bag is not None:   # no callbacks after the executor stopped: the queue is complete
+            counts = self.bag.close()
+            err = f"; WRITE ERROR: {self.bag.error}" if self.bag.error is not None else ""
+            print(f"crane_bringup: wrote bag {self.bag.path} ({sum(counts.values())} messages on "
+                  f"{sum(1 for n in counts.values() if n)} of {len(counts)} topics){err}", flush=True)
         self.rec.destroy_node()
         self.rclpy.try_shutdown()
         return codes
@@ -266,6 +282,9 @@ def run(args) -> int:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST":
         os.environ.pop("ROS_LOCALHOST_ONLY", None)
+    if getattr(args, "bag", None) and os.path.exists(args.bag):
+        print(f"crane_bringup: --bag {args.bag} exists; a bag is a new directory (choose another name)", flush=True)
+        return EXIT_FAILED
     r = _Run(args)
     previous = {s: signal.signal(s, lambda *_: r.stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     # backstop if the orderly path hangs: kill every node group, then this process

@@ -9,6 +9,7 @@ Ctrl-C, on an exception and when the hard deadline expires, so nothing is left b
 from __future__ import annotations
 
 import ctypes
+import functools
 import os
 import signal
 import subprocess
@@ -78,12 +79,15 @@ def node_env(base=None) -> dict:
     return env
 
 
-def _child_setup() -> None:
+def _child_setup(rt_priority: int | None = None) -> None:
     # runs in the child between fork and exec: die with the parent (Linux; silently skipped elsewhere)
     try:
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
     except (OSError, AttributeError):
         pass
+    if rt_priority is not None:
+        # real-time FIFO scheduling (needs root or CAP_SYS_NICE): a PermissionError here fails Popen
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
 
 
 def cpu_seconds(pid: int) -> float | None:
@@ -124,7 +128,9 @@ class NodeProcess:
 class GraphProcesses:
     """Start node processes, watch them, stop them all (SIGTERM, then SIGKILL after ``grace_s``)."""
 
-    def __init__(self, log_dir: Path, env: dict | None = None, grace_s: float = 5.0):
+    def __init__(self, log_dir: Path, env: dict | None = None, grace_s: float = 5.0,
+                 rt_priority: int | None = None):
+        self.rt_priority = rt_priority  #: SCHED_FIFO priority of the node processes (None: normal scheduling)
         self.log_dir = Path(log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.env = node_env(env)
@@ -137,8 +143,13 @@ class GraphProcesses:
         node._log = open(node.log_path, "w")
         node._log.write("$ " + " ".join(cmd) + "\n")
         node._log.flush()
-        node.proc = subprocess.Popen(cmd, env=self.env, stdout=node._log, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=_child_setup)
+        try:
+            node.proc = subprocess.Popen(cmd, env=self.env, stdout=node._log, stderr=subprocess.STDOUT,
+                                         stdin=subprocess.DEVNULL, start_new_session=True,
+                                         preexec_fn=functools.partial(_child_setup, self.rt_priority))
+        except (PermissionError, subprocess.SubprocessError) as exc:
+            raise RuntimeError(f"cannot start {name} with SCHED_FIFO priority {self.rt_priority} (needs root or "
+                               f"CAP_SYS_NICE): {exc}") from exc
         self.nodes[name] = node
         return node
 
