@@ -1,18 +1,24 @@
-"""``crane-sc identify STEP.csv``: actuator time constant (and dead time) from a recorded velocity step response."""
+"""``crane-sc identify STEP.csv|BAG``: actuator time constant (and dead time) from a recorded velocity step response
+(a CSV with t, command, velocity columns, or a rosbag2 bag with /joint_states and /velocity_controller/commands)."""
 from __future__ import annotations
 
 import json
 import math
+import os
 
 from ..analysis import identify
+from ..interfaces import COMMAND_JOINTS
 from .common import CLIError, positive
 
 
 def add_parser(sub) -> None:
-    ap = sub.add_parser("identify", help="fit the drive time constant tau from a velocity step response (CSV)",
+    ap = sub.add_parser("identify", help="fit the drive time constant tau from a velocity step response (CSV or bag)",
                         description=identify.__doc__.splitlines()[0])
-    ap.add_argument("csv", help="CSV with a header; row k: time t_k in s, command held over [t_k, t_k+1), "
-                                "velocity measured at t_k")
+    ap.add_argument("csv", metavar="RECORD", help="CSV with a header (row k: time t_k in s, command held over "
+                    "[t_k, t_k+1), velocity measured at t_k) or a rosbag2 bag directory (--joint)")
+    ap.add_argument("--joint", choices=COMMAND_JOINTS, default=COMMAND_JOINTS[0],
+                    help="bag only: the drive to fit, velocity from /joint_states, command from "
+                         "/velocity_controller/commands (default %(default)s)")
     ap.add_argument("--t-column", default="t", help="time column (default %(default)s)")
     ap.add_argument("--command-column", default="command",
                     help="command column (default %(default)s; u_s or u_l for a crane-sc simulate CSV)")
@@ -49,7 +55,14 @@ def _plot(path, t, u, v, fit) -> None:
 
 def run(args) -> int:
     try:
-        t, u, v = identify.load_step_csv(args.csv, args.t_column, args.command_column, args.velocity_column)
+        if os.path.isdir(args.csv):
+            from ..bringup.bag import BagError, step_from_bag
+            try:
+                t, u, v = step_from_bag(args.csv, args.joint)
+            except BagError as exc:
+                raise CLIError(str(exc)) from None
+        else:
+            t, u, v = identify.load_step_csv(args.csv, args.t_column, args.command_column, args.velocity_column)
         fit = identify.fit_time_constant(t, u, v, dead_time=not args.no_dead_time, accel_limit=args.accel_limit)
     except identify.IdentificationError as exc:
         raise CLIError(str(exc)) from None

@@ -1,4 +1,6 @@
-"""``crane-sc plot RUN.csv [RUN2.csv ...]``: the standard figures of runs written by ``crane-sc simulate``."""
+"""``crane-sc plot RUN [RUN2 ...]``: the standard figures of runs; a RUN is a CSV written by ``crane-sc simulate``
+(or the bringup) or a rosbag2 bag directory (``crane_bringup --bag``, ``ros2 bag record``), both loaded into the
+same object (t, z_d, z, y, y_hat, u), so one plotting path follows."""
 from __future__ import annotations
 
 import csv
@@ -17,11 +19,14 @@ FIELDS = {"t": ("t",), "z_d": ("zd_x", "zd_z"), "z": ("z_x", "z_z"), "y": ("s", 
 
 
 def add_parser(sub) -> None:
-    ap = sub.add_parser("plot", help="plot runs from CSV files written by crane-sc simulate",
+    ap = sub.add_parser("plot", help="plot runs from CSV files (crane-sc simulate) or rosbag2 bags",
                         description="Load path (desired vs actual, x-z plane), swing angle, inputs and tracking "
-                                    "error of one or more runs (CSV columns as LoopResult.COLUMNS).")
-    ap.add_argument("csv", nargs="+", help="run CSV file(s)")
-    ap.add_argument("--out", help="PNG file (default: the first CSV with .png)")
+                                    "error of one or more runs: CSV files (columns as LoopResult.COLUMNS) or "
+                                    "rosbag2 directories with /crane/reference, /crane_sim/true_state (else the "
+                                    "state estimate is taken as the actual state), /crane/state_estimate and "
+                                    "/velocity_controller/commands.")
+    ap.add_argument("csv", nargs="+", metavar="RUN", help="run CSV file(s) or bag directories")
+    ap.add_argument("--out", help="PNG file (default: the first RUN with .png)")
     ap.add_argument("--title", help="figure title (default: the file names)")
     ap.set_defaults(run=run)
 
@@ -54,14 +59,33 @@ def load_run(path: str) -> SimpleNamespace:
     return SimpleNamespace(**run)
 
 
+def load_bag_run(path: str) -> SimpleNamespace:
+    """A bag as the object load_run returns (the bringup's evaluation of its messages); prints its metrics."""
+    from ..analysis.metrics import format_metrics
+    from ..bringup.bag import BagError, run_from_bag
+
+    try:
+        run, metrics, rec = run_from_bag(path)
+    except BagError as exc:
+        raise CLIError(str(exc)) from None
+    note = " (no /crane_sim/true_state: 'actual' is the state estimate)" if rec.truth_is_estimate else ""
+    print(f"{path}: {len(run.t)} samples{note}\n{format_metrics(metrics)}")
+    return SimpleNamespace(**{k: getattr(run, k) for k in FIELDS})
+
+
+def load_any(path: str) -> SimpleNamespace:
+    """load_bag_run for a directory, load_run for a file."""
+    return load_bag_run(path) if os.path.isdir(path) else load_run(path)
+
+
 def run(args) -> int:
     runs = {}
     for path in args.csv:
-        label = os.path.splitext(os.path.basename(path))[0]
+        label = os.path.splitext(os.path.basename(os.path.normpath(path)))[0]
         while label in runs:
             label += "'"
-        runs[label] = load_run(path)
-    out = args.out or os.path.splitext(args.csv[0])[0] + ".png"
+        runs[label] = load_any(path)
+    out = args.out or os.path.splitext(os.path.normpath(args.csv[0]))[0] + ".png"
     plot_runs(runs, out, args.title or ", ".join(runs))
     print(f"wrote {out}")
     return 0

@@ -1,0 +1,278 @@
+"""rosbag2 recordings of a crane_sc run with the ``rosbags`` library (pure Python; no rosbag2 install needed).
+
+Recording (``BagRecorder``): raw subscriptions (``raw=True``: rclpy hands over the CDR bytes DDS delivered, no
+deserialisation) on the bringup's recorder node; the callbacks only queue ``(connection, time, bytes)``, a writer
+thread writes them, so file I/O never runs in an executor callback and never in a node process. Storage is MCAP,
+rosbag2 metadata version 9 (Jazzy), message definitions and RIHS01 type hashes from rosbags' ROS 2 Jazzy
+typestore (the same hashes the Jazzy nodes announce on the graph), so ``ros2 bag play``, ``ros2 bag info``,
+Foxglove and PlotJuggler open the bag. Each topic's offered QoS is stored (crane_sc.interfaces), so a replay
+latches /crane/plan_status like the generator does.
+
+Bag time of a message = its DDS source timestamp (publish time on the system clock; the receive time if the RMW
+gives none): the original timing for a replay, and the causal order across publishers that the evaluation needs
+(a command belongs to the last estimate published before it). Header stamps keep the node clock (sim time).
+
+Reading: ``read_bag`` (rclpy messages per topic, time-ordered), ``recording_from_bag`` (the recorder's rows, so
+that crane_sc.bringup.recorder.evaluate turns a bag into the same run as a live recording), ``run_from_bag``
+and ``step_from_bag`` (a drive step response for ``crane-sc identify``).
+"""
+from __future__ import annotations
+
+import importlib
+import math
+import queue
+import threading
+from functools import partial
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+
+from ..interfaces import COMMAND_JOINTS, ESTIMATE_JOINTS, MEASURED_JOINTS, TOPICS, QosIntent
+
+__all__ = ["BagError", "BagRecorder", "bag_topics", "is_bag", "bag_info", "read_bag", "recording_from_bag",
+           "run_from_bag", "step_from_bag", "STORE", "STORAGE"]
+
+#: rosbags typestore name and storage plugin name (the ``rosbags`` enums are imported lazily)
+STORE, STORAGE = "ros2_jazzy", "mcap"
+#: rosbag2 metadata version written (Jazzy's)
+BAG_VERSION = 9
+#: subscription depth of the bag's raw readers: 2 s at 100 Hz, so a busy writer thread loses nothing
+_DEPTH = 200
+
+
+class BagError(ValueError):
+    """A bag that cannot be written or read as asked; the message says why."""
+
+
+def _typestore():
+    from rosbags.typesys import Stores, get_typestore
+    return get_typestore(Stores(STORE))
+
+
+def bag_topics(sim_time: bool) -> tuple:
+    """TopicSpecs a bringup run records: every topic of crane_sc.interfaces (/clock only in sim time)."""
+    return tuple(t for t in TOPICS.values() if sim_time or t.key != "clock")
+
+
+def _message_class(msg_type: str):
+    pkg, _, name = msg_type.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+def _rosbags_qos(intent: QosIntent):
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+    zero = QosTime(0, 0)   # RMW_DURATION_UNSPECIFIED: the RMW default (no deadline, lifespan, lease)
+    return Qos(QosHistory.KEEP_LAST, intent.depth, QosReliability[intent.reliability.upper()],
+               QosDurability[intent.durability.upper()], zero, zero, QosLiveliness.AUTOMATIC, zero, False)
+
+
+class BagRecorder:
+    """Record ``topics`` (TopicSpecs) seen by ``node`` into a new rosbag2 directory ``path``.
+
+    ``close()`` (after the node's executor stopped) drains the queue, writes metadata.yaml and returns the
+    message count per topic. ``error`` holds the first write error (later messages are then dropped).
+    """
+
+    def __init__(self, node, path, topics):
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        self.path = Path(path)
+        if self.path.exists():
+            raise BagError(f"{self.path} exists: a bag is a new directory (choose another name)")
+        self._writer = Writer(self.path, version=BAG_VERSION, storage_plugin=StoragePlugin[STORAGE.upper()])
+        self._writer.open()
+        store = _typestore()
+        self.counts, self.error = {}, None
+        self._queue, self._subs = queue.SimpleQueue(), []
+        for spec in topics:
+            conn = self._writer.add_connection(spec.name, spec.msg_type, typestore=store,
+                                               offered_qos_profiles=[_rosbags_qos(spec.pub_qos)])
+            self.counts[spec.name] = 0
+            # reliable like every crane_sc publisher; transient_local only where the writer is (else no match)
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL if spec.pub_qos.durability ==
+                             "transient_local" else DurabilityPolicy.VOLATILE)
+            self._subs.append(node.create_subscription(_message_class(spec.msg_type), spec.name,
+                                                       partial(self._on_message, conn), qos, raw=True))
+        self._thread = threading.Thread(target=self._write_loop, name="bag-writer", daemon=True)
+        self._thread.start()
+        self._closed = False
+
+    def _on_message(self, conn, data: bytes, info) -> None:
+        self._queue.put((conn, info.get("source_timestamp") or info["received_timestamp"], data))
+
+    def _write_loop(self) -> None:
+        while (item := self._queue.get()) is not None:
+            if self.error is not None:
+                continue
+            try:
+                self._writer.write(*item)
+                self.counts[item[0].topic] += 1
+            except Exception as exc:  # noqa: BLE001 - a full disk must not kill the run; close() reports it
+                self.error = exc
+
+    def close(self) -> dict:
+        """Finish the bag; topic name -> messages written."""
+        if not self._closed:
+            self._closed = True
+            self._queue.put(None)
+            self._thread.join()
+            self._writer.close()
+        return dict(self.counts)
+
+
+# ------------------------------------------------------------------------------------------- reading
+def is_bag(path) -> bool:
+    """True if ``path`` is a rosbag2 directory (it holds metadata.yaml)."""
+    return Path(path).is_dir() and (Path(path) / "metadata.yaml").is_file()
+
+
+def _reader(path):
+    from rosbags.rosbag2 import Reader
+    if not is_bag(path):
+        raise BagError(f"{path} is not a rosbag2 directory (no metadata.yaml)")
+    try:
+        return Reader(Path(path))
+    except Exception as exc:  # noqa: BLE001 - rosbags raises its own error types for broken bags
+        raise BagError(f"cannot read the bag {path}: {exc}") from exc
+
+
+def bag_info(path) -> dict:
+    """topic name -> (message type, message count) of a bag."""
+    with _reader(path) as r:
+        return {name: (t.msgtype, t.msgcount) for name, t in r.topics.items()}
+
+
+def read_bag(path, topics) -> dict:
+    """topic name -> [(bag time ns, rclpy message), ...] in time order, for the ``topics`` names the bag holds."""
+    from rclpy.serialization import deserialize_message
+
+    out: dict = {}
+    with _reader(path) as r:
+        conns = [c for c in r.connections if c.topic in topics]
+        classes = {c.msgtype: _message_class(c.msgtype) for c in conns}
+        for c, t, data in r.messages(connections=conns):
+            out.setdefault(c.topic, []).append((t, deserialize_message(bytes(data), classes[c.msgtype])))
+    for rows in out.values():
+        rows.sort(key=lambda r: r[0])
+    return out
+
+
+def _joint(msg, names):
+    from ..nodes.conversions import MessageError, joint_state_from_msg
+    try:
+        return joint_state_from_msg(msg, names, need_velocity=False)
+    except MessageError:
+        return None
+
+
+def recording_from_bag(path) -> SimpleNamespace:
+    """The rows crane_sc.bringup.recorder.GraphRecorder keeps (same layouts), rebuilt from a bag; the node clock at
+    a message is the latest /clock before it in sim time, else its bag time (real time: system clock)."""
+    from ..nodes.conversions import MessageError, feedforward_from_msg, stamp_ns
+
+    name = {k: t.name for k, t in TOPICS.items()}
+    msgs = read_bag(path, set(name.values()))
+    get = lambda key: msgs.get(name[key], [])  # noqa: E731
+    clock_t = np.array([t for t, _ in get("clock")], dtype=np.int64)
+    clock_v = [stamp_ns(m.clock) for _, m in get("clock")]
+    sys0 = min((rows[0][0] for rows in msgs.values() if rows), default=0)
+    stamps = [stamp_ns(m.header.stamp) for key in ("reference", "true_state", "state_estimate")
+              for _, m in get(key)[:1]]
+    stamp0 = min(stamps, default=0)
+
+    def times(t: int) -> tuple:   # (node clock, source, received) as the recorder's rows
+        if len(clock_t):
+            i = int(np.searchsorted(clock_t, t, side="right")) - 1
+            clock = clock_v[i] if i >= 0 else 0
+        else:
+            clock = t
+        return clock, t - sys0, t - sys0
+
+    rec = SimpleNamespace(reference=[], feedforward=[], truth=[], estimate=[], joint_states=[], commands=[],
+                          plan_status=[], diagnostics={}, diag_base={}, truth_is_estimate=False)
+    for _, m in get("reference"):
+        if m.points:
+            p = m.points[0]
+            rec.reference.append((stamp_ns(m.header.stamp) - stamp0, *p.positions, *p.velocities,
+                                  *p.accelerations))
+    for _, m in get("feedforward"):
+        try:
+            f = feedforward_from_msg(m)
+        except MessageError:
+            continue
+        rec.feedforward.append((f.t_ns - stamp0, *f.u, *f.y))
+    for key, rows in (("true_state", rec.truth), ("state_estimate", rec.estimate)):
+        for t, m in get(key):
+            if (r := _joint(m, ESTIMATE_JOINTS)) is not None and r[2] is not None:
+                rows.append((r[0] - stamp0, *r[1], *r[2], *times(t)))
+    for t, m in get("joint_states"):
+        if (r := _joint(m, MEASURED_JOINTS)) is not None:
+            rec.joint_states.append((r[0] - stamp0, *times(t)))
+    for t, m in get("commands"):
+        if len(m.data) == 2:
+            clock, src, rcv = times(t)
+            rec.commands.append((clock, src, float(m.data[0]), float(m.data[1]), rcv))
+    rec.plan_status = [(times(t)[0], m.data) for t, m in get("plan_status")]
+    if not rec.truth and rec.estimate:   # a real crane: the estimate is the best account of the load
+        rec.truth, rec.truth_is_estimate = list(rec.estimate), True
+    return rec
+
+
+def run_from_bag(path):
+    """(run, metrics, rec) of a recorded run: the bringup's evaluation (crane_sc.bringup.recorder.evaluate) of the
+    bag's rows; ``run`` has t, z_d, z, y, v, y_hat, u, u_d like the bringup's CSV. BagError if it cannot."""
+    from ..core.params import Limits
+    from .recorder import evaluate
+    from .report import _dt
+
+    rec = recording_from_bag(path)
+    try:
+        run, metrics = evaluate(rec, _dt(rec), Limits(), math.inf)
+    except ValueError as exc:
+        raise BagError(f"{path}: {exc} (needs {TOPICS['reference'].name}, {TOPICS['true_state'].name} or "
+                       f"{TOPICS['state_estimate'].name}, and {TOPICS['commands'].name})") from None
+    return run, metrics, rec
+
+
+def step_from_bag(path, joint: str = "trolley"):
+    """(t, u, v) of one drive from a bag: velocity of ``joint`` from /joint_states, command from
+    /velocity_controller/commands, on a uniform grid for crane_sc.analysis.identify.
+
+    Row k (identify's convention): t_k = joint-state stamp in s, v_k = measured velocity, u_k = the command held
+    over [t_k, t_k+1) = the latest command published before the joint state of t_k+1 (bag times; 0 before the
+    first). Lost or jittered samples are bridged by resampling onto the median period (v linear, u held)."""
+    if joint not in COMMAND_JOINTS:
+        raise BagError(f"joint must be one of {list(COMMAND_JOINTS)}, got {joint!r}")
+    from ..nodes.conversions import MessageError, joint_state_from_msg
+
+    js_name, cmd_name = TOPICS["joint_states"].name, TOPICS["commands"].name
+    msgs = read_bag(path, {js_name, cmd_name})
+    js = []
+    for t, m in msgs.get(js_name, []):
+        try:
+            stamp, _, vel = joint_state_from_msg(m, (joint,), need_velocity=True)
+        except MessageError:
+            continue
+        js.append((t, stamp, float(vel[0])))
+    col = COMMAND_JOINTS.index(joint)
+    cmd = [(t, float(m.data[col])) for t, m in msgs.get(cmd_name, []) if len(m.data) == len(COMMAND_JOINTS)]
+    if len(js) < 10 or not cmd:
+        raise BagError(f"{path}: need /joint_states with {joint} velocities and commands on {cmd_name}; found "
+                       f"{len(js)} joint states, {len(cmd)} commands")
+    js.sort(key=lambda r: r[1])
+    t_pub = np.array([r[0] for r in js], dtype=np.int64)
+    stamps = np.array([r[1] - js[0][1] for r in js], dtype=float) * 1e-9
+    v = np.array([r[2] for r in js])
+    c_t, c_u = np.array([c[0] for c in cmd], dtype=np.int64), np.array([c[1] for c in cmd])
+    nxt = np.append(t_pub[1:], np.iinfo(np.int64).max)
+    i = np.searchsorted(c_t, nxt, side="left") - 1
+    u = np.where(i >= 0, c_u[np.clip(i, 0, None)], 0.0)
+    h = float(np.median(np.diff(stamps)))
+    if not h > 0.0:
+        raise BagError(f"{path}: /joint_states stamps do not advance")
+    grid = h * np.arange(int(math.floor(stamps[-1] / h + 1e-6)) + 1)
+    held = u[np.clip(np.searchsorted(stamps, grid + 1e-6 * h, side="right") - 1, 0, len(u) - 1)]
+    return grid, held, np.interp(grid, stamps, v)
