@@ -1,0 +1,92 @@
+"""config/real_crane.yaml (the example of docs/real_crane.md) is accepted by every node, and no key is a typo."""
+import importlib
+
+import pytest
+import rclpy
+import yaml
+from rclpy.context import Context
+from rclpy.signals import SignalHandlerOptions
+
+from crane_sc.bringup.processes import NODE_MODULES
+from crane_sc.interfaces import NODE_NAMES
+from ros_harness import REPO
+
+REAL = REPO / "config" / "real_crane.yaml"
+CLASSES = {"trajectory_generator": "TrajectoryGenerator", "sc_feedforward": "ScFeedforward",
+           "feedback_controller": "FeedbackController", "swing_estimator": "SwingEstimatorNode",
+           "crane_sim": "CraneSimNode"}
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[prefix + k] = v
+    return out
+
+
+def _sections(path) -> dict:
+    """section (/** or node name) -> {parameter: value}."""
+    return {sec: _flatten(body["ros__parameters"]) for sec, body in yaml.safe_load(path.read_text()).items()}
+
+
+def _declared(node: str) -> set:
+    return {s.name for s in importlib.import_module(NODE_MODULES[node]).SPECS} | {"use_sim_time"}
+
+
+def _construct(node: str, ros_args):
+    """The node object built in a fresh context whose global arguments are ``ros_args`` (as ros2 run gives)."""
+    ctx = Context()
+    rclpy.init(args=["crane_sc_test", "--ros-args", *ros_args], context=ctx,
+               signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        cls = getattr(importlib.import_module(NODE_MODULES[node]), CLASSES[node])
+        return cls(context=ctx), ctx
+    except BaseException:
+        ctx.try_shutdown()
+        raise
+
+
+def _close(n, ctx):
+    n.destroy_node()
+    ctx.try_shutdown()
+
+
+@pytest.mark.parametrize("path", [REAL, REPO / "config" / "crane_sc.yaml"], ids=lambda p: p.name)
+def test_every_key_is_declared_by_a_node_it_reaches(path):
+    """ROS ignores an undeclared key silently; a typo would leave the default in force on the crane."""
+    secs = _sections(path)
+    assert set(secs) <= {"/**", *NODE_NAMES}, set(secs)
+    every = set().union(*(_declared(n) for n in NODE_NAMES))
+    assert not set(secs.get("/**", {})) - every, set(secs["/**"]) - every
+    for node in NODE_NAMES:
+        extra = set(secs.get(node, {})) - _declared(node)
+        assert not extra, f"{path.name}: {node} does not declare {sorted(extra)}"
+
+
+@pytest.mark.parametrize("node", NODE_NAMES)
+def test_real_crane_yaml_loads_into_the_node(node):
+    """Declaration accepts every value (ranges, types, cross-field rules, hardware limits); the values in force are
+    the file's (node section over /**)."""
+    secs = _sections(REAL)
+    want = {k: v for k, v in {**secs["/**"], **secs.get(node, {})}.items() if k in _declared(node)}
+    n, ctx = _construct(node, ["--params-file", str(REAL)])
+    try:
+        got = {k: n.get_parameter(k).value for k in want}
+    finally:
+        _close(n, ctx)
+    got = {k: list(v) if not isinstance(v, (str, bool, int, float)) else v for k, v in got.items()}
+    assert got == want
+
+
+def test_rope_force_remapping_of_the_guide_reaches_the_estimator():
+    """docs/real_crane.md: with the default topic names, remap /rope_force to the broadcaster's ~/wrench."""
+    n, ctx = _construct("swing_estimator", ["--params-file", str(REPO / "config" / "crane_sc.yaml"),
+                                            "-r", "/rope_force:=/force_torque_sensor_broadcaster/wrench"])
+    try:
+        topics = {s.topic_name for s in n.subscriptions}
+    finally:
+        _close(n, ctx)
+    assert "/force_torque_sensor_broadcaster/wrench" in topics and "/rope_force" not in topics
