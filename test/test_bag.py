@@ -23,7 +23,7 @@ from crane_sc.bringup import bag as bagmod
 from crane_sc.bringup import graph
 from crane_sc.cli.main import main as crane_sc
 from crane_sc.interfaces import TOPICS
-from ros_harness import REPO
+from ros_harness import REPO, ros  # noqa: F401 - fixture
 
 INSTALLED = os.environ.get("CRANE_SC_REQUIRE_INSTALLED") == "1"
 #: the paper's trajectory 1 (10 s: 4 m travel, 3 m lowering: enough excitation to identify both drives), then
@@ -237,3 +237,34 @@ def test_bag_recorder_writes_what_was_published_in_order(tmp_path):
 def test_bringup_refuses_an_existing_bag_directory_before_starting_anything(tmp_path, capsys):
     assert graph.main(["--sim-time", "--bag", str(tmp_path), "--out-dir", str(tmp_path / "o")]) == 1
     assert "exists" in capsys.readouterr().out and not (tmp_path / "o").exists()
+
+
+def test_identify_a_drive_step_recorded_at_the_driver(ros, tmp_path, capsys):
+    """The guide's procedure: command a velocity step straight to the driver, record /joint_states and the
+    commands, fit. crane_sim (sim time, lockstep, lab sensor noise) with tau_s = 150 ms stands in for the crane;
+    the helper answers every /joint_states with the step profile, so the command of row k is held over
+    [t_k, t_k+1) exactly (no dead time). Measured: tau = 149.9 +/- 0.8 ms, dead time 0.05 ms. Bounds: tau within
+    10 %, dead time below 3 ms (a command one period off: 10 ms)."""
+    from crane_sim.node import CraneSimNode
+    from std_msgs.msg import Float64MultiArray
+
+    sim = ros.add(CraneSimNode, **{"sim_time.publish_clock": True, "crane.tau_s": 0.15})
+    node = ros.helper
+    rec = bagmod.BagRecorder(node, tmp_path / "step", (TOPICS["joint_states"], TOPICS["commands"]))
+    pub = node.create_publisher(Float64MultiArray, "/velocity_controller/commands", 10)
+    seen = []
+
+    def answer(msg):   # 0.5 s at rest, 1.5 s at 0.2 m/s, then stop
+        t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        seen.append(t)
+        pub.publish(Float64MultiArray(data=[0.2 if 0.5 <= t - seen[0] < 2.0 else 0.0, 0.0]))
+    node.create_subscription(JointState, "/joint_states", answer, 10)
+    try:
+        assert ros.wait_for(lambda: len(seen) >= 350, timeout=60.0), len(seen)
+    finally:
+        ros.executor.remove_node(sim)
+        counts = rec.close()
+    assert counts["/joint_states"] >= 350 and rec.error is None
+    assert crane_sc(["identify", str(tmp_path / "step"), "--joint", "trolley", "--json"]) == 0
+    fit = json.loads(capsys.readouterr().out)
+    assert abs(fit["tau"] - 0.15) < 0.015 and fit["dead_time"] < 3e-3, fit
