@@ -239,32 +239,53 @@ def test_bringup_refuses_an_existing_bag_directory_before_starting_anything(tmp_
     assert "exists" in capsys.readouterr().out and not (tmp_path / "o").exists()
 
 
+def _step_module():
+    """docs/step_response.py (a script of the guide, not a package module)."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("step_response", REPO / "docs" / "step_response.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 def test_identify_a_drive_step_recorded_at_the_driver(ros, tmp_path, capsys):
-    """The guide's procedure: command a velocity step straight to the driver, record /joint_states and the
-    commands, fit. crane_sim (sim time, lockstep, lab sensor noise) with tau_s = 150 ms stands in for the crane;
-    the helper answers every /joint_states with the step profile, so the command of row k is held over
-    [t_k, t_k+1) exactly (no dead time). Measured: tau = 149.9 +/- 0.8 ms, dead time 0.05 ms. Bounds: tau within
-    10 %, dead time below 3 ms (a command one period off: 10 ms)."""
+    """The guide's procedure (docs/real_crane.md, section 5): docs/step_response.py commands a velocity step straight
+    to the driver, the bag records /joint_states and the commands, crane-sc identify fits. crane_sim (sim time,
+    lockstep, lab sensor noise) with tau_s = 150 ms stands in for the crane; the step publisher follows /clock, so
+    the command of row k is held over [t_k, t_k+1) (no dead time). Measured: tau = 149.9 +/- 0.8 ms, dead time
+    0.05 ms. Bounds: tau within 10 %, dead time below 3 ms (a command one period off: 10 ms)."""
     from crane_sim.node import CraneSimNode
-    from std_msgs.msg import Float64MultiArray
+    from rclpy.parameter import Parameter
 
+    step = _step_module()
     sim = ros.add(CraneSimNode, **{"sim_time.publish_clock": True, "crane.tau_s": 0.15})
-    node = ros.helper
-    rec = bagmod.BagRecorder(node, tmp_path / "step", (TOPICS["joint_states"], TOPICS["commands"]))
-    pub = node.create_publisher(Float64MultiArray, "/velocity_controller/commands", 10)
-    seen = []
-
-    def answer(msg):   # 0.5 s at rest, 1.5 s at 0.2 m/s, then stop
-        t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-        seen.append(t)
-        pub.publish(Float64MultiArray(data=[0.2 if 0.5 <= t - seen[0] < 2.0 else 0.0, 0.0]))
-    node.create_subscription(JointState, "/joint_states", answer, 10)
+    rec = bagmod.BagRecorder(ros.helper, tmp_path / "step", (TOPICS["joint_states"], TOPICS["commands"]))
+    pub = step.StepPublisher("trolley", 0.2, 0.5, 1.5, 1.5, 100.0, context=ros.context,
+                             parameter_overrides=[Parameter("use_sim_time", value=True)])
+    ros.executor.add_node(pub)
     try:
-        assert ros.wait_for(lambda: len(seen) >= 350, timeout=60.0), len(seen)
+        assert ros.wait_for(lambda: pub.done, timeout=60.0)
     finally:
-        ros.executor.remove_node(sim)
+        for n in (pub, sim):
+            ros.executor.remove_node(n)
+        pub.destroy_node()
         counts = rec.close()
-    assert counts["/joint_states"] >= 350 and rec.error is None
+    assert counts["/joint_states"] >= 350 and rec.error is None, counts
     assert crane_sc(["identify", str(tmp_path / "step"), "--joint", "trolley", "--json"]) == 0
     fit = json.loads(capsys.readouterr().out)
     assert abs(fit["tau"] - 0.15) < 0.015 and fit["dead_time"] < 3e-3, fit
+
+
+def test_step_publisher_profile_and_refusals(ros):
+    step = _step_module()
+    pub = step.StepPublisher("hoist", -0.05, 1.0, 2.0, 1.0, 100.0, context=ros.context)
+    try:
+        assert [pub.command(t) for t in (0.0, 0.999, 1.0, 2.999, 3.0, 4.0)] == \
+            [[0.0, 0.0]] * 2 + [[0.0, -0.05]] * 2 + [[0.0, 0.0]] * 2
+    finally:
+        pub.destroy_node()
+    for bad in (dict(joint="swing"), dict(step=0.6), dict(hold=-1.0), dict(rate=0.0)):
+        kw = dict(joint="trolley", step=0.05, before=1.0, hold=1.0, after=1.0, rate=100.0, context=ros.context)
+        kw.update(bad)
+        with pytest.raises(ValueError):
+            step.StepPublisher(**kw)

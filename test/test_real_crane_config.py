@@ -90,3 +90,20 @@ def test_rope_force_remapping_of_the_guide_reaches_the_estimator():
     finally:
         _close(n, ctx)
     assert "/force_torque_sensor_broadcaster/wrench" in topics and "/rope_force" not in topics
+
+
+def test_controllers_yaml_of_the_guide_matches_the_crane_sc_config():
+    """docs/real_crane_controllers.yaml (ros2_control) and config/real_crane.yaml describe the same interface:
+    update rate, controller name = command topic, joint order, broadcaster topic = topics.rope_force."""
+    from crane_sc.interfaces import COMMAND_JOINTS, TOPICS
+    ctl = yaml.safe_load((REPO / "docs" / "real_crane_controllers.yaml").read_text())
+    cm = ctl["controller_manager"]["ros__parameters"]
+    shared = _sections(REAL)["/**"]
+    assert float(cm["update_rate"]) == shared["rate_hz"]
+    assert cm["velocity_controller"]["type"] == "velocity_controllers/JointGroupVelocityController"
+    assert TOPICS["commands"].name == "/velocity_controller/commands"   # ~/commands of the controller's name
+    assert tuple(ctl["velocity_controller"]["ros__parameters"]["joints"]) == COMMAND_JOINTS
+    ft = [name for name, c in cm.items() if isinstance(c, dict) and c.get("type") ==
+          "force_torque_sensor_broadcaster/ForceTorqueSensorBroadcaster"]
+    assert [f"/{name}/wrench" for name in ft] == [shared["topics.rope_force"]]   # it publishes on ~/wrench
+    assert ctl[ft[0]]["ros__parameters"]["frame_id"]                            # required, not empty
