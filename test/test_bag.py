@@ -204,9 +204,9 @@ def test_bag_recorder_writes_what_was_published_in_order(tmp_path):
     ex.add_node(node)
     try:
         specs = (TOPICS["joint_states"], TOPICS["plan_status"])
-        rec = bagmod.BagRecorder(node, tmp_path / "b", specs)
+        rec = bagmod.BagRecorder(tmp_path / "b", specs, node=node)
         with pytest.raises(bagmod.BagError, match="exists"):
-            bagmod.BagRecorder(node, tmp_path / "b", specs)
+            bagmod.BagRecorder(tmp_path / "b", specs, node=node)
         js = node.create_publisher(JointState, "/joint_states", 10)
         st = node.create_publisher(String, "/crane/plan_status",
                                    QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
@@ -259,7 +259,7 @@ def test_identify_a_drive_step_recorded_at_the_driver(ros, tmp_path, capsys):
 
     step = _step_module()
     sim = ros.add(CraneSimNode, **{"sim_time.publish_clock": True, "crane.tau_s": 0.15})
-    rec = bagmod.BagRecorder(ros.helper, tmp_path / "step", (TOPICS["joint_states"], TOPICS["commands"]))
+    rec = bagmod.BagRecorder(tmp_path / "step", (TOPICS["joint_states"], TOPICS["commands"]), node=ros.helper)
     pub = step.StepPublisher("trolley", 0.2, 0.5, 1.5, 1.5, 100.0, context=ros.context,
                              parameter_overrides=[Parameter("use_sim_time", value=True)])
     ros.executor.add_node(pub)

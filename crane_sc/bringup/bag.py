@@ -1,8 +1,10 @@
 """rosbag2 recordings of a crane_sc run with the ``rosbags`` library (pure Python; no rosbag2 install needed).
 
-Recording (``BagRecorder``): raw subscriptions (``raw=True``: rclpy hands over the CDR bytes DDS delivered, no
-deserialisation) on the bringup's recorder node; the callbacks only queue ``(connection, time, bytes)``, a writer
-thread writes them, so file I/O never runs in an executor callback and never in a node process. Storage is MCAP,
+Recording (``BagRecorder``): one raw subscription per topic (``raw=True``: rclpy hands over the CDR bytes DDS
+delivered) on the bringup's recorder node; the callback queues ``(connection, time, bytes)`` and, for the topics
+the recorder evaluates, deserialises the bytes for it (one reader per topic, not two: every extra subscription
+costs the Python executor about as much as a message); a writer thread writes the queue, so file I/O never runs
+in an executor callback and never in a node process. Storage is MCAP,
 rosbag2 metadata version 9 (Jazzy), message definitions and RIHS01 type hashes from rosbags' ROS 2 Jazzy
 typestore (the same hashes the Jazzy nodes announce on the graph), so ``ros2 bag play``, ``ros2 bag info``,
 Foxglove and PlotJuggler open the bag. Each topic's offered QoS is stored (crane_sc.interfaces), so a replay
@@ -19,10 +21,10 @@ and ``step_from_bag`` (a drive step response for ``crane-sc identify``).
 from __future__ import annotations
 
 import importlib
+import inspect
 import math
 import queue
 import threading
-from functools import partial
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -68,14 +70,17 @@ def _rosbags_qos(intent: QosIntent):
 
 
 class BagRecorder:
-    """Record ``topics`` (TopicSpecs) seen by ``node`` into a new rosbag2 directory ``path``.
+    """Record ``topics`` (TopicSpecs) into a new rosbag2 directory ``path``.
 
-    ``close()`` (after the node's executor stopped) drains the queue, writes metadata.yaml and returns the
-    message count per topic. ``error`` holds the first write error (later messages are then dropped).
+    ``subscribe(node, spec, callback, qos)`` makes the one raw reader of a topic: each message is queued for the
+    bag, then deserialised and handed to ``callback`` (``(msg)`` or ``(msg, info)``), so a node that needs the
+    messages itself (the bringup's recorder) does not subscribe twice. ``attach(node)`` subscribes the topics nobody
+    subscribed yet, for the bag only. ``close()`` (after the executor stopped) drains the queue, writes
+    metadata.yaml and returns the message count per topic; ``error`` holds the first write error (later messages
+    are then dropped).
     """
 
-    def __init__(self, node, path, topics):
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    def __init__(self, path, topics, node=None):
         from rosbags.rosbag2 import StoragePlugin, Writer
 
         self.path = Path(path)
@@ -84,24 +89,45 @@ class BagRecorder:
         self._writer = Writer(self.path, version=BAG_VERSION, storage_plugin=StoragePlugin[STORAGE.upper()])
         self._writer.open()
         store = _typestore()
-        self.counts, self.error = {}, None
-        self._queue, self._subs = queue.SimpleQueue(), []
-        for spec in topics:
-            conn = self._writer.add_connection(spec.name, spec.msg_type, typestore=store,
-                                               offered_qos_profiles=[_rosbags_qos(spec.pub_qos)])
-            self.counts[spec.name] = 0
-            # reliable like every crane_sc publisher; transient_local only where the writer is (else no match)
-            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL if spec.pub_qos.durability ==
-                             "transient_local" else DurabilityPolicy.VOLATILE)
-            self._subs.append(node.create_subscription(_message_class(spec.msg_type), spec.name,
-                                                       partial(self._on_message, conn), qos, raw=True))
+        self.specs = {t.name: t for t in topics}
+        self._conns = {t.name: self._writer.add_connection(t.name, t.msg_type, typestore=store,
+                                                           offered_qos_profiles=[_rosbags_qos(t.pub_qos)])
+                       for t in topics}
+        self.counts, self.error = dict.fromkeys(self.specs, 0), None
+        self._queue, self._subs = queue.SimpleQueue(), {}
         self._thread = threading.Thread(target=self._write_loop, name="bag-writer", daemon=True)
         self._thread.start()
         self._closed = False
+        if node is not None:
+            self.attach(node)
 
-    def _on_message(self, conn, data: bytes, info) -> None:
-        self._queue.put((conn, info.get("source_timestamp") or info["received_timestamp"], data))
+    def subscribe(self, node, spec, callback=None, qos=None):
+        """The raw subscription of topic ``spec`` on ``node``: to the bag, then to ``callback``."""
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from rclpy.serialization import deserialize_message
+
+        if spec.name not in self._conns or spec.name in self._subs:
+            raise BagError(f"{spec.name}: not a topic of this bag, or subscribed already")
+        if qos is None:   # reliable like every crane_sc publisher; transient_local only where the writer is
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL if spec.pub_qos.durability ==
+                             "transient_local" else DurabilityPolicy.VOLATILE)
+        conn, cls, put = self._conns[spec.name], _message_class(spec.msg_type), self._queue.put
+        with_info = callback is not None and _takes_info(callback)
+
+        def on_raw(data: bytes, info) -> None:
+            put((conn, info.get("source_timestamp") or info["received_timestamp"], data))
+            if callback is not None:
+                msg = deserialize_message(data, cls)
+                callback(msg, info) if with_info else callback(msg)
+        self._subs[spec.name] = node.create_subscription(cls, spec.name, on_raw, qos, raw=True)
+        return self._subs[spec.name]
+
+    def attach(self, node) -> None:
+        """Bag-only raw subscriptions on ``node`` for every topic not subscribed yet."""
+        for name, spec in self.specs.items():
+            if name not in self._subs:
+                self.subscribe(node, spec)
 
     def _write_loop(self) -> None:
         while (item := self._queue.get()) is not None:
@@ -121,6 +147,15 @@ class BagRecorder:
             self._thread.join()
             self._writer.close()
         return dict(self.counts)
+
+
+def _takes_info(callback) -> bool:
+    """True if ``callback`` takes (msg, info), as rclpy decides for a subscription callback."""
+    try:
+        inspect.signature(callback).bind(object())
+        return False
+    except TypeError:
+        return True
 
 
 # ------------------------------------------------------------------------------------------- reading

@@ -121,16 +121,16 @@ class _Run:
         self.stop = threading.Event()
         self.wall_deadline = time.monotonic() + args.deadline
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-        self.rec = GraphRecorder(topics=TIMING_TOPICS if args.record == "timing" else None,
+        self.bag = None
+        if getattr(args, "bag", None):
+            from .bag import BagRecorder, bag_topics
+            self.bag = BagRecorder(args.bag, bag_topics(bool(args.sim_time)))
+        self.rec = GraphRecorder(topics=TIMING_TOPICS if args.record == "timing" else None, bag=self.bag,
                                  parameter_overrides=[Parameter("use_sim_time", value=bool(args.sim_time))])
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.rec)
         self.procs = None
         self.cpu0 = {}
-        self.bag = None
-        if getattr(args, "bag", None):
-            from .bag import BagRecorder, bag_topics
-            self.bag = BagRecorder(self.rec, args.bag, bag_topics(bool(args.sim_time)))
 
     def spin_until(self, predicate, timeout_s: float, what: str, clock: str = "wall") -> None:
         """Spin until ``predicate()``; RunFailed on timeout (wall or node clock), a dead node or the deadline."""

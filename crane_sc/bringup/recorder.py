@@ -48,9 +48,10 @@ CSV_COLUMNS = ("t", "zd_x", "zd_z", "z_x", "z_z", "s", "l", "phi", "ds", "dl", "
 
 
 class GraphRecorder(Node):
-    """Subscribes the graph's topics (default names of crane_sc.interfaces) and keeps everything in lists."""
+    """Subscribes the graph's topics (default names of crane_sc.interfaces) and keeps everything in lists; with
+    ``bag`` (crane_sc.bringup.bag.BagRecorder) the same subscriptions also write every message into the bag."""
 
-    def __init__(self, topics=None, **kw):
+    def __init__(self, topics=None, bag=None, **kw):
         super().__init__("crane_bringup_recorder", **kw)
         self.reference, self.feedforward, self.truth, self.estimate = [], [], [], []
         self.joint_states, self.commands, self.plan_status = [], [], []
@@ -73,7 +74,12 @@ class GraphRecorder(Node):
             if topics is not None and key not in topics:
                 continue
             qos = subscription_qos(key) if key == "plan_status" else qos_profile(_RECORD_QOS)
-            self.subs[key] = self.create_subscription(typ, topic(key).name, cb, qos)
+            if bag is not None:   # --bag: one raw reader feeds the bag and this callback (crane_sc.bringup.bag)
+                self.subs[key] = bag.subscribe(self, topic(key), cb, qos)
+            else:
+                self.subs[key] = self.create_subscription(typ, topic(key).name, cb, qos)
+        if bag is not None:
+            bag.attach(self)      # the topics the evaluation does not need, for the bag only
 
     def _now(self, info):
         """(node clock at arrival, source timestamp, received timestamp) in ns (the latter two since sys0)."""
