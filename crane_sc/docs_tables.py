@@ -22,7 +22,7 @@ import importlib
 import re
 import sys
 
-from .interfaces import NODE_NAMES, TOPICS, QosIntent
+from .interfaces import NODE_NAMES, REQUEST_GRAMMAR, STATUS_EVENTS, TOPICS, QosIntent
 
 __all__ = ["topic_table", "shared_table", "param_table", "blocks", "extract_blocks", "replace_blocks",
            "check", "main"]
@@ -59,13 +59,21 @@ def _table(header, rows) -> str:
     return "\n".join(lines)
 
 
+def _contents(text: str) -> str:
+    """A topic's contents cell, with the names of the grammar and event tables expanded."""
+    rules = [" ".join(ln.split()) for ln in REQUEST_GRAMMAR.splitlines() if ":=" in ln and not ln.startswith("request")]
+    text = _cell(text.replace("see REQUEST_GRAMMAR", "REQUEST_GRAMMAR").replace("STATUS_EVENTS", "STATUS_EVENTS:"))
+    text = text.replace("REQUEST_GRAMMAR", "; ".join("`" + r.replace("|", "\\|") + "`" for r in rules))
+    return text.replace("STATUS_EVENTS:", ", ".join(STATUS_EVENTS))
+
+
 def topic_table() -> str:
     """Every topic of the interface contract."""
     rows = []
     for t in TOPICS.values():
         qos = _qos(t.pub_qos) if t.pub_qos == t.sub_qos else f"pub: {_qos(t.pub_qos)}; sub: {_qos(t.sub_qos)}"
         rows.append([f"`{t.name}` (`topics.{t.key}`)", f"`{t.msg_type}`",
-                     _cell(", ".join(t.publishers) + " -> " + ", ".join(t.subscribers)), _cell(t.contents),
+                     _cell(", ".join(t.publishers) + " -> " + ", ".join(t.subscribers)), _contents(t.contents),
                      _cell(qos)])
     return _table(["topic (parameter)", "type", "publishers -> subscribers", "contents (SI units)", "QoS"], rows)
 
@@ -152,8 +160,7 @@ def blocks() -> dict:
 
 
 def _pattern(name: str):
-    return re.compile(r"(<!-- BEGIN " + re.escape(name) + r" -->\n)(.*?)(\n<!-- END " + re.escape(name) + r" -->)",
-                      re.S)
+    return re.compile(r"(<!-- BEGIN " + re.escape(name) + r" -->)(.*?)(<!-- END " + re.escape(name) + r" -->)", re.S)
 
 
 def extract_blocks(text: str) -> dict:
@@ -162,14 +169,14 @@ def extract_blocks(text: str) -> dict:
     for name in blocks():
         m = _pattern(name).search(text)
         if m:
-            out[name] = m.group(2)
+            out[name] = m.group(2).strip("\n")
     return out
 
 
 def replace_blocks(text: str, generated: dict) -> str:
     """``text`` with every present block replaced by ``generated[name]``."""
     for name, body in generated.items():
-        text = _pattern(name).sub(lambda m, b=body: m.group(1) + b + m.group(3), text)
+        text = _pattern(name).sub(lambda m, b=body: m.group(1) + "\n" + b + "\n" + m.group(3), text)
     return text
 
 
