@@ -1,14 +1,14 @@
 """rosbag2 recordings of a crane_sc run with the ``rosbags`` library (pure Python; no rosbag2 install needed).
 
 Recording (``BagRecorder``): one raw subscription per topic (``raw=True``: rclpy hands over the CDR bytes DDS
-delivered) on the bringup's recorder node; the callback queues ``(connection, time, bytes)`` and, for the topics
-the recorder evaluates, deserialises the bytes for it (one reader per topic, not two: every extra subscription
-costs the Python executor about as much as a message); a writer thread writes the queue, so file I/O never runs
-in an executor callback and never in a node process. Storage is MCAP,
-rosbag2 metadata version 9 (Jazzy), message definitions and RIHS01 type hashes from rosbags' ROS 2 Jazzy
-typestore (the same hashes the Jazzy nodes announce on the graph), so ``ros2 bag play``, ``ros2 bag info``,
-Foxglove and PlotJuggler open the bag. Each topic's offered QoS is stored (crane_sc.interfaces), so a replay
-latches /crane/plan_status like the generator does.
+delivered) on the bringup's recorder node. Its callback queues ``(connection, time, bytes)`` and, for the topics
+the recorder evaluates, deserialises the bytes for the recorder's callback: one reader per topic serves both (a
+second subscription per topic cost the bringup 40 % instead of 32 % of a core at 100 Hz). A writer thread writes
+the queue, so file I/O never runs in an executor callback and never in a node process. Storage is MCAP, rosbag2
+metadata version 9 (Jazzy), message definitions and RIHS01 type hashes from rosbags' ROS 2 Jazzy typestore (the
+same hashes the Jazzy nodes announce on the graph), so ``ros2 bag play``, ``ros2 bag info``, Foxglove and
+PlotJuggler open the bag. Each topic's offered QoS is stored (crane_sc.interfaces), so a replay latches
+/crane/plan_status like the generator does.
 
 Bag time of a message = its DDS source timestamp (publish time on the system clock; the receive time if the RMW
 gives none): the original timing for a replay, and the causal order across publishers that the evaluation needs
