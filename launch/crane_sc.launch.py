@@ -52,9 +52,10 @@ def _nodes(context):
         raise ValueError(f"controller must be one of {sorted(CONTROLLERS)}, got {controller!r}")
     params = LaunchConfiguration("params_file").perform(context)
     sim, autostart = _flag(context, "use_sim_time"), _flag(context, "autostart")
+    exes = EXECUTABLES if _flag(context, "simulator") else tuple(e for e in EXECUTABLES if e != "crane_sim")
     return [Node(package=PACKAGE, executable=exe, name=exe, output="screen", emulate_tty=True,
                  parameters=[params], ros_arguments=node_overrides(exe, controller, sim, autostart))
-            for exe in EXECUTABLES]
+            for exe in exes]
 
 
 def generate_launch_description():
@@ -67,6 +68,9 @@ def generate_launch_description():
         DeclareLaunchArgument("autostart", default_value="true", choices=["true", "false"],
                               description="the feedback controller tracks as soon as its inputs are consistent "
                                           "(false: call ~/enable)"),
+        DeclareLaunchArgument("simulator", default_value="true", choices=["true", "false"],
+                              description="start crane_sim; false on a real crane (its driver publishes "
+                                          "/joint_states and /rope_force and runs the velocity controller)"),
         DeclareLaunchArgument("params_file", default_value=os.path.join(share, PARAMS_FILE),
                               description="node parameters (YAML)"),
         OpaqueFunction(function=_nodes),

@@ -308,8 +308,45 @@ def run(args) -> int:
         backstop.cancel()
         for s, h in previous.items():
             signal.signal(s, h)
-    ok = finish(r.rec, args, Limits(), failure, cpu, pids, exit_codes, logs)
+    ok = finish(r.rec, args, run_limits(args), failure, cpu, pids, exit_codes, logs)
     return code if code else (EXIT_OK if ok else EXIT_FAILED)
+
+
+def run_limits(args) -> Limits:
+    """The limits the nodes ran with: the params file's ``/**`` and feedback_controller ``limits.*`` (the
+    controller enforces them), then ``-p`` overrides; the defaults of LIMIT_SPECS for what neither sets."""
+    import yaml
+
+    from ..nodes.parameters import LIMIT_SPECS, limits
+
+    values = {s.name: s.default for s in LIMIT_SPECS}
+    try:
+        doc = yaml.safe_load(Path(args.params_file or params_file()).read_text()) or {}
+    except (OSError, yaml.YAMLError):
+        doc = {}
+
+    def flat(d, prefix=""):
+        for k, v in (d or {}).items():
+            if isinstance(v, dict):
+                yield from flat(v, f"{prefix}{k}.")
+            else:
+                yield prefix + k, v
+    for section in ("/**", "feedback_controller"):
+        for k, v in flat((doc.get(section) or {}).get("ros__parameters")):
+            if k in values:
+                values[k] = v
+    for item in args.param:
+        node, _, rest = item.partition(":")
+        name, _, value = rest.partition(":=")
+        if node in ("feedback_controller", "/**") and name in values:
+            try:
+                values[name] = float(value)
+            except ValueError:
+                pass
+    try:
+        return limits(values)
+    except ValueError:
+        return Limits()
 
 
 def main(argv=None) -> int:
