@@ -216,7 +216,8 @@ def test_watchdog_ramps_to_zero_when_the_estimate_stops(ros):  # noqa: F811
 
 def test_stop_and_enable_services(ros):  # noqa: F811
     steps = offline_run("lqr", K0 + 500)
-    rig = Rig(ros, mode="lqr")                       # no autostart: starts disabled, commands held at zero
+    # no autostart: starts disabled, commands held at zero; the plain stop (the damped hold: test_faults.py)
+    rig = Rig(ros, mode="lqr", **{"stop.damp_swing": False})
     for ff, est, _ in steps[:5]:
         assert np.all(rig.step(ff, est) == 0.0)
     res = rig.call(rig.enable_cli, SetBool.Request(data=True))

@@ -8,11 +8,13 @@ crane_sc.nodes.feedback_supervisor.
 
 Safety: starts disabled unless ``autostart``; ``~/enable`` (std_srvs/SetBool; true starts tracking, refused with a
 reason when an input is stale or the estimate is far from the desired state; false = stop) and ``~/stop``
-(std_srvs/Trigger, e-stop: ramp to zero and stay stopped). A watchdog timer on the node clock at the control rate
-stops tracking when an input is older than ``input_timeout`` and keeps publishing the ramp to zero when estimates
-stop. Invalid messages (NaN/inf, wrong joint names or sizes, stamps going backwards or ahead of the clock) are
-dropped and counted. ``mode``, the tuning (``lqr.*``, ``smc.*``, Table 3 defaults) and the limits change only
-while stopped; a bad tuning is refused with the ControllerConfigError reason.
+(std_srvs/Trigger, e-stop: ramp to zero and stay stopped; then, with ``stop.damp_swing``, hold there and damp the
+swing: crane_sc.nodes.feedback_supervisor). A watchdog timer on the node clock at the control rate stops tracking
+when an input is older than ``input_timeout`` (by arrival or by stamp: a delayed stream is stale too) and keeps
+publishing the ramp to zero when estimates stop. Invalid messages (NaN/inf, wrong joint names or sizes, stamps
+going backwards, ahead of the clock or, for estimates, older than ``input_timeout``) are dropped and counted.
+``mode``, the tuning (``lqr.*``, ``smc.*``, Table 3 defaults) and the limits change only while stopped; a bad
+tuning is refused with the ControllerConfigError reason.
 """
 from __future__ import annotations
 
@@ -47,6 +49,9 @@ SPECS = (
               "(once; after a stop ~/enable is needed)", read_only=True),
     ParamSpec("hold_when_stopped", True, "keep publishing zero commands while stopped (feeds the driver's command "
               "watchdog and the simulator's lockstep); false: silent once the ramp reached zero"),
+    ParamSpec("stop.damp_swing", True, "after a stop from tracking, once the command ramped to zero and while "
+              "estimates arrive: hold the trolley and hoist where they came to rest and damp the swing with the "
+              "feedback law (lqr, smc; sc has no feedback); false: hold zero velocity, the swing stays"),
     ParamSpec("input_timeout", 0.03, "s (node clock) after which an input counts as stale: tracking stops and "
               "the command ramps to zero (default 3 periods at 100 Hz)", (0.001, 10.0)),
     ParamSpec("stamp_tolerance", 1e-6, "s a stamp may lie off the matching grid (feedforward window "
@@ -84,7 +89,8 @@ SPECS = (
 #: Parameters the feedback law is built from: they change only while stopped.
 _LAW_KEYS = tuple(s.name for s in SPECS if s.name == "mode" or s.name.split(".")[0] in ("lqr", "smc", "limits",
                                                                                          "crane"))
-_DROP_KINDS = ("names", "size", "nonfinite", "timing", "stamp_future", "stamp_duplicate", "stamp_backwards")
+_DROP_KINDS = ("names", "size", "nonfinite", "timing", "stamp_future", "stamp_duplicate", "stamp_backwards",
+               "stamp_stale")
 _COUNTERS = ("estimates", "feedforwards", "dropped") + tuple("dropped_" + k for k in _DROP_KINDS)
 
 
@@ -132,7 +138,7 @@ class FeedbackController(Node):
         self.supervisor = FeedbackSupervisor(
             self._take_law(v), self.dt_ns, int(round(v["stamp_tolerance"] * 1e9)),
             int(round(v["input_timeout"] * 1e9)), int(round(v["stamp_future_tolerance"] * 1e9)), _tolerances(v),
-            v["autostart"], v["hold_when_stopped"])
+            v["autostart"], v["hold_when_stopped"], v["stop.damp_swing"])
 
         self.pub = self.create_publisher(Float64MultiArray, v["topics.commands"], publisher_qos("commands"))
         self.create_subscription(JointTrajectory, v["topics.feedforward"], self._on_feedforward,
@@ -183,6 +189,9 @@ class FeedbackController(Node):
         self.watch_est.timeout_ns = self.watch_ff.timeout_ns = sup.timeout_ns
         sup.future_ns = int(round(v["stamp_future_tolerance"] * 1e9))
         sup.tolerances, sup.hold = _tolerances(v), v["hold_when_stopped"]
+        if not v["stop.damp_swing"]:
+            sup.rest = None   # a hold in progress ends: ramp to zero from the current command
+        sup.damp_swing = v["stop.damp_swing"]
 
     # ------------------------------------------------------------------------------------- callbacks
     def _drop(self, kind: str, what: str, reason: str) -> None:
@@ -261,11 +270,11 @@ class FeedbackController(Node):
         if sup.state == TRACKING:
             self.diag.status(OK, f"tracking ({self.params['mode']})")
         elif sup.faulted:
-            self.diag.status(ERROR, f"stopped: {sup.reason}")
+            self.diag.status(ERROR, f"stopped: {sup.reason}" + self._hold_text())
         elif sup.reason.startswith("disabled (waiting"):
             self.diag.status(OK, sup.reason)
         else:
-            self.diag.status(WARN, f"stopped: {sup.reason}")
+            self.diag.status(WARN, f"stopped: {sup.reason}" + self._hold_text())
         elapsed = max(time.monotonic() - self._window_start, 1e-9)
         rate = self._window_commands / elapsed
         self._window_commands, self._window_start = 0, time.monotonic()
@@ -273,6 +282,10 @@ class FeedbackController(Node):
                 ("reason", sup.reason), ("command rate [Hz]", f"{rate:.2f}"),
                 ("last command [m/s]", "{:.4f}, {:.4f}".format(*sup.previous))] + \
             [(k, str(n)) for k, n in sup.counts.items()]
+
+    def _hold_text(self) -> str:
+        rest = self.supervisor.rest
+        return "" if rest is None else " (damping the swing at s = {:.3f} m, l = {:.3f} m)".format(*rest.y[:2])
 
 
 def main(args=None) -> int:

@@ -8,9 +8,24 @@ States: STOPPED (the command ramps to zero through the law's CommandLimiter, so 
 then held at zero) and TRACKING (FeedbackLaw). STOPPED -> TRACKING only by ``enable`` (or ``autostart``, armed
 until the first start or stop) and only from a consistent state: both inputs fresh and the estimate within
 ``EnableTolerances`` of the desired state. TRACKING -> STOPPED by ``stop`` (e-stop), by the watchdog (an input
-older than ``input_timeout`` on the node clock, checked on every input and on ``tick``), by a controller error
-or by a clock jump; a fault stop stays until the next ``enable``. ``tick`` (a steady timer at the control rate)
-keeps publishing the ramp when estimates stop arriving.
+older than ``input_timeout`` on the node clock, checked on ``tick`` and before waiting for a feedforward), by a
+controller error or by a clock jump; a fault stop stays until the next ``enable``. ``tick`` (a steady timer at
+the control rate) keeps publishing the ramp when estimates stop arriving.
+
+Damped hold (``damp_swing``, after a stop from tracking): a stop at speed leaves the load swinging, and the model
+has no damping of its own, so without feedback the swing would never decay and the load could never be brought
+back to rest for a re-plan. Once the ramp reached zero and while estimates arrive, the law (lqr or smc; ``sc`` has
+no feedback) holds the rest state y = (s_h, l_h, 0), v = 0 at the trolley position and rope length where the
+drives came to rest, one command per estimate as in tracking (it waits for the feedforward only while that is
+fresh: the feedforward may be the input that failed). The plan does not move the crane; the trolley moves only
+to damp the swing around s_h. A stale estimate ends the hold (plain ramp to zero); ``enable`` resumes tracking.
+
+Freshness: an input is current as of its arrival or, if older, its stamp (a delayed stream is stale); an
+estimate stamped more than ``input_timeout`` before the clock is dropped. An estimate that arrives a period or
+more after its stamp is compared with the desired state of its stamp, but the command, held from now on, gets
+the feedforward u_d, dv of now (a late feedforward costs about 12 mm per period on trajectory 1, NUMERICS.md).
+When estimates return after the watchdog ramped, an estimate of a period the ramp already answered gets no
+second command (a driver would get two commands for one period; the sim-time lockstep would step twice).
 
 Times are integer ns on the node clock; physical values SI with y = (s, l, phi).
 """
@@ -19,11 +34,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..core.control import ControllerError
-from .feedforward_matching import MATCH, WAIT, FeedforwardBuffer, InputRejected, advance
+from .feedforward_matching import MATCH, WAIT, Desired, FeedforwardBuffer, InputRejected, advance
 
 __all__ = ["FeedbackSupervisor", "EnableTolerances", "Command", "InputRejected", "STOPPED", "TRACKING"]
 
 STOPPED, TRACKING = "stopped", "tracking"
+_COUNT_OF_KIND = {"track": "tracking_commands", "ramp": "ramp_commands", "damp": "damp_commands"}
 
 
 @dataclass(frozen=True)
@@ -38,8 +54,8 @@ class EnableTolerances:
 
 @dataclass(frozen=True)
 class Command:
-    """A command to publish: u = (u_s, u_l) in m/s; ``kind`` 'track' or 'ramp'; ``t_ns`` the estimate stamp
-    it answers (None for a watchdog tick)."""
+    """A command to publish: u = (u_s, u_l) in m/s; ``kind`` 'track', 'ramp' or 'damp'; ``t_ns`` the estimate
+    stamp it answers (None for a watchdog tick)."""
 
     u: tuple
     kind: str
@@ -47,27 +63,43 @@ class Command:
     saturated: bool
 
 
+class _Rest:
+    """The rest state of the damped hold at trolley position s and rope length l in m (what FeedbackLaw.command
+    reads: y, v, dv, u)."""
+
+    __slots__ = ("y", "v", "dv", "u")
+
+    def __init__(self, s: float, l: float):
+        self.y, self.v, self.dv, self.u = (s, l, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0)
+
+
 class FeedbackSupervisor:
     """See the module docstring. ``law`` is a crane_sc.core.control.FeedbackLaw (its limiter also ramps)."""
 
     def __init__(self, law, dt_ns: int, tol_ns: int, input_timeout_ns: int, future_tol_ns: int,
                  tolerances: EnableTolerances = EnableTolerances(), autostart: bool = False,
-                 hold_when_stopped: bool = True):
+                 hold_when_stopped: bool = True, damp_swing: bool = True):
         self.law = law
         self.dt_ns, self.tol_ns, self.timeout_ns = int(dt_ns), int(tol_ns), int(input_timeout_ns)
         self.future_ns = int(future_tol_ns)
         self.tolerances, self.autostart, self.hold = tolerances, bool(autostart), bool(hold_when_stopped)
+        self.damp_swing = bool(damp_swing)
+        self.rest = None             # _Rest of the damped hold, once it began
+        self._tracked = False        # tracked since start: a later stop may damp the swing
         # keep the samples of twice the input timeout: a late estimate still finds the sample of its stamp
         self.buffer = FeedforwardBuffer(max(16, 2 * self.timeout_ns // self.dt_ns + 2))
         self.state, self.reason, self.faulted = STOPPED, "disabled (waiting for ~/enable)", False
         self._armed = self.autostart
-        self.pending = None          # (t_ns, y, v) waiting for its feedforward
+        self.pending = None          # (t_ns, y, v, late) waiting for its feedforward
         self.last_estimate = None    # (t_ns, y, v)
-        self.est_arrival = self.ff_arrival = None   # node clock, ns
+        # node clock (ns) an input is current as of: its arrival, or its stamp if that is older (a delayed stream)
+        self.est_arrival = self.ff_arrival = None
+        self._ramp_ns = None         # node clock of the last watchdog ramp command (tick)
         self._now_max = None
         self.counts = dict.fromkeys(("commands", "tracking_commands", "ramp_commands", "saturated",
                                      "unanswered", "advanced", "waited", "watchdog_trips", "controller_errors",
-                                     "clock_jumps", "ticks"), 0)
+                                     "clock_jumps", "ticks", "holds", "damp_commands",
+                                     "answered_by_watchdog", "late_estimates"), 0)
 
     # ------------------------------------------------------------------------------------------ set-up
     def set_law(self, law) -> None:
@@ -75,7 +107,7 @@ class FeedbackSupervisor:
         if self.state == TRACKING:
             raise RuntimeError("the feedback law can only change while stopped")
         prev = self.law.limiter.previous
-        self.law = law
+        self.law, self.rest = law, None
         law.reset(prev)
 
     @property
@@ -89,8 +121,8 @@ class FeedbackSupervisor:
             # the clock went back (simulation restarted): old stamps mean nothing any more
             self.counts["clock_jumps"] += 1
             self.buffer.clear()
-            self.pending = self.last_estimate = None
-            self.est_arrival = self.ff_arrival = None
+            self.pending = self.last_estimate = self.rest = None
+            self.est_arrival = self.ff_arrival = self._ramp_ns = None
             if self.state == TRACKING:
                 self._stop("clock jumped back", fault=True)
         self._now_max = now_ns if self._now_max is None else max(self._now_max, now_ns)
@@ -105,7 +137,7 @@ class FeedbackSupervisor:
         self._clock(now_ns)
         self._check_future(ff.t_ns, now_ns, "feedforward")
         self.buffer.add(ff)
-        self.ff_arrival = now_ns
+        self.ff_arrival = min(now_ns, ff.t_ns)
         return self._try(now_ns) if self.pending is not None else None
 
     def on_estimate(self, now_ns: int, t_ns: int, y, v) -> Command | None:
@@ -116,10 +148,21 @@ class FeedbackSupervisor:
             kind = "stamp_duplicate" if t_ns == self.last_estimate[0] else "stamp_backwards"
             raise InputRejected(kind, f"estimate stamp {t_ns * 1e-9:.6f} s is not after the previous "
                                       f"{self.last_estimate[0] * 1e-9:.6f} s")
+        if now_ns - t_ns > self.timeout_ns:
+            # a delayed stream: the state it describes is too old to act on; the watchdog sees no fresh input
+            raise InputRejected("stamp_stale", f"estimate stamp {t_ns * 1e-9:.6f} s is {(now_ns - t_ns) * 1e-9:.3f} "
+                                               f"s old (input_timeout {self.timeout_ns * 1e-9:g} s)")
         if self.pending is not None:
             self.counts["unanswered"] += 1
-        self.pending = self.last_estimate = (t_ns, y, v)
-        self.est_arrival = now_ns
+        self.last_estimate = (t_ns, y, v)
+        self.pending = (t_ns, y, v, now_ns - t_ns >= self.dt_ns - self.tol_ns)   # late: a delayed stream
+        self.est_arrival = min(now_ns, t_ns)
+        if self._ramp_ns is not None and t_ns <= self._ramp_ns:
+            # estimates are back after a stale spell, and the watchdog's ramp already answered this period: a
+            # second command for it would reach the driver (in sim-time lockstep: step the simulator twice)
+            self.pending = None
+            self.counts["answered_by_watchdog"] += 1
+            return None
         return self._try(now_ns)
 
     def tick(self, now_ns: int) -> Command | None:
@@ -132,8 +175,11 @@ class FeedbackSupervisor:
             self._stop(f"watchdog: {'state estimate' if est_stale else 'feedforward'} older than "
                        f"{self.timeout_ns * 1e-9:g} s", fault=True)
         if est_stale and self.est_arrival is not None:   # estimates stopped (not: not started yet)
-            self.pending = None
-            return self._ramp(None)
+            self.pending = self.rest = None
+            cmd = self._ramp(None)
+            if cmd is not None:
+                self._ramp_ns = now_ns
+            return cmd
         return None
 
     def _stale(self, arrival, now_ns: int) -> bool:
@@ -141,12 +187,21 @@ class FeedbackSupervisor:
 
     # ------------------------------------------------------------------------------------------ commands
     def _try(self, now_ns: int) -> Command | None:
-        t_ns, y, v = self.pending
+        t_ns, y, v, late = self.pending
         status, ff = self.buffer.select(t_ns, self.dt_ns, self.tol_ns, self.timeout_ns)
+        ff_now = None
+        if status == MATCH and late:
+            # the estimate arrived a period or more after its stamp (a delayed stream): the command is held from
+            # now, so its feedforward u_d, dv is the sample of now; the error stays the one of the estimate's time
+            status_now, ff_now = self.buffer.select(now_ns, self.dt_ns, self.tol_ns, self.timeout_ns)
+            if status_now == WAIT:
+                status = WAIT
         if status == WAIT and not self._stale(self.ff_arrival, now_ns):
             self.counts["waited"] += 1
             return None
         self.pending = None
+        if self._damping():
+            return self._damp(t_ns, y, v)
         if status != MATCH:
             if self.state == TRACKING:
                 self.counts["watchdog_trips"] += 1
@@ -155,6 +210,10 @@ class FeedbackSupervisor:
         desired = self._advance(ff, t_ns)
         if desired is not ff:
             self.counts["advanced"] += 1
+        if ff_now is not None:
+            now = self._advance(ff_now, now_ns)
+            desired = Desired(t_ns, desired.y, desired.v, now.dv, now.u)
+            self.counts["late_estimates"] += 1
         if self.state == STOPPED and self._armed and self.consistency_reason(y, v, desired) is None:
             self._start()
         if self.state == TRACKING:
@@ -167,6 +226,24 @@ class FeedbackSupervisor:
             return self._emit(u, "track", t_ns)
         return self._ramp(t_ns)
 
+    def _damping(self) -> bool:
+        return (self.state == STOPPED and self.damp_swing and self._tracked and self.law.mode != "sc"
+                and (self.rest is not None or self.law.limiter.previous == (0.0, 0.0)))
+
+    def _damp(self, t_ns: int, y, v) -> Command:
+        """Damped hold (module docstring): the law's command towards rest at the point where the drives stopped."""
+        if self.rest is None:
+            self.rest = _Rest(float(y[0]), float(y[1]))
+            self.counts["holds"] += 1
+        try:
+            u = self.law.command(y, v, self.rest)
+        except ControllerError as exc:
+            self.counts["controller_errors"] += 1
+            self.rest, self._tracked = None, False   # no damping until the next start: plain ramp to zero
+            self.reason += f"; swing damping failed: {exc}"
+            return self._ramp(t_ns)
+        return self._emit(u, "damp", t_ns)
+
     def _ramp(self, t_ns) -> Command | None:
         was_zero = self.law.limiter.previous == (0.0, 0.0)
         u = self.law.limiter.apply(0.0, 0.0)
@@ -177,7 +254,7 @@ class FeedbackSupervisor:
     def _emit(self, u, kind: str, t_ns) -> Command:
         sat = kind == "track" and bool(self.law.limiter.saturated)
         self.counts["commands"] += 1
-        self.counts["tracking_commands" if kind == "track" else "ramp_commands"] += 1
+        self.counts[_COUNT_OF_KIND[kind]] += 1
         if sat:
             self.counts["saturated"] += 1
         return Command((float(u[0]), float(u[1])), kind, t_ns, sat)
@@ -229,6 +306,7 @@ class FeedbackSupervisor:
     def _start(self) -> None:
         self.law.reset(self.law.limiter.previous)
         self.state, self.reason, self.faulted, self._armed = TRACKING, "tracking", False, False
+        self.rest, self._tracked = None, True
 
     def _stop(self, reason: str, fault: bool) -> None:
         self.state, self.reason, self._armed = STOPPED, reason, False

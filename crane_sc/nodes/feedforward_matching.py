@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from collections import deque
 
-__all__ = ["FeedforwardBuffer", "InputRejected", "advance", "MATCH", "WAIT", "NONE"]
+__all__ = ["FeedforwardBuffer", "InputRejected", "Desired", "advance", "MATCH", "WAIT", "NONE"]
 
 MATCH, WAIT, NONE = "match", "wait", "none"
 
@@ -37,7 +37,7 @@ class InputRejected(ValueError):
         self.kind = kind
 
 
-class _Desired:
+class Desired:
     """Feedforward advanced to the estimate time (the interface FeedbackLaw.command reads: y, v, dv, u)."""
 
     __slots__ = ("t_ns", "y", "v", "dv", "u")
@@ -59,7 +59,7 @@ def advance(ff, t_ns: int, prev=None, dt_ns: int | None = None):
         r = (t_ns - ff.t_ns) / dt_ns
         u = tuple(float(a + r * (a - b)) for a, b in zip(ff.u, prev.u))
         dv = tuple(float(a + r * (a - b)) for a, b in zip(ff.dv, prev.dv))
-    return _Desired(t_ns, y, v, dv, u)
+    return Desired(t_ns, y, v, dv, u)
 
 
 class FeedforwardBuffer:
