@@ -4,15 +4,18 @@ crane_estimator.ukf -> /crane/state_estimate (s, l, phi and rates) and /crane/lo
 Triggered by /joint_states (the driver's rate): predict with the command the drives held since the previous
 measurement, then update with s, l (and s', l' with ``use_velocity``) and the rope force of the same stamp.
 
-- Command: the latest valid /velocity_controller/commands [u_s, u_l], clipped to the velocity limits as the
-  drives do; none yet, or older than ``command_timeout`` at the start of the period: u = 0 (the driver's
-  watchdog stopped the drives, judged as crane_sim does). The drive acceleration limits of the process model are ``limits.accel_*``, the same rows the
+- Command: each period [t - dt, t) is predicted with the latest valid /velocity_controller/commands [u_s, u_l]
+  (for a measurement stamped a period or more before the clock, a delayed link: the latest that arrived before
+  t, the one the drives held then), clipped to the velocity limits as the drives do; none yet, or older than
+  ``command_timeout`` at the start of the period: u = 0 (the driver's watchdog stopped the drives, judged as
+  crane_sim does). The drive acceleration limits of the process model are ``limits.accel_*``, the same rows the
   simulated drives use (keep them equal on a real crane).
 - Stamps: a gap of n dt (within ``stamp_tolerance``) predicts n times (lost messages); a duplicate, a gap off
   the dt grid, a stamp going backwards or one later than clock + ``future_tolerance`` is dropped and counted;
   ``resync_after`` such drops in a row (a restarted driver) or a gap above ``max_gap`` re-initialise the filter.
 - Rope force: the latest /rope_force is fused if its stamp is within ``rope_force_tolerance`` of the joint-state
-  stamp, else the update runs without it (counted).
+  stamp, else the update runs without it (counted). A force that is not finite, not newer than the latest one or
+  later than clock + ``future_tolerance`` is dropped (``rope_force_invalid``).
 - Start: the first valid measurement resets the filter at (s, l, phi = 0), v = (s', l', 0) (the load hangs
   still: ``initial.at_rest``). EstimatorDivergedError: nothing is published for that measurement, the next one
   re-initialises the filter (swing uncertainty ``initial.swing_std``), /diagnostics reports ERROR for the window.
@@ -23,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import sys
+from collections import deque
 
 from geometry_msgs.msg import PointStamped, WrenchStamped
 from rclpy.node import Node
@@ -147,7 +151,8 @@ class SwingEstimatorNode(Node):
         self.initialised = 0        # how many times the filter was (re-)initialised
         self._bad_in_row = 0
         self._force = None          # (stamp ns, F_S N) of the latest valid /rope_force
-        self._cmd, self._cmd_ns, self._cmd_stale = None, None, False
+        self._cmds = deque(maxlen=128)  # (arrival clock ns, command) of the last valid commands
+        self._cmd_stale = False
         self._diverged_window = 0
 
         self.pub_state = self.create_publisher(JointState, v["topics.state_estimate"], publisher_qos("state_estimate"))
@@ -181,14 +186,21 @@ class SwingEstimatorNode(Node):
 
     # ------------------------------------------------------------------------------------ inputs
     def _on_rope_force(self, msg: WrenchStamped) -> None:
+        now = self.get_clock().now().nanoseconds
         try:
-            self._force = rope_force_from_msg(msg)
-        except MessageError as exc:
+            force = rope_force_from_msg(msg)
+            if self._force is not None and force[0] <= self._force[0]:
+                raise MessageError("timing", f"stamp {force[0] * 1e-9:.6f} s is not after the previous "
+                                             f"{self._force[0] * 1e-9:.6f} s")
+            if now and force[0] - now > self.future_ns:
+                raise MessageError("timing", f"stamp {force[0] * 1e-9:.6f} s is ahead of the clock")
+        except MessageError as exc:   # an old or future force must not replace the newest valid one
             self.diag.count("rope_force_invalid")
             self.get_logger().warn(f"rope force dropped: {exc}", throttle_duration_sec=1.0)
             return
+        self._force = force
         self.diag.count("rope_forces")
-        self.force_watch.touch(self.get_clock().now().nanoseconds)
+        self.force_watch.touch(now)
 
     def _on_command(self, msg: Float64MultiArray) -> None:
         try:
@@ -201,18 +213,23 @@ class SwingEstimatorNode(Node):
         if clipped != tuple(u.tolist()):
             self.diag.count("commands_clipped")
         self.diag.count("commands")
-        self._cmd, self._cmd_ns = clipped, self.get_clock().now().nanoseconds
+        self._cmds.append((self.get_clock().now().nanoseconds, clipped))
 
-    def _held_command(self, t_start: int) -> tuple:
-        """The command the drives held over the period from ``t_start`` (node clock, ns): the latest valid one,
-        or zero once it was older than command_timeout there (the driver's watchdog stopped the drives)."""
-        stale = self._cmd is None or t_start - self._cmd_ns > self.cmd_timeout_ns
-        if stale and self._cmd is not None and not self._cmd_stale:
+    def _held_command(self, t_end: int, now: int, late: bool) -> tuple:
+        """The command the drives held over the period [t_end - dt, t_end) (stamps, ns): the newest valid one or,
+        for a ``late`` measurement (a delayed link), the latest that arrived before t_end; zero once it was older
+        than command_timeout at the start of the period (the driver's watchdog stopped the drives)."""
+        if late:
+            cmd = next((c for c in reversed(self._cmds) if c[0] < t_end), None)
+        else:
+            cmd, t_end = (self._cmds[-1] if self._cmds else None), now
+        stale = cmd is None or t_end - self.dt_ns - cmd[0] > self.cmd_timeout_ns
+        if stale and cmd is not None and not self._cmd_stale:
             self.diag.count("command_timeouts")
             self.get_logger().warn("no velocity command within command_timeout: predicting with u = 0",
                                    throttle_duration_sec=1.0)
         self._cmd_stale = stale
-        return (0.0, 0.0) if stale else self._cmd
+        return (0.0, 0.0) if stale else cmd[1]
 
     # ------------------------------------------------------------------------------- measurement
     def _on_joint_states(self, msg: JointState) -> None:
@@ -269,10 +286,11 @@ class SwingEstimatorNode(Node):
             z["rope_force"] = self._force[1]
         else:
             self.diag.count("updates_without_force")
-        u = self._held_command(now - self.dt_ns)   # age at the start of the period, as crane_sim judges it
+        # late: stamped a period or more before the clock (stamps and clock of one machine, within max_gap)
+        late = self.dt_ns - self.tol_ns <= now - t <= self.max_gap_ns
         try:
-            for _ in range(n):
-                self.estimator.predict(u)
+            for i in range(n):   # the age at the start of each period, as crane_sim judges it
+                self.estimator.predict(self._held_command(self.t_prev + (i + 1) * self.dt_ns, now, late))
             self.estimator.update(z)
         except EstimatorDivergedError as exc:
             self.ready = False
