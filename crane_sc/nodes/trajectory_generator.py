@@ -14,7 +14,8 @@ Re-synchronisation (std_srvs/Trigger ``~/resync``): after a stop the crane is at
 The service drops every plan and holds the reference at rest where the crane's load is now (from
 /crane/state_estimate, Eq. 50), so that tracking resumes from the current state and a new goal is planned from
 there - never by jumping back onto the old reference. Refused with a reason when the estimate is stale or the
-load is still moving.
+load is still moving. Estimates stamped more than ``resync.estimate_timeout`` away from the clock are dropped
+(counted as invalid messages).
 """
 from __future__ import annotations
 
@@ -195,13 +196,16 @@ class TrajectoryGenerator(Node):
                        lambda initial: plan_request(text, initial, *args), need_rest=True)
 
     def _on_estimate(self, msg: JointState) -> None:
+        now = self.get_clock().now().nanoseconds
         try:
-            _, y, v = estimate_from_msg(msg)
-        except MessageError:
+            t, y, v = estimate_from_msg(msg)
+            if abs(now - t) > self.params["resync.estimate_timeout"] * 1e9:
+                raise MessageError("timing", "stamp too far from the clock")
+        except MessageError:   # a stale or future estimate must not decide where to resync
             self.diag.count("invalid_messages")
             return
         x2, z2, dx2, dz2 = load_state(y, v)
-        self._estimate = (self.get_clock().now().nanoseconds, (x2, z2), math.hypot(dx2, dz2))
+        self._estimate = (min(now, t), (x2, z2), math.hypot(dx2, dz2))
 
     def _on_resync(self, _request, response):
         v = self.params.values
