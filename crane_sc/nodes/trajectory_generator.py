@@ -14,8 +14,8 @@ Re-synchronisation (std_srvs/Trigger ``~/resync``): after a stop the crane is at
 The service drops every plan and holds the reference at rest where the crane's load is now (from
 /crane/state_estimate, Eq. 50), so that tracking resumes from the current state and a new goal is planned from
 there - never by jumping back onto the old reference. Refused with a reason when the estimate is stale or the
-load is still moving. Estimates stamped more than ``resync.estimate_timeout`` away from the clock are dropped
-(counted as invalid messages).
+load is still moving or swinging (a turning point of the swing is no rest). Estimates stamped more than
+``resync.estimate_timeout`` away from the clock are dropped (counted as invalid messages).
 """
 from __future__ import annotations
 
@@ -63,8 +63,8 @@ SPECS = (
               (0.0, 5.0)),
     ParamSpec("planning.start_tolerance", 1e-3, "distance in m beyond which a paper trajectory gets an approach "
               "line from the current load position", (1e-6, 1.0)),
-    ParamSpec("resync.max_speed", 0.02, "~/resync only when the estimated load speed is below this, m/s",
-              (1e-4, 1.0)),
+    ParamSpec("resync.max_speed", 0.02, "~/resync only when the estimated load speed and the peak speed of its "
+              "swing are below this, m/s", (1e-4, 1.0)),
     ParamSpec("resync.estimate_timeout", 0.5, "~/resync needs a state estimate younger than this, s",
               (0.01, 60.0)),
     ParamSpec("diagnostics.period", 1.0, "period of /diagnostics in s (steady clock)", (0.05, 60.0),
@@ -205,7 +205,11 @@ class TrajectoryGenerator(Node):
             self.diag.count("invalid_messages")
             return
         x2, z2, dx2, dz2 = load_state(y, v)
-        self._estimate = (min(now, t), (x2, z2), math.hypot(dx2, dz2))
+        # peak load speed of the swing (pendulum of length l, omega = sqrt(g / l)): at a turning point of the
+        # swing the load stands still for an instant, far from where it will hang at rest
+        omega = math.sqrt(self.crane.g / y[1])
+        swing = y[1] * math.hypot(omega * y[2], v[2])
+        self._estimate = (min(now, t), (x2, z2), math.hypot(dx2, dz2), swing)
 
     def _on_resync(self, _request, response):
         v = self.params.values
@@ -215,6 +219,10 @@ class TrajectoryGenerator(Node):
         elif est[2] > v["resync.max_speed"]:
             response.success = False
             response.message = f"the load still moves at {est[2]:.3f} m/s; stop the crane first"
+        elif est[3] > v["resync.max_speed"]:
+            response.success = False
+            response.message = (f"the load swings (peak speed {est[3]:.3f} m/s); wait until the swing is damped "
+                                "(feedback_controller stop.damp_swing)")
         elif goal_range_reason(est[1], self.limits):
             response.success, response.message = False, "load outside the workspace: " + goal_range_reason(
                 est[1], self.limits)
