@@ -18,7 +18,10 @@ back to rest for a re-plan. Once the ramp reached zero and while estimates arriv
 no feedback) holds the rest state y = (s_h, l_h, 0), v = 0 at the trolley position and rope length where the
 drives came to rest, one command per estimate as in tracking (it waits for the feedforward only while that is
 fresh: the feedforward may be the input that failed). The plan does not move the crane; the trolley moves only
-to damp the swing around s_h. A stale estimate ends the hold (plain ramp to zero); ``enable`` resumes tracking.
+to damp the swing around s_h. A stale estimate ends the hold (plain ramp to zero) and damping until the next
+``enable``: estimates after a stale spell may come from a restarted estimator, whose swing is not to be trusted
+(under a standing trolley the sign of the swing is not observable, NUMERICS.md; a restarted filter was seen to
+lock onto the mirrored swing, and damping on it excited the swing from 0.13 to 0.31 rad).
 
 Freshness: an input is current as of its arrival or, if older, its stamp (a delayed stream is stale); an
 estimate stamped more than ``input_timeout`` before the clock is dropped. An estimate that arrives a period or
@@ -85,7 +88,7 @@ class FeedbackSupervisor:
         self.tolerances, self.autostart, self.hold = tolerances, bool(autostart), bool(hold_when_stopped)
         self.damp_swing = bool(damp_swing)
         self.rest = None             # _Rest of the damped hold, once it began
-        self._tracked = False        # tracked since start: a later stop may damp the swing
+        self._damp_ok = False        # tracked since start, estimates without a stale spell since: may damp
         # keep the samples of twice the input timeout: a late estimate still finds the sample of its stamp
         self.buffer = FeedforwardBuffer(max(16, 2 * self.timeout_ns // self.dt_ns + 2))
         self.state, self.reason, self.faulted = STOPPED, "disabled (waiting for ~/enable)", False
@@ -176,6 +179,7 @@ class FeedbackSupervisor:
                        f"{self.timeout_ns * 1e-9:g} s", fault=True)
         if est_stale and self.est_arrival is not None:   # estimates stopped (not: not started yet)
             self.pending = self.rest = None
+            self._damp_ok = False   # the estimator may restart: its swing is unverified (module docstring)
             cmd = self._ramp(None)
             if cmd is not None:
                 self._ramp_ns = now_ns
@@ -227,7 +231,7 @@ class FeedbackSupervisor:
         return self._ramp(t_ns)
 
     def _damping(self) -> bool:
-        return (self.state == STOPPED and self.damp_swing and self._tracked and self.law.mode != "sc"
+        return (self.state == STOPPED and self.damp_swing and self._damp_ok and self.law.mode != "sc"
                 and (self.rest is not None or self.law.limiter.previous == (0.0, 0.0)))
 
     def _damp(self, t_ns: int, y, v) -> Command:
@@ -239,7 +243,7 @@ class FeedbackSupervisor:
             u = self.law.command(y, v, self.rest)
         except ControllerError as exc:
             self.counts["controller_errors"] += 1
-            self.rest, self._tracked = None, False   # no damping until the next start: plain ramp to zero
+            self.rest, self._damp_ok = None, False   # no damping until the next start: plain ramp to zero
             self.reason += f"; swing damping failed: {exc}"
             return self._ramp(t_ns)
         return self._emit(u, "damp", t_ns)
@@ -306,7 +310,7 @@ class FeedbackSupervisor:
     def _start(self) -> None:
         self.law.reset(self.law.limiter.previous)
         self.state, self.reason, self.faulted, self._armed = TRACKING, "tracking", False, False
-        self.rest, self._tracked = None, True
+        self.rest, self._damp_ok = None, True
 
     def _stop(self, reason: str, fault: bool) -> None:
         self.state, self.reason, self._armed = STOPPED, reason, False
