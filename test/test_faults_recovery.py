@@ -1,0 +1,201 @@
+"""Fault injection on the whole crane graph (issue 5), part 2: e-stop, killed and restarted nodes, parameter storm.
+
+The graph of test_faults.py (five nodes in one process, crane_sim the /clock source in lockstep). A killed node is
+destroyed (to the others exactly a crashed process: its topics and services go away) and created again with the
+same parameters. Recovery is always the same operator sequence: wait until the load is at rest, ~/resync
+(trajectory_generator: the reference holds where the load is), ~/enable (feedback_controller), a new goal.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from std_srvs.srv import SetBool, Trigger
+
+from ros_harness import ros  # noqa: F401 - fixture
+from test_faults import DT_NS, LIM, S_NS, CraneGraph, assert_commands_safe, assert_state_within_limits, check_stop
+
+#: lockstep timeout (wall s) while a node is dead: its missing answers cost this much each, 10x the answer time
+FAST_TIMEOUT = {"sim_time.command_timeout": 0.05}
+
+
+def swing_amplitude(g, t_from: int, t_to: int | None = None) -> float:
+    """Largest swing amplitude in rad of the true state in [t_from, t_to]: sqrt(phi^2 + phi'^2 l / g), the
+    pendulum's energy as an angle (a window shorter than a swing period, 4.6 s, still sees the amplitude)."""
+    _, y, v = g.states(t_from, t_to)
+    return float(np.max(np.sqrt(y[:, 2] ** 2 + v[:, 2] ** 2 * y[:, 1] / g.sim.plant.config.params.g)))
+
+
+def residual_bounds(g) -> tuple:
+    """(max, final) load error bounds in m for a goal after a recovery from a swinging stop. ~/resync accepts a
+    swing whose peak speed is below resync.max_speed: amplitude up to a = max_speed / omega (omega = sqrt(g / l),
+    l = 5.3 m after paper1's first seconds: 14.7 mm at 0.02 m/s). The goal starts with that swing and from a
+    reference held where the swinging load was (up to a off its rest): 2 a + 5 mm (the clean-start bound of
+    test_graph) for the maximum; the swing decays slowly (LQR: about 0.13 / s), so a + 3 mm at the end."""
+    a = g.gen.params["resync.max_speed"] / math.sqrt(g.gen.crane.g / 5.3)
+    return 2.0 * a + 5e-3, a + 3e-3
+
+
+def recover(g, goal=(14.0, 5.0), timeout_s: float = 60.0):
+    """The operator's recovery: ~/resync as soon as the generator accepts it (polled every 0.25 s of sim time),
+    ~/enable, a new goal to the end. Returns (sim s from the call of this function to the accepted resync,
+    load error array while the goal runs, final |load - goal| in m, swing amplitude in rad at the resync)."""
+    t0 = g.t_ns
+    while True:
+        res = g.call("resync", Trigger.Request())
+        if res.success:
+            break
+        assert "moves" in res.message or "swings" in res.message, res.message
+        assert g.t_ns - t0 < timeout_s * S_NS, (f"the load did not come to rest: {res.message}",
+                                                g.est.diag.counters, g.ctl.supervisor.counts, g.states(t0)[1][-1])
+        g.run(0.25)
+    t_resync = g.t_ns
+    g.run(0.05)   # the feedforward restarts from the held reference (a discontinuity for sc_feedforward)
+    res = g.call("enable", SetBool.Request(data=True))
+    assert res.success and res.message == "tracking", res.message
+    n0 = g.goal(*goal)
+    g.wait_event("accepted", n0, 30.0)
+    t_goal = g.t_ns
+    g.wait_event("finished", n0, 60.0)
+    g.run(0.5)
+    err = g.load_errors(t_goal)
+    _, y, _ = g.states(g.t_ns - DT_NS)
+    final = math.hypot(y[-1, 0] + y[-1, 1] * math.sin(y[-1, 2]) - goal[0], y[-1, 1] * math.cos(y[-1, 2]) - goal[1])
+    return (t_resync - t0) * 1e-9, err, final, swing_amplitude(g, t_resync, t_resync)
+
+
+def test_estop_mid_trajectory_ramps_within_the_rate_limits_holds_until_enable_and_recovers(ros):  # noqa: F811
+    # smc: the law with the fastest swing damping (README, Fig. 4: 2.3 s vs 10.4 s with LQR); the recovery
+    # waits for the load to come to rest, so this keeps the test short (lqr: the kill tests below)
+    g = CraneGraph(ros, feedback_controller={"mode": "smc"})
+    t_start = g.start("paper1")
+    g.run(4.5)                                       # mid-trajectory: trolley and hoist near full speed
+    res = g.call("stop", Trigger.Request())
+    t_stop, sup = g.t_ns, g.ctl.supervisor
+    assert res.success and sup.state == "stopped" and not sup.faulted
+    tracked = sup.counts["tracking_commands"]
+    u0, t_zero, excursion = check_stop(g, t_stop, 1.0)
+    # the plan goes on without the crane: the reference moves away, the crane does not follow it
+    res = g.call("enable", SetBool.Request(data=True))
+    assert not res.success and "inconsistent state" in res.message and "off the desired state" in res.message
+    res = g.call("resync", Trigger.Request())
+    assert not res.success and ("moves" in res.message or "swings" in res.message), res.message
+    phi_stop = swing_amplitude(g, t_stop)
+    assert sup.state == "stopped" and sup.counts["tracking_commands"] == tracked, "tracked while stopped"
+    t_hold = g.t_ns
+    waited, err, final, phi_resync = recover(g)
+    phi_late = swing_amplitude(g, g.t_ns - S_NS)
+    ref_far = g.load_errors(t_hold, t_hold + S_NS)
+    print(f"\ne-stop at {(t_stop - t_start) * 1e-9:.1f} s of paper1: ramp from {np.round(u0, 3)} m/s to zero in "
+          f"{(t_zero - t_stop) * 1e-9:.2f} s; damped hold: hoist within {1e3 * excursion[1]:.2f} mm, trolley within "
+          f"{1e3 * excursion[0]:.0f} mm, swing {phi_stop:.3f} rad, resync accepted {waited:.2f} s later; "
+          f"the new goal: load error max {1e3 * err.max():.2f} mm, final {1e3 * final:.2f} mm")
+    # exactly ceil(0.80 / 0.03) = 27 ramp commands (check_stop): 0.27 s, the rate limit 3 m/s^2 (Limits.accel)
+    assert abs((t_zero - t_stop) * 1e-9 - float(np.max(u0 / np.array(LIM.accel)))) <= 0.02
+    assert excursion[1] < 0.01 and excursion[0] < 0.5, excursion   # measured 3.4 mm / 190 mm over 0.7 s
+    assert ref_far.min() > 0.3, "the crane followed the plan while stopped"
+    assert phi_stop < LIM.phi[1]                                    # measured 0.087 rad
+    assert waited < 15.0                                            # measured 6.5 s
+    # the new goal: SMC tracks worse than SC+LQR (paper, Sect. 6; a clean start on a similar goal: 5.9 mm max,
+    # 1.8 mm final), and it starts with the swing resync accepts; measured 6.6-11.9 mm max, 2-6.4 mm final over 5
+    # runs (the plan starts when the planner thread is done, so the runs differ)
+    e_max, e_final = residual_bounds(g)
+    assert err.max() < e_max and final < e_final, (err.max(), final, e_max, e_final)
+    assert_commands_safe(g.cmds)
+    _, y, v = g.states(t_start)
+    assert_state_within_limits(y, v)
+
+
+def test_killed_estimator_stops_the_crane_within_the_timeout_and_a_restarted_one_cannot_excite_the_swing(
+        ros):  # noqa: F811
+    g = CraneGraph(ros, crane_sim=FAST_TIMEOUT)
+    t_start = g.start("paper1")
+    g.run(2.0)
+    sup = g.ctl.supervisor
+    g.kill(g.est)
+    t_kill = g.t_ns
+    g.run_until(lambda: sup.state != "tracking", 10.0)
+    t_stop, reason = g.t_ns, sup.reason
+    u0, t_zero, excursion = check_stop(g, t_stop, 1.0)
+    phi_dead = swing_amplitude(g, t_kill)
+    g.restart("est")                     # a respawn, same parameters
+    t_restart = g.t_ns
+    g.run(5.0)
+    phi_after = swing_amplitude(g, t_restart)
+    res = g.call("enable", SetBool.Request(data=True))
+    print(f"\nestimator killed at {(t_kill - t_start) * 1e-9:.1f} s of paper1: stopped {(t_stop - t_kill) * 1e-9:.2f} s "
+          f"later ({reason}); ramp from {np.round(u0, 3)} m/s to zero in {(t_zero - t_stop) * 1e-9:.2f} s; drives "
+          f"within {np.round(1e3 * excursion, 2)} mm after; swing {phi_dead:.4f} rad before the restart, "
+          f"{phi_after:.4f} rad in the 5 s after; enable: {res.message}")
+    # the watchdog: no estimate for more than input_timeout = 30 ms, i.e. at the 4th period without one
+    assert "watchdog: state estimate" in reason and t_stop - t_kill <= 4 * DT_NS
+    assert np.all(excursion < 1e-3) and sup.counts["damp_commands"] == 0   # plain ramp, zero hold
+    assert phi_dead < LIM.phi[1]
+    # the restarted estimator rejoins (its estimates arrive: enable is refused for the state, not for staleness),
+    # and nothing acts on its swing estimate (it cannot tell the sign of this swing: no damping after a stale
+    # spell), so the swing the stop left stays as it was (undamped model), never grows
+    assert not res.success and "inconsistent state" in res.message and g.est.diag.counters["published"] > 400
+    assert sup.counts["damp_commands"] == 0 and phi_after <= phi_dead + 2e-3, (phi_dead, phi_after)
+    assert_commands_safe(g.cmds)
+
+
+def test_estimator_killed_and_restarted_at_rest_rejoins_and_the_graph_takes_a_new_goal(ros):  # noqa: F811
+    g = CraneGraph(ros, crane_sim=FAST_TIMEOUT)
+    g.run_until(lambda: g.ctl.supervisor.state == "tracking", 20.0)
+    g.run(0.5)
+    g.kill(g.est)
+    g.run_until(lambda: g.ctl.supervisor.state != "tracking", 10.0)
+    g.run(0.5)
+    g.restart("est")
+    g.run(0.5)
+    waited, err, final, phi_resync = recover(g)
+    print(f"\nestimator killed and restarted at rest: resync after {waited:.2f} s; new goal: load error max "
+          f"{1e3 * err.max():.2f} mm, final {1e3 * final:.2f} mm")
+    # no swing to start with: as after a clean start (measured 2.3 mm max, 0.6 mm final on this goal)
+    assert err.max() < 5e-3 and final < 3e-3, (err.max(), final)
+    assert_commands_safe(g.cmds)
+
+
+def _kill_mid_trajectory_and_recover(g, attr: str, expected_reason: str):
+    """Kill node ``attr`` 2 s into paper1, check the stop, restart it, recover; returns the numbers."""
+    t_start = g.start("paper1")
+    g.run(2.0)
+    sup = g.ctl.supervisor
+    g.kill(getattr(g, attr))
+    t_kill = g.t_ns
+    g.run_until(lambda: sup.state != "tracking", 10.0)
+    t_stop, reason = g.t_ns, sup.reason
+    u0, t_zero, excursion = check_stop(g, t_stop, 0.5)
+    g.restart(attr)
+    g.run(0.5)
+    res = g.call("enable", SetBool.Request(data=True))
+    assert not res.success and "inconsistent state" in res.message, res.message
+    phi_stop = swing_amplitude(g, t_kill)
+    waited, err, final, phi_resync = recover(g)
+    print(f"\n{attr} killed at {(t_kill - t_start) * 1e-9:.1f} s of paper1: stopped {(t_stop - t_kill) * 1e-9:.2f} s "
+          f"later ({reason}); ramp from {np.round(u0, 3)} m/s to zero in {(t_zero - t_stop) * 1e-9:.2f} s; "
+          f"swing {phi_stop:.4f} rad, damped to {phi_resync:.4f} rad when resync accepted {waited:.1f} s after the "
+          f"restart; new goal: load error max {1e3 * err.max():.2f} mm, final {1e3 * final:.2f} mm, swing left "
+          f"{swing_amplitude(g, g.t_ns - DT_NS):.4f} rad")
+    assert expected_reason in reason and t_stop - t_kill <= 5 * DT_NS
+    assert sup.counts["holds"] >= 1 and phi_stop < LIM.phi[1]
+    e_max, e_final = residual_bounds(g)   # measured about 17 / 10 mm: the swing resync accepts (0.0036 rad)
+    assert err.max() < e_max and final < e_final, (err.max(), final, e_max, e_final)
+    assert_commands_safe(g.cmds)
+    _, y, v = g.states(t_start)
+    assert_state_within_limits(y, v)
+
+
+def test_killed_feedforward_stops_the_crane_and_a_restarted_one_rejoins(ros):  # noqa: F811
+    # the feedforward stream ends: watchdog; the estimate still flows, so the hold damps the swing
+    g = CraneGraph(ros, crane_sim=FAST_TIMEOUT)
+    _kill_mid_trajectory_and_recover(g, "ff", "watchdog: feedforward older than")
+
+
+def test_killed_trajectory_generator_stops_the_crane_and_a_restarted_one_rejoins(ros):  # noqa: F811
+    # no reference -> no feedforward -> watchdog; the restarted generator holds its initial_load, far from the
+    # crane (enable refused) until ~/resync moves its reference to where the load is
+    g = CraneGraph(ros, crane_sim=FAST_TIMEOUT)
+    _kill_mid_trajectory_and_recover(g, "gen", "watchdog: feedforward older than")
