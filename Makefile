@@ -10,7 +10,7 @@ SOURCES := $(shell find crane_sc crane_sim crane_estimator config launch -type f
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 
-.PHONY: install demo test bench clean
+.PHONY: install demo test bench soak clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -35,6 +35,10 @@ test: install
 
 bench: install
 	$(PY) bench/run.py
+
+# 10 minutes of sim time, about 5 minutes of wall time: random goals, gusts, noise (issue 5; opt-in, not in `test`)
+soak: install
+	cd test && CRANE_SC_REQUIRE_INSTALLED=1 CRANE_SC_SOAK=1 ../$(VENV)/bin/python -m pytest -q -s -p no:cacheprovider -m soak test_soak.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
