@@ -4,6 +4,11 @@ The graph of test_faults.py (five nodes in one process, crane_sim the /clock sou
 destroyed (to the others exactly a crashed process: its topics and services go away) and created again with the
 same parameters. Recovery is always the same operator sequence: wait until the load is at rest, ~/resync
 (trajectory_generator: the reference holds where the load is), ~/enable (feedback_controller), a new goal.
+
+A restarted swing_estimator cannot tell the swing a stop at speed left under the standing trolley (the rope force
+is even in phi, NUMERICS.md): it starts from "at rest" (initial.at_rest) and may stay there, or lock onto the
+mirrored swing. So the controller never damps on estimates after a stale spell, and the graph stays stopped with
+the swing it had; it recovers from an estimator restart only with the load at rest (tested both ways below).
 """
 from __future__ import annotations
 
@@ -199,3 +204,81 @@ def test_killed_trajectory_generator_stops_the_crane_and_a_restarted_one_rejoins
     # crane (enable refused) until ~/resync moves its reference to where the load is
     g = CraneGraph(ros, crane_sim=FAST_TIMEOUT)
     _kill_mid_trajectory_and_recover(g, "gen", "watchdog: feedforward older than")
+
+
+#: node -> [(parameter, value, part of the reason)] that must be refused while the crane tracks paper1
+STORM_INVALID = {
+    "feedback_controller": [("mode", "smc", "only while stopped"), ("lqr.r_diag", [0.0, 100.0], "only while stopped"),
+                            ("limits.ds_max", 5.0, "only while stopped"), ("input_timeout", -1.0, ""),
+                            ("input_timeout", "fast", ""), ("rate_hz", 50.0, "read-only"),
+                            ("enable.max_position_error", math.nan, "out of range")],
+    "trajectory_generator": [("planning.tf_min", 200.0, "tf_min < planning.tf_max"),
+                             ("planning.mode", "fast", "must be one of"),
+                             ("limits.s_max", 25.0, "beyond the hardware limit"),
+                             ("limits.ds_max", 5.0, "beyond the hardware limit"), ("crane.g", 9.0, "read-only"),
+                             ("planning.mean_speed", 0.0, "")],
+    "sc_feedforward": [("formulation", "rc3", "read-only"), ("tol", 0.1, ""), ("newton_max", 0, ""),
+                       ("reference_timeout", math.inf, "")],
+    "swing_estimator": [("stamp_tolerance", 0.01, "below dt/2"), ("process_noise.s", 1.0, "read-only"),
+                        ("max_gap", -1.0, ""), ("limits.ds_max", 2.0, "read-only")],
+    "crane_sim": [("command_timeout", 0.0, ""), ("plant.tau_s", 0.05, "read-only"),
+                  ("sim_time.publish_clock", False, "read-only"), ("limits.s_max", 19.0, "read-only")],
+}
+#: node -> [(parameter, value of odd rounds, value of even rounds)] that must be applied during the motion
+STORM_VALID = {
+    "feedback_controller": [("input_timeout", 0.04, 0.03), ("enable.max_position_error", 0.06, 0.05),
+                            ("stamp_future_tolerance", 0.06, 0.05)],
+    "trajectory_generator": [("planning.time_margin", 1.2, 1.1), ("planning.mean_speed", 0.4, 0.3),
+                             ("limits.ds_max", 2.5, 3.0), ("resync.max_speed", 0.03, 0.02)],
+    "sc_feedforward": [("newton_max", 2, 1), ("reference_timeout", 0.1, 0.05)],
+    "swing_estimator": [("future_tolerance", 0.06, 0.05), ("command_timeout", 0.04, 0.03),
+                        ("stamp_tolerance", 0.002, 0.001)],
+    "crane_sim": [("command_timeout", 0.04, 0.03), ("sim_time.command_timeout", 0.6, 0.5)],
+}
+
+
+def test_parameter_storm_during_motion_refuses_the_invalid_applies_the_valid_and_misses_no_cycle(ros):  # noqa: F811
+    g = CraneGraph(ros)
+    clients = {n: AsyncParameterClient(ros.helper, n) for n in STORM_INVALID}
+    assert all(c.wait_for_services(timeout_sec=10.0) for c in clients.values())
+    t_start = g.start("paper1")
+    g.run(0.5)
+    nodes = {"feedback_controller": g.ctl, "trajectory_generator": g.gen, "sc_feedforward": g.ff,
+             "swing_estimator": g.est, "crane_sim": g.sim}
+    steps0, received0 = g.sim.diag.counters["steps"], g.sim.diag.counters["commands_received"]
+    refused, applied, rounds = [], 0, 7
+    for r in range(rounds):
+        calls = []   # (future, expect success, reason part, node, name, value); one parameter per call
+        for node, rows in STORM_INVALID.items():
+            calls += [(clients[node].set_parameters([Parameter(k, value=v)]), False, why, node, k, v)
+                      for k, v, why in rows]
+        for node, rows in STORM_VALID.items():
+            calls += [(clients[node].set_parameters([Parameter(k, value=odd if r % 2 == 0 else even)]), True, "",
+                       node, k, odd if r % 2 == 0 else even) for k, odd, even in rows]
+        g.run_until(lambda: all(c[0].done() for c in calls), 20.0)   # the graph runs on meanwhile
+        for fut, ok, why, node, k, v in calls:
+            (res,) = fut.result().results
+            assert res.successful == ok, (node, k, v, res.reason)
+            if ok:
+                applied += 1
+                assert nodes[node].params[k] == v, (node, k)
+            else:
+                assert res.reason and why in res.reason, (node, k, v, res.reason)
+                refused.append(res.reason)
+        g.run(0.3)
+    t_end = g.t_ns
+    g.wait_event("finished", len(g.status.msgs), 60.0)
+    sup, c = g.ctl.supervisor, g.sim.diag.counters
+    err = g.load_errors(t_start)
+    steps = c["steps"] - steps0
+    print(f"\nparameter storm: {len(refused)} refused, {applied} applied in {rounds} rounds over "
+          f"{(t_end - t_start) * 1e-9:.1f} s of paper1; {steps} steps, {c['commands_received'] - received0} commands, "
+          f"{c['missed_steps']} lockstep timeouts; load error max {1e3 * err.max():.2f} mm; e.g. {refused[:3]}")
+    assert len(refused) == rounds * sum(map(len, STORM_INVALID.values()))
+    assert applied == rounds * sum(map(len, STORM_VALID.values()))
+    # no missed control cycle: every step of the simulator was answered by exactly one command, none timed out
+    # (0.5 s wall), the controller never left tracking, the generator never skipped a tick
+    assert c["missed_steps"] == 0 and c["commands_received"] - received0 == steps
+    assert sup.state == "tracking" and sup.counts["watchdog_trips"] == 0 and sup.counts["unanswered"] == 0
+    assert g.gen.diag.counters["missed_ticks"] == 0 and g.ff.diag.counters["dropped"] == 0
+    assert err.max() < 5e-3, err.max()   # as without the storm (clean run 1.5 mm; newton_max 2 differs 1e-4)
