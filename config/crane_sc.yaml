@@ -64,6 +64,8 @@ feedback_controller:
     mode: lqr                      # sc (u = u_d) | lqr (SC+LQR, Eq. 37-39) | smc (Eq. 40-49); only while stopped
     autostart: false               # true: track as soon as the inputs are fresh and consistent (the bringup sets it)
     hold_when_stopped: true        # keep publishing zero commands while stopped
+    stop:
+      damp_swing: true             # after a stop ramp, hold rest where the drives stopped and damp the swing
     input_timeout: 0.03            # s (node clock), older estimate / feedforward -> stop, ramp to zero (3 periods)
     stamp_tolerance: 1.0e-6        # s, matching window of the feedforward (t - dt - tol, t + tol]
     stamp_future_tolerance: 0.05   # s, inputs stamped later than clock + this are dropped
