@@ -32,7 +32,7 @@ from rosgraph_msgs.msg import Clock
 
 REPO = Path(__file__).resolve().parents[1]
 
-__all__ = ["RosHarness", "Recorder", "SimClock", "NodeProcess", "ProcessLauncher", "ros", "launcher", "REPO"]
+__all__ = ["shipped_config_diff", "RosHarness", "Recorder", "SimClock", "NodeProcess", "ProcessLauncher", "ros", "launcher", "REPO"]
 
 
 class Recorder:
@@ -238,3 +238,19 @@ def launcher():
         yield lp
     finally:
         lp.close()
+
+
+def shipped_config_diff(node_cls, specs) -> dict:
+    """Parameters whose value (or type) from config/crane_sc.yaml differs from the SPECS default: {} when the shipped
+    file (/** and the node's section) states exactly the defaults."""
+    ctx = Context()
+    rclpy.init(context=ctx, args=["--ros-args", "--params-file", str(REPO / "config" / "crane_sc.yaml")],
+               signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = node_cls(context=ctx)
+        diff = {s.name: node.params[s.name] for s in specs if node.params[s.name] != s.default
+                or type(node.params[s.name]) is not type(s.default)}
+        node.destroy_node()
+    finally:
+        ctx.try_shutdown()
+    return diff

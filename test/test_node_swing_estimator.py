@@ -29,7 +29,7 @@ from crane_sc.nodes.conversions import (command_msg, estimate_from_msg, joint_st
 from crane_sc.nodes.qos import publisher_qos, qos_profile, subscription_qos
 from crane_sim.node import CraneSimNode
 from crane_sim.plant import CranePlant
-from ros_harness import REPO, SimClock, ros  # noqa: F401 - fixture
+from ros_harness import shipped_config_diff, REPO, SimClock, ros  # noqa: F401 - fixture
 
 P, L = CraneParams(), Limits()
 DT_NS = 10_000_000
@@ -265,14 +265,4 @@ def test_estimator_on_crane_sim_in_sim_time(ros, gc3_paper1):  # noqa: F811
 
 def test_shipped_config_section_equals_the_defaults():
     """config/crane_sc.yaml (/** and the node's section) loads and states exactly the SPECS defaults."""
-    ctx = Context()
-    rclpy.init(context=ctx, args=["--ros-args", "--params-file", str(REPO / "config" / "crane_sc.yaml")],
-               signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        node = SwingEstimatorNode(context=ctx)
-        diff = {s.name: node.params[s.name] for s in SPECS if node.params[s.name] != s.default
-                or type(node.params[s.name]) is not type(s.default)}
-        node.destroy_node()
-    finally:
-        ctx.try_shutdown()
-    assert diff == {}, diff
+    assert shipped_config_diff(SwingEstimatorNode, SPECS) == {}

@@ -20,6 +20,7 @@ import threading
 import time
 from pathlib import Path
 
+from ..cli.common import point
 from ..core.params import Limits
 from .processes import NODE_MODULES, GraphProcesses, cpu_seconds, params_file
 
@@ -36,20 +37,12 @@ class RunFailed(Exception):
     """The run cannot go on; the message says why."""
 
 
-def _point(text: str):
-    try:
-        x, z = (float(c) for c in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected X,Z in m, got {text!r}") from None
-    return x, z
-
-
 def add_arguments(ap: argparse.ArgumentParser, out_dir: str = "results/bringup") -> None:
     """The bringup's options (also those of ``crane-sc demo``)."""
     what = ap.add_mutually_exclusive_group()
     what.add_argument("--trajectory", choices=("paper1", "paper2", "paper3"), default="paper1",
                       help="the paper's trajectory, sent as /crane/trajectory_request")
-    what.add_argument("--goal", type=_point, metavar="X,Z", help="load goal in m (z down), sent as /crane/goal")
+    what.add_argument("--goal", type=point, metavar="X,Z", help="load goal in m (z down), sent as /crane/goal")
     ap.add_argument("--controller", choices=sorted(CONTROLLERS), default="sc+lqr")
     ap.add_argument("--sim-time", action="store_true", help="crane_sim publishes /clock in lockstep with the "
                     "commands, the other nodes use_sim_time:=true (default: real time)")
