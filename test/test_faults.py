@@ -12,7 +12,6 @@ import math
 from collections import deque
 
 import numpy as np
-import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, WrenchStamped
 from rclpy.node import Node
@@ -25,7 +24,7 @@ from crane_estimator.node import SwingEstimatorNode
 from crane_sc.core.model import output
 from crane_sc.core.params import Limits
 from crane_sc.interfaces import ESTIMATE_JOINTS, MEASURED_JOINTS
-from crane_sc.nodes.conversions import (estimate_from_msg, estimate_msg, feedforward_msg, joint_state_msg,
+from crane_sc.nodes.conversions import (estimate_from_msg, feedforward_msg, joint_state_msg,
                                         point_msg, reference_msg, stamp_ns, wrench_msg)
 from crane_sc.nodes.feedback_controller import FeedbackController
 from crane_sc.nodes.qos import publisher_qos, subscription_qos

@@ -91,7 +91,6 @@ def test_estop_mid_trajectory_ramps_within_the_rate_limits_holds_until_enable_an
     assert sup.state == "stopped" and sup.counts["tracking_commands"] == tracked, "tracked while stopped"
     t_hold = g.t_ns
     waited, err, final, phi_resync = recover(g)
-    phi_late = swing_amplitude(g, g.t_ns - S_NS)
     ref_far = g.load_errors(t_hold, t_hold + S_NS)
     print(f"\ne-stop at {(t_stop - t_start) * 1e-9:.1f} s of paper1: ramp from {np.round(u0, 3)} m/s to zero in "
           f"{(t_zero - t_stop) * 1e-9:.2f} s; damped hold: hoist within {1e3 * excursion[1]:.2f} mm, trolley within "

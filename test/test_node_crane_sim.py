@@ -9,12 +9,9 @@ import time
 
 import numpy as np
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
-from rclpy.context import Context
 from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -29,7 +26,7 @@ from crane_sc.nodes.parameters import ConfigurationError
 from crane_sc.nodes.qos import publisher_qos, qos_profile, subscription_qos
 from crane_sim.node import SPECS, CraneSimNode, initial_state, plant_config_from_params
 from crane_sim.plant import CranePlant, Gust
-from ros_harness import shipped_config_diff, REPO, SimClock, ros  # noqa: F401 - fixture
+from ros_harness import shipped_config_diff, SimClock, ros  # noqa: F401 - fixture
 
 DT_NS = 10_000_000
 DT = DT_NS * 1e-9

@@ -9,11 +9,8 @@ import math
 
 import numpy as np
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped, WrenchStamped
-from rclpy.context import Context
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -29,7 +26,7 @@ from crane_sc.nodes.conversions import (command_msg, estimate_from_msg, joint_st
 from crane_sc.nodes.qos import publisher_qos, qos_profile, subscription_qos
 from crane_sim.node import CraneSimNode
 from crane_sim.plant import CranePlant
-from ros_harness import shipped_config_diff, REPO, SimClock, ros  # noqa: F401 - fixture
+from ros_harness import shipped_config_diff, SimClock, ros  # noqa: F401 - fixture
 
 P, L = CraneParams(), Limits()
 DT_NS = 10_000_000

@@ -12,7 +12,7 @@ from crane_sc.core.flatness import flat_state
 from crane_sc.core.params import CraneParams
 from crane_sc.core.solvers import make_solver
 from crane_sc.core.trajectory import paper_trajectory
-from crane_sim import (FIG4_ROPE_LENGTH, FIG4_START, FIG4_SWING_DEG, CranePlant, Gust, PlantConfig, PlantError,
+from crane_sim import (FIG4_START, FIG4_SWING_DEG, CranePlant, Gust, PlantConfig, PlantError,
                        SensorChannel, disturbance_experiment_inputs, run_open_loop)
 
 P = CraneParams()
