@@ -4,8 +4,8 @@ estimated by an unscented Kalman filter based on measurements of rope length and
 State x = [s, l, phi, s', l', phi'] (order of params.STATE_NAMES, then their rates), SI units.
 
 Process model: Eq. 7 with the commanded input u = (u_s, u_l) held over dt, integrated with ``substeps``
-classic RK4 steps (cheap enough for 13 sigma points every 10 ms). Optionally the drives' acceleration limits
-clip (u - v) / tau as the simulated and real drives do. Process noise: piecewise-constant white accelerations
+classic RK4 steps, all 13 sigma points in one numpy evaluation (filterpy calls the model point by point; see
+_BatchUKF). Optionally the drives' acceleration limits clip (u - v) / tau as the simulated and real drives do. Process noise: piecewise-constant white accelerations
 of s, l and phi (filterpy ``Q_discrete_white_noise``).
 
 Measurement model: z = [s, l, F_S] and optionally [s', l'] (joint_state_broadcaster velocities). The rope force
@@ -15,6 +15,9 @@ Observability trap: near rest F_S is even in phi, so the rope force alone gives 
 sign comes from the coupling with the trolley acceleration (the -m s'' sin(phi) term of F_S and the
 -cos(phi) s'' / l term of phi''). A swing that starts while the trolley stands still is therefore only
 resolved once the trolley moves (see test/test_ukf.py).
+
+The swing angle is a plain real number (no wrap-around): the model holds for a taut rope with the load below
+the trolley, |phi| < pi/2, and an estimate outside that range counts as divergence.
 """
 from __future__ import annotations
 
@@ -37,6 +40,9 @@ __all__ = ["EstimatorError", "EstimatorDivergedError", "MeasurementNoise", "Swin
 #: names of the filter state, in order
 STATE = tuple(STATE_NAMES) + tuple("d" + n for n in STATE_NAMES)
 _PHI = STATE_NAMES.index("phi")
+#: |phi| in rad beyond which the estimate is taken as diverged: the model (taut rope, load below the trolley)
+#: holds for |phi| < pi/2, so phi is a plain real number and needs no wrap-around
+_MAX_SWING = 0.5 * math.pi
 #: measurement channels in order; ds, dl only with ``use_velocity=True``
 MEASUREMENT_NAMES = ("s", "l", "rope_force", "ds", "dl")
 
@@ -90,8 +96,18 @@ class MeasurementNoise:
                    dl=q(sensors.dl, 0.0))
 
 
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
+class _BatchUKF(UnscentedKalmanFilter):
+    """filterpy's UKF with the process model evaluated for all sigma points in one call (``fx`` takes and
+    returns the (2n+1, n) array of sigma points) and the cross covariance as one matrix product; filterpy
+    loops over the sigma points in Python there (3x the cost of the whole filter step). Same equations;
+    residuals are plain differences. The measurement model is batched by SwingEstimator.update."""
+
+    def compute_process_sigmas(self, dt, fx=None, **fx_args):
+        sigmas = self.points_fn.sigma_points(self.x, self.P)
+        self.sigmas_f = (self.fx if fx is None else fx)(sigmas, dt, **fx_args)
+
+    def cross_variance(self, x, z, sigmas_f, sigmas_h):
+        return ((sigmas_f - x) * self.Wc[:, None]).T @ (sigmas_h - z)
 
 
 class SwingEstimator:
@@ -120,7 +136,8 @@ class SwingEstimator:
         Drive acceleration limits (|s''|, |l''|) in m/s^2 clipping (u - v) / tau in the process model, as the
         drives (and crane_sim) do; default Limits().accel. None: pure Eq. 7.
     substeps : int
-        RK4 steps per predict.
+        RK4 steps per predict; one 10 ms step follows the plant to 1e-7 rad over 10 s of trajectory 1
+        without measurements (test_ukf).
     alpha, beta, kappa : float
         Merwe scaled sigma-point parameters.
     """
@@ -128,7 +145,7 @@ class SwingEstimator:
     def __init__(self, params: CraneParams, dt: float, accel_std=(0.05, 0.05, 0.002),
                  measurement_noise: MeasurementNoise = MeasurementNoise(),
                  initial_std=(2e-3, 2e-3, 2e-3, 1e-3, 1e-3, 2e-3), use_velocity: bool = False,
-                 accel_limits: Optional[tuple] = Limits().accel, substeps: int = 2,
+                 accel_limits: Optional[tuple] = Limits().accel, substeps: int = 1,
                  alpha: float = 0.5, beta: float = 2.0, kappa: float = 0.0):
         if not isinstance(params, CraneParams):
             raise EstimatorError("params must be a CraneParams")
@@ -149,10 +166,9 @@ class SwingEstimator:
             q[np.ix_([i, i + 3], [i, i + 3])] = Q_discrete_white_noise(2, self.dt, sa[i] ** 2)
         self.recoveries = 0  #: how often a non-positive-definite covariance had to be repaired
         points = MerweScaledSigmaPoints(6, alpha=_pos(alpha, "alpha"), beta=float(beta), kappa=float(kappa),
-                                        sqrt_method=self._sqrt, subtract=self._residual_x)
-        self._ukf = UnscentedKalmanFilter(dim_x=6, dim_z=len(self._channels), dt=self.dt, hx=self._hx,
-                                          fx=self._fx, points=points, x_mean_fn=self._mean_x,
-                                          residual_x=self._residual_x, state_add=self._add_x)
+                                        sqrt_method=self._sqrt)
+        self._ukf = _BatchUKF(dim_x=6, dim_z=len(self._channels), dt=self.dt, hx=self._hx, fx=self._fx,
+                              points=points)
         self._ukf.Q = q
         self._ukf.R = np.diag(self._r)
         self._u = None
@@ -160,66 +176,52 @@ class SwingEstimator:
         self._nis = None
 
     # ------------------------------------------------------------------------------ model hooks
-    def _fx(self, x, dt, u):
-        """Eq. 7 over dt with u held: RK4 substeps on plain floats (13 sigma points per call)."""
+    def _fx(self, sigmas, dt, u):
+        """Eq. 7 over dt with u held, for all sigma points at once (rows of ``sigmas``): RK4 substeps on the
+        (6, n) transposed array, the drive accelerations clipped as the drives do."""
         p, alim = self.p, self._alim
         h = dt / self._substeps
 
-        def f(s):
-            dds, ddl = (u[0] - s[3]) / p.tau_s, (u[1] - s[4]) / p.tau_l
+        def f(x):
+            d = np.empty_like(x)
+            d[0:3] = x[3:6]
+            dds, ddl = (u[0] - x[3]) * (1.0 / p.tau_s), (u[1] - x[4]) * (1.0 / p.tau_l)
             if alim is not None:
-                dds, ddl = min(max(dds, -alim[0]), alim[0]), min(max(ddl, -alim[1]), alim[1])
-            return (s[3], s[4], s[5], dds, ddl, model.swing_rhs(s[0:3], s[3:6], dds, p))
+                dds, ddl = np.minimum(np.maximum(dds, -alim[0]), alim[0]), np.minimum(np.maximum(ddl, -alim[1]), alim[1])
+            d[3], d[4], d[5] = dds, ddl, model.swing_rhs(x[0:3], x[3:6], dds, p)
+            return d
 
-        s = x.tolist()
+        x = sigmas.T.copy()
         for _ in range(self._substeps):
-            k1 = f(s)
-            k2 = f([a + 0.5 * h * b for a, b in zip(s, k1)])
-            k3 = f([a + 0.5 * h * b for a, b in zip(s, k2)])
-            k4 = f([a + h * b for a, b in zip(s, k3)])
-            s = [a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4)]
-        s[_PHI] = _wrap(s[_PHI])
-        return np.array(s)
+            k1 = f(x)
+            k2 = f(x + (0.5 * h) * k1)
+            k3 = f(x + (0.5 * h) * k2)
+            k4 = f(x + h * k3)
+            x += (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+        return x.T
 
-    def _drive_input(self, x, u):
-        """Input that reproduces the (possibly clipped) drive accelerations in model.rope_force."""
+    def _hx(self, sigmas, u, idx=(0, 1, 2)):
+        """Measurements [s, l, F_S, s', l'][idx] of all sigma points (rows of ``sigmas``) at once; the drive
+        accelerations in F_S are clipped as in the process model (model.rope_force with the equivalent input)."""
+        x = sigmas.T
         if self._alim is None:
-            return u
-        p, a = self.p, self._alim
-        dds = min(max((u[0] - x[3]) / p.tau_s, -a[0]), a[0])
-        ddl = min(max((u[1] - x[4]) / p.tau_l, -a[1]), a[1])
-        return (x[3] + p.tau_s * dds, x[4] + p.tau_l * ddl)
-
-    def _hx(self, x, u, idx=(0, 1, 2)):
-        xl = x.tolist()
-        full = (xl[0], xl[1], model.rope_force(xl[0:3], xl[3:6], self._drive_input(xl, u), self.p), xl[3], xl[4])
-        return np.array([full[i] for i in idx])
-
-    @staticmethod
-    def _residual_x(a, b):
-        d = np.subtract(a, b)
-        d[_PHI] = _wrap(d[_PHI])
-        return d
-
-    @staticmethod
-    def _add_x(x, dx):
-        r = np.add(x, dx)
-        r[_PHI] = _wrap(r[_PHI])
-        return r
-
-    @staticmethod
-    def _mean_x(sigmas, wm):
-        m = np.dot(wm, sigmas)
-        m[_PHI] = math.atan2(np.dot(wm, np.sin(sigmas[:, _PHI])), np.dot(wm, np.cos(sigmas[:, _PHI])))
-        return m
+            ui = u
+        else:  # the input that reproduces the clipped drive accelerations (u - v) / tau
+            p, a = self.p, self._alim
+            ui = (x[3] + p.tau_s * np.minimum(np.maximum((u[0] - x[3]) / p.tau_s, -a[0]), a[0]),
+                  x[4] + p.tau_l * np.minimum(np.maximum((u[1] - x[4]) / p.tau_l, -a[1]), a[1]))
+        full = (x[0], x[1], model.rope_force(x[0:3], x[3:6], ui, self.p), x[3], x[4])
+        return np.stack([full[i] for i in idx], axis=1)
 
     def _sqrt(self, a):
         """Matrix square root for the sigma points; a non-PD covariance is repaired, never propagated."""
         a = 0.5 * (a + a.T)
-        try:
-            return scipy.linalg.cholesky(a)
-        except (np.linalg.LinAlgError, ValueError):
-            return scipy.linalg.cholesky(self._repair(a))
+        if np.all(np.isfinite(a)):    # numpy's Cholesky does not check finiteness
+            try:
+                return np.linalg.cholesky(a).T   # the upper factor, as filterpy's sigma points expect
+            except np.linalg.LinAlgError:
+                pass
+        return np.linalg.cholesky(self._repair(a)).T
 
     def _repair(self, a):
         if not np.all(np.isfinite(a)):
@@ -266,7 +268,9 @@ class SwingEstimator:
             return
         idx, vals = z
         x0, p0 = self._ukf.x.copy(), self._ukf.P.copy()
-        self._guarded(x0, p0, lambda: self._ukf.update(vals, R=np.diag(self._r[list(idx)]), u=self._u, idx=idx))
+        # filterpy calls hx once per sigma point, in the order of sigmas_f: hand it the rows of one batch call
+        rows = iter(self._hx(self._ukf.sigmas_f, self._u, idx))
+        self._guarded(x0, p0, lambda: self._ukf.update(vals, R=np.diag(self._r[list(idx)]), hx=lambda _s: next(rows)))
         res = self._ukf.y
         self._nis = float(res @ self._ukf.SI @ res)
 
@@ -309,11 +313,12 @@ class SwingEstimator:
     def _check(self, x0, p0) -> None:
         f = self._ukf
         P = 0.5 * (f.P + f.P.T)
-        if not (np.all(np.isfinite(f.x)) and np.all(np.isfinite(P))) or not f.x[1] > 0.0:
-            f.x, f.P = x0, p0
-            raise EstimatorDivergedError(f"UKF diverged (state {f.x!r} restored to the last valid estimate)")
+        if not (np.all(np.isfinite(f.x)) and np.all(np.isfinite(P))) or not f.x[1] > 0.0 \
+                or not abs(f.x[_PHI]) < _MAX_SWING:
+            bad, f.x, f.P = f.x, x0, p0
+            raise EstimatorDivergedError(f"UKF diverged (state {bad!r}; the last valid estimate is kept)")
         try:
-            scipy.linalg.cholesky(P)
+            np.linalg.cholesky(P)
         except np.linalg.LinAlgError:
             P = self._repair(P)
         f.P = P

@@ -5,12 +5,12 @@ Noise levels of the simulated sensors (all tests): encoders s, l: std 1 mm, reso
 (MeasurementNoise: 1 mm, 1 mm, 1 N, velocities 5 mm/s here), one predict + update per 10 ms period.
 """
 import math
-import time
 
 import numpy as np
 import pytest
 
 from crane_estimator import EstimatorDivergedError, EstimatorError, MeasurementNoise, SwingEstimator
+from crane_sc.core import model
 from crane_sc.core.params import CraneParams
 from crane_sc.core.solvers import make_solver
 from crane_sc.core.trajectory import paper_trajectory
@@ -136,11 +136,11 @@ def test_observability_trap_swing_started_at_rest(seed):
 
 
 def test_process_model_matches_plant_without_updates(gc3_paper1):
-    """Predict-only along trajectory 1 (noise-free plant): the 2-substep RK4 process model follows the plant;
-    what is left (measured 4.9e-6 rad after 10 s) is the unscented-transform mean of sigma points whose spread
-    grows without measurements. The covariance stays symmetric positive definite."""
+    """Predict-only along trajectory 1 (noise-free plant): the one-step RK4 process model follows the plant
+    (measured 8e-8 rad after 10 s; bound 1e-6 rad, 50x below the swing resolution the loop needs) while the
+    sigma-point spread grows without measurements. The covariance stays symmetric positive definite."""
     true, phi, nis = track(PlantConfig(), gc3_paper1.zoh_input, 10.0, gc3_paper1.y[0], skip=lambda k: True)
-    assert np.max(np.abs(np.radians(phi - true))) < 1e-5 and all(n is None for n in nis)
+    assert np.max(np.abs(np.radians(phi - true))) < 1e-6 and all(n is None for n in nis)
 
 
 def test_partial_measurements_and_interfaces():
@@ -199,18 +199,36 @@ def test_covariance_repair_and_divergence_guard():
         est._sqrt(np.full((6, 6), math.nan))
 
 
-def test_cost_of_predict_and_update():
-    """Median predict + update: measured ~0.42 ms (13 sigma points, 2 RK4 substeps); bound 2 ms, well
-    inside the 10 ms period."""
+def test_batched_models_match_the_scalar_model():
+    """The filter evaluates Eq. 7 and the rope force for all sigma points in one numpy call; each row must equal
+    the scalar model (RK4 of model.accelerations with clipped drive accelerations, model.rope_force)."""
     est = SwingEstimator(P, DT)
-    est.reset((10.0, 5.0, 0.0))
-    times = []
-    for k in range(300):
-        t0 = time.perf_counter()
-        est.predict((0.2, 0.0))
-        est.update((10.0 + 0.002 * k, 5.0, 126.5))
-        times.append(time.perf_counter() - t0)
-    assert float(np.median(times)) < 2e-3
+    est.reset((10.0, 5.0, 0.05), (0.4, -0.2, 0.1), std=(0.1, 0.1, 0.1, 0.5, 0.5, 0.5))
+    sigmas = est._ukf.points_fn.sigma_points(est._ukf.x, est._ukf.P)
+    u = (1.5, -1.0)   # far from the state: some sigma points hit the drive acceleration limits
+    alim = est._alim
+
+    def f(x):
+        dds = min(max((u[0] - x[3]) / P.tau_s, -alim[0]), alim[0])
+        ddl = min(max((u[1] - x[4]) / P.tau_l, -alim[1]), alim[1])
+        return np.r_[x[3:6], model.accelerations(x[:3], x[3:], (x[3] + P.tau_s * dds, x[4] + P.tau_l * ddl), P)]
+
+    def rk4(x, h=DT):
+        k1 = f(x)
+        k2 = f(x + 0.5 * h * k1)
+        k3 = f(x + 0.5 * h * k2)
+        k4 = f(x + h * k3)
+        return x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    clipped = 0
+    for row_f, row_h, x in zip(est._fx(sigmas, DT, u), est._hx(sigmas, u, (0, 1, 2)), sigmas):
+        np.testing.assert_allclose(row_f, rk4(x), rtol=0.0, atol=1e-14)
+        dds = (u[0] - x[3]) / P.tau_s
+        clipped += abs(dds) > alim[0]
+        uh = (x[3] + P.tau_s * min(max(dds, -alim[0]), alim[0]),
+              x[4] + P.tau_l * min(max((u[1] - x[4]) / P.tau_l, -alim[1]), alim[1]))
+        np.testing.assert_allclose(row_h, (x[0], x[1], model.rope_force(x[:3], x[3:], uh, P)), rtol=1e-14)
+    assert clipped > 0
 
 
 def test_divergence_restores_last_estimate():

@@ -13,7 +13,9 @@ Redundant coordinates (Eq. 12-14) y_r = [s, l, x2, z2]:
 with the rope force F_S = -2 m lambda l (> 0 for a hanging load, lambda < 0).
 
 Scalar functions use ``math`` on purpose: these are evaluated once per control step on 3-vectors, where
-numpy's per-call overhead would dominate.
+numpy's per-call overhead would dominate. ``accelerations``, ``swing_rhs`` and ``rope_force`` also take numpy
+rows (y = (s, l, phi) with each entry an array, one column per sample): the UKF evaluates all its sigma points
+in one call.
 """
 from __future__ import annotations
 
@@ -30,6 +32,11 @@ __all__ = [
 ]
 
 
+def _trig(phi):
+    """(sin, cos) of ``math`` for a scalar angle, of numpy for an array of angles."""
+    return (np.sin, np.cos) if isinstance(phi, np.ndarray) else (math.sin, math.cos)
+
+
 def mass_matrix(y, p: CraneParams) -> np.ndarray:
     """M(y) of Eq. 7 (not symmetric because of the actuator models, but non-singular for l > 0)."""
     return np.array([[p.tau_s, 0.0, 0.0], [0.0, p.tau_l, 0.0], [math.cos(y[2]), 0.0, y[1]]])
@@ -44,13 +51,13 @@ def accelerations(y, v, u, p: CraneParams):
     """v' = M^-1 (q - k + B u) of Eq. 7, solved in closed form. Returns a tuple (s'', l'', phi'')."""
     dds = (u[0] - v[0]) / p.tau_s
     ddl = (u[1] - v[1]) / p.tau_l
-    ddphi = (-p.g * math.sin(y[2]) - 2.0 * v[2] * v[1] - math.cos(y[2]) * dds) / y[1]
-    return dds, ddl, ddphi
+    return dds, ddl, swing_rhs(y, v, dds, p)
 
 
 def swing_rhs(y, v, dds, p: CraneParams) -> float:
     """phi'' from the third row of Eq. 7 for a given trolley acceleration s''."""
-    return (-p.g * math.sin(y[2]) - 2.0 * v[2] * v[1] - math.cos(y[2]) * dds) / y[1]
+    sin, cos = _trig(y[2])
+    return (-p.g * sin(y[2]) - 2.0 * v[2] * v[1] - cos(y[2]) * dds) / y[1]
 
 
 def output(y):
@@ -101,7 +108,8 @@ def rope_force(y, v, u, p: CraneParams) -> float:
     (g - z2'') - the rope can only pull, so a negative value flags an infeasible (slack-rope) state.
     """
     dds, ddl, ddphi = accelerations(y, v, u, p)
-    sp, cp = math.sin(y[2]), math.cos(y[2])
+    sin, cos = _trig(y[2])
+    sp, cp = sin(y[2]), cos(y[2])
     l, dl, dphi = y[1], v[1], v[2]
     ddx2 = dds + ddl * sp + 2.0 * dl * cp * dphi + l * (cp * ddphi - sp * dphi * dphi)
     ddz2 = ddl * cp - 2.0 * dl * sp * dphi - l * (sp * ddphi + cp * dphi * dphi)
