@@ -29,12 +29,12 @@ import sys
 from collections import deque
 
 from geometry_msgs.msg import PointStamped, WrenchStamped
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from crane_sc.core.params import SensorNoise
 from crane_sc.interfaces import MEASURED_JOINTS
+from crane_sc.nodes.base import CraneNode
 from crane_sc.nodes.conversions import (MessageError, command_from_msg, estimate_msg, joint_state_from_msg,
                                         point_msg, rope_force_from_msg)
 from crane_sc.nodes.diagnostics import ERROR, OK, NodeDiagnostics
@@ -132,7 +132,7 @@ def estimator_from_params(v: dict) -> SwingEstimator:
                           measurement_noise=noise, use_velocity=v["use_velocity"], accel_limits=limits(v).accel)
 
 
-class SwingEstimatorNode(Node):
+class SwingEstimatorNode(CraneNode):
     """/joint_states + /rope_force + command -> /crane/state_estimate, /crane/load_estimate."""
 
     def __init__(self, **node_kwargs):

@@ -27,7 +27,6 @@ from dataclasses import dataclass, fields
 from typing import Optional
 
 import numpy as np
-import scipy.linalg
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 

@@ -31,7 +31,6 @@ import time
 from geometry_msgs.msg import WrenchStamped
 from rclpy.clock import Clock as RclClock
 from rclpy.clock import ClockType
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -39,6 +38,7 @@ from std_srvs.srv import Trigger
 
 from crane_sc.core.params import CraneParams, SensorNoise
 from crane_sc.interfaces import MEASURED_JOINTS
+from crane_sc.nodes.base import CraneNode
 from crane_sc.nodes.conversions import (MessageError, clock_msg, command_from_msg, estimate_msg, joint_state_msg,
                                         wrench_msg)
 from crane_sc.nodes.diagnostics import ERROR, OK, WARN, NodeDiagnostics
@@ -141,7 +141,7 @@ def _validate(v: dict) -> None:
                          f"limits.l {lim.l}")
 
 
-class CraneSimNode(Node):
+class CraneSimNode(CraneNode):
     """Velocity command -> simulated crane -> /joint_states, /rope_force, /crane_sim/true_state (and /clock)."""
 
     def __init__(self, **node_kwargs):

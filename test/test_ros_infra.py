@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import ParameterType
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -13,14 +14,18 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
+from crane_estimator.node import SwingEstimatorNode
+from crane_sc.bringup.recorder import GraphRecorder
 from crane_sc.interfaces import TOPICS
 from crane_sc.nodes import conversions as cv
 from crane_sc.nodes.diagnostics import RingStats
+from crane_sc.nodes.feedback_controller import FeedbackController
 from crane_sc.nodes.parameters import ConfigurationError
 from crane_sc.nodes.qos import publisher_qos, qos_profile, subscription_qos
 from crane_sc.nodes.runner import EXIT_CONFIG
 from crane_sc.nodes.sc_feedforward import ScFeedforward
 from crane_sc.nodes.trajectory_generator import TrajectoryGenerator
+from crane_sim.node import CraneSimNode
 from ros_harness import REPO, launcher, ros  # noqa: F401 - fixtures
 
 
@@ -147,6 +152,24 @@ def test_qos_choices_connect_as_documented(ros):  # noqa: F811
     for t in TOPICS.values():
         assert t.pub_qos.reliability == "reliable", t.key
 
+
+
+def test_nodes_put_no_qos_event_waitables_into_the_wait_set(ros):  # noqa: F811
+    """Every crane_sc node derives from CraneNode: none of its publishers or subscriptions (with
+    /parameter_events, /clock) adds rclpy's default QoS event handlers to the executor's wait set (about 2.5 %
+    of a core for the estimator at 100 Hz); a caller's own event_callbacks still get their handler."""
+    for cls in (TrajectoryGenerator, ScFeedforward, FeedbackController, SwingEstimatorNode, CraneSimNode,
+                GraphRecorder):
+        node = ros.add(cls, **({} if cls is CraneSimNode else {"use_sim_time": True}))
+        assert len(list(node.publishers)) >= 1 and len(list(node.subscriptions)) >= 1, cls
+        assert list(node.waitables) == [], (cls, node.waitables)
+    node = ros.add(ScFeedforward)
+    seen = []
+    pub = node.create_publisher(JointState, "/qos_test/own_events", publisher_qos("joint_states"),
+                                event_callbacks=PublisherEventCallbacks(matched=seen.append))
+    assert pub.event_handlers and len(list(node.waitables)) == len(pub.event_handlers)
+    rec = ros.recorder(JointState, "/qos_test/own_events", subscription_qos("joint_states"))
+    assert ros.wait_matched(rec.subscription) and ros.wait_for(lambda: len(seen) >= 1, 5.0)
 
 # --------------------------------------------------------------------------------------------- runner
 def _wait_running(ros, proc, topic_name="/crane/reference"):  # noqa: F811

@@ -23,7 +23,6 @@ from types import SimpleNamespace
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
@@ -31,6 +30,7 @@ from trajectory_msgs.msg import JointTrajectory
 from ..analysis.metrics import run_metrics
 from ..core import model
 from ..interfaces import ESTIMATE_JOINTS, MEASURED_JOINTS, topic
+from ..nodes.base import CraneNode
 from ..nodes.conversions import MessageError, feedforward_from_msg, joint_state_from_msg, stamp_ns
 from ..nodes.qos import qos_profile, subscription_qos
 from ..interfaces import QosIntent
@@ -47,7 +47,7 @@ CSV_COLUMNS = ("t", "zd_x", "zd_z", "z_x", "z_z", "s", "l", "phi", "ds", "dl", "
                "u_s", "u_l", "ud_s", "ud_l")
 
 
-class GraphRecorder(Node):
+class GraphRecorder(CraneNode):
     """Subscribes the graph's topics (default names of crane_sc.interfaces) and keeps everything in lists; with
     ``bag`` (crane_sc.bringup.bag.BagRecorder) the same subscriptions also write every message into the bag."""
 

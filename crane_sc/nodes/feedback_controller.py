@@ -23,7 +23,6 @@ import sys
 import time
 
 import numpy as np
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
@@ -31,6 +30,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ..core.control import MODES, FeedbackLaw, LQRController, SlidingModeController
 from ..interfaces import ESTIMATE_JOINTS
+from .base import CraneNode
 from .conversions import MessageError, command_msg, feedforward_from_msg, joint_state_from_msg
 from .diagnostics import ERROR, OK, WARN, NodeDiagnostics
 from .feedback_supervisor import TRACKING, EnableTolerances, FeedbackSupervisor, InputRejected
@@ -125,7 +125,7 @@ def _tolerances(v: dict) -> EnableTolerances:
                             v["enable.max_velocity_error"], v["enable.max_swing_rate_error"])
 
 
-class FeedbackController(Node):
+class FeedbackController(CraneNode):
     """/crane/feedforward + /crane/state_estimate -> /velocity_controller/commands (one per estimate)."""
 
     def __init__(self, **node_kwargs):

@@ -12,10 +12,10 @@ from __future__ import annotations
 import sys
 import time
 
-from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory
 
 from ..core.solvers import SolverError, make_solver
+from .base import CraneNode
 from .conversions import MessageError, feedforward_msg, reference_from_msg
 from .diagnostics import ERROR, OK, NodeDiagnostics
 from .feedforward_stream import FAULT, ReferenceFollower, ReferenceRejected
@@ -56,7 +56,7 @@ def _validate(v: dict) -> None:
                          f"{0.5 / v['rate_hz']:g} s")
 
 
-class ScFeedforward(Node):
+class ScFeedforward(CraneNode):
     """/crane/reference -> /crane/feedforward, one solver step per message."""
 
     def __init__(self, **node_kwargs):

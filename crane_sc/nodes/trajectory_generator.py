@@ -26,13 +26,13 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 
 from geometry_msgs.msg import PointStamped
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from ..core.model import load_state
+from .base import CraneNode
 from .conversions import MessageError, estimate_from_msg, point_from_msg, reference_msg
 from .diagnostics import NodeDiagnostics
 from .parameters import CRANE_SPECS, LIMIT_SPECS, NodeParameters, ParamSpec, crane_params, limits, topic_spec
@@ -94,7 +94,7 @@ def _validate(v: dict) -> None:
         raise ValueError("initial_load: " + reason)
 
 
-class TrajectoryGenerator(Node):
+class TrajectoryGenerator(CraneNode):
     """/crane/goal, /crane/trajectory_request -> /crane/reference (``rate_hz``), /crane/plan_status."""
 
     def __init__(self, **node_kwargs):
