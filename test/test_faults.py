@@ -118,6 +118,7 @@ class CraneGraph:
         self.sim = ros.add(CraneSimNode, **p["crane_sim"])
         self.gen = ros.add(TrajectoryGenerator, use_sim_time=True, **p["trajectory_generator"])
         self.ff = ros.add(ScFeedforward, use_sim_time=True, **p["sc_feedforward"])
+        self.cmd_topic = cmd_topic
         self.ctl = ros.add(FeedbackController, use_sim_time=True, **p["feedback_controller"],
                            **{"topics.commands": cmd_topic})
         self.est = ros.add(SwingEstimatorNode, use_sim_time=True, **self.est_params)
@@ -226,12 +227,15 @@ class CraneGraph:
         node.destroy_node()
 
     def restart(self, attr: str, **overrides):
-        """Create node ``attr`` ('gen', 'ff', 'ctl' or 'est') again with its parameters (a respawn)."""
+        """Create node ``attr`` ('gen', 'ff', 'ctl', 'est' or 'sim') again with its parameters (a respawn)."""
         cls, name = {"gen": (TrajectoryGenerator, "trajectory_generator"), "ff": (ScFeedforward, "sc_feedforward"),
                      "ctl": (FeedbackController, "feedback_controller"),
-                     "est": (SwingEstimatorNode, "swing_estimator")}[attr]
+                     "est": (SwingEstimatorNode, "swing_estimator"), "sim": (CraneSimNode, "crane_sim")}[attr]
         params = self.est_params if attr == "est" else self.params[name]
-        node = self.ros.add(cls, use_sim_time=True, **{**params, **overrides})
+        if attr == "ctl":
+            params = {**params, "topics.commands": self.cmd_topic}
+        clock = {} if attr == "sim" else {"use_sim_time": True}   # crane_sim is the clock source
+        node = self.ros.add(cls, **clock, **{**params, **overrides})
         setattr(self, attr, node)
         if attr == "gen":
             self._tap(node.pub_ref, self._on_ref)

@@ -9,6 +9,11 @@ A restarted swing_estimator cannot tell the swing a stop at speed left under the
 is even in phi, NUMERICS.md): it starts from "at rest" (initial.at_rest) and may stay there, or lock onto the
 mirrored swing. So the controller never damps on estimates after a stale spell, and the graph stays stopped with
 the swing it had; it recovers from an estimator restart only with the load at rest (tested both ways below).
+A restarted feedback_controller has not tracked since its start, so it holds without damping either: after a kill
+at speed the swing stays, and the graph takes a new goal once the load is at rest (tested both ways).
+
+crane_sim is the clock source: killed, sim time stands still for every node. Restarted 1 s of sim time later (at
+rest, as a simulator restarts), the estimator re-initialises and the controller's ramp must not move the crane.
 """
 from __future__ import annotations
 
@@ -19,6 +24,7 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from std_srvs.srv import SetBool, Trigger
 
+from crane_sc.core.model import output
 from ros_harness import ros  # noqa: F401 - fixture
 from test_faults import DT_NS, LIM, S_NS, CraneGraph, assert_commands_safe, assert_state_within_limits, check_stop
 
@@ -59,7 +65,7 @@ def recover(g, goal=(14.0, 5.0), timeout_s: float = 60.0):
     t_resync = g.t_ns
     g.run(0.05)   # the feedforward restarts from the held reference (a discontinuity for sc_feedforward)
     res = g.call("enable", SetBool.Request(data=True))
-    assert res.success and res.message == "tracking", res.message
+    assert res.success and res.message in ("tracking", "already tracking"), res.message
     n0 = g.goal(*goal)
     g.wait_event("accepted", n0, 30.0)
     t_goal = g.t_ns
@@ -204,6 +210,115 @@ def test_killed_trajectory_generator_stops_the_crane_and_a_restarted_one_rejoins
     g = CraneGraph(ros, crane_sim=FAST_TIMEOUT)
     _kill_mid_trajectory_and_recover(g, "gen", "watchdog: feedforward older than")
 
+
+
+def _until_answered(g) -> None:
+    """Run until crane_sim steps on commands again (a restarted node is discovered), then 0.2 s more."""
+    c = g.sim.diag.counters
+    n = c["commands_received"]
+    g.run_until(lambda: c["commands_received"] > n + 2, 30.0)
+    g.run(0.2)
+
+
+def test_killed_feedback_controller_the_driver_watchdog_stops_the_crane_and_a_restarted_one_rejoins(
+        ros):  # noqa: F811
+    g = CraneGraph(ros, crane_sim=FAST_TIMEOUT)
+    t_start = g.start("paper1")
+    g.run(2.0)
+    c = g.sim.diag.counters
+    stops0 = c["watchdog_stops"]
+    _, _, v = g.states(g.t_ns - DT_NS)
+    v_kill = np.abs(v[-1, :2])
+    g.kill(g.ctl)
+    t_kill = g.t_ns
+    g.run(1.0)          # without commands every step is a lockstep timeout (FAST_TIMEOUT), sim time goes on
+    t, y, v = g.states(t_kill)
+    # the driver's watchdog: zero after command_timeout (30 ms of sim time), then the drives' acceleration
+    # limits (3 m/s^2) bring them to rest, plus 0.2 s for the exponential tail of their time constants (20 / 30 ms)
+    t_rest = t_kill + int((0.03 + float(np.max(v_kill / np.array(LIM.accel))) + 0.2) * S_NS)
+    moving = np.abs(v[t >= t_rest, :2]).max()
+    phi_dead = swing_amplitude(g, t_kill)
+    g.restart("ctl")
+    _until_answered(g)
+    n_cmd, missed0, t_back = len(g.cmd_times), c["missed_steps"], g.t_ns
+    g.run(2.0)
+    phi_after = swing_amplitude(g, t_back)
+    _, y2, _ = g.states(t_back)
+    res = g.call("enable", SetBool.Request(data=True))
+    print(f"\nfeedback_controller killed at {(t_kill - t_start) * 1e-9:.1f} s of paper1 at {np.round(v_kill, 3)} m/s: "
+          f"driver watchdog stops {c['watchdog_stops'] - stops0}, drives below {moving:.1e} m/s from "
+          f"{(t_rest - t_kill) * 1e-9:.2f} s on; swing {phi_dead:.4f} rad, {phi_after:.4f} rad after the restart; "
+          f"enable: {res.message}")
+    assert c["watchdog_stops"] == stops0 + 1 and moving < 1e-3, moving
+    assert phi_dead < LIM.phi[1]
+    # the restarted controller answers every step again (no lockstep timeout), holds the crane at zero (it has
+    # not tracked since its start, so it does not damp: feedback_supervisor), and refuses to track from there
+    sup = g.ctl.supervisor
+    assert c["missed_steps"] == missed0 and all(u == (0.0, 0.0) for _, u in g.cmd_times[n_cmd:])
+    assert np.max(np.abs(y2[:, :2] - y2[0, :2])) < 1e-6 and sup.state == "stopped"
+    assert not res.success and "inconsistent state" in res.message, res.message
+    assert phi_after <= phi_dead + 2e-3, (phi_dead, phi_after)   # held, never excited
+    _, y, v = g.states(t_start)
+    assert_state_within_limits(y, v)
+
+
+def test_feedback_controller_killed_and_restarted_at_rest_rejoins_and_the_graph_takes_a_new_goal(
+        ros):  # noqa: F811
+    g = CraneGraph(ros, crane_sim=FAST_TIMEOUT)
+    g.run_until(lambda: g.ctl.supervisor.state == "tracking", 20.0)
+    g.run(0.5)
+    g.kill(g.ctl)
+    g.run(0.5)
+    assert g.sim.stopped, "the driver watchdog did not take over"
+    g.restart("ctl")
+    _until_answered(g)
+    waited, err, final, _ = recover(g)
+    print(f"\nfeedback_controller killed and restarted at rest: resync after {waited:.2f} s; new goal: load error "
+          f"max {1e3 * err.max():.2f} mm, final {1e3 * final:.2f} mm")
+    assert err.max() < 5e-3 and final < 3e-3, (err.max(), final)   # as after a clean start (test_graph)
+    assert_commands_safe(g.cmds)
+
+
+def test_killed_crane_sim_freezes_sim_time_and_a_restarted_one_is_taken_up_without_motion(ros):  # noqa: F811
+    # crane_sim is the clock source here: killed, sim time stands still for everyone. It is restarted 1 s of sim
+    # time later with the crane at rest under the load's last position (a simulator restarts from its initial
+    # state): the estimator re-initialises (gap > max_gap), the controller's watchdog trips on the jumped clock,
+    # and its ramp must not set the restarted crane in motion (where the rate limit brings it after 1 s: zero)
+    g = CraneGraph(ros, crane_sim=FAST_TIMEOUT)
+    t_start = g.start("paper1")
+    g.run(4.5)                                       # near full speed
+    sup = g.ctl.supervisor
+    g.kill(g.sim)
+    t_kill = g.t_ns
+    g.ros.wait_for(lambda: False, 0.1)        # the last messages may still be on their way
+    _, y, _ = g.states(t_kill - 5 * DT_NS)
+    x2, z2 = output(y[-1])
+    n, u_kill, counts = len(g.cmd_times), g.cmd_times[-1][1], dict(sup.counts)
+    frozen = not g.ros.wait_for(lambda: len(g.cmd_times) > n or sup.counts != counts, 0.5)
+    t_restart = t_kill + S_NS
+    g.restart("sim", **{"sim_time.start": t_restart * 1e-9, "initial_load.x": x2, "initial_load.z": z2})
+    g.run_until(lambda: sup.state == "stopped" and g.t_ns > t_restart + 5 * DT_NS, 30.0)
+    g.run(1.0)
+    t, y2, _ = g.states(t_restart)
+    after = [u for t_cmd, u in g.cmd_times[n:] if t_cmd >= t_restart]
+    excursion = np.max(np.abs(y2[:, :2] - y2[0, :2]))
+    reinit, reason = g.est.diag.counters["reinit_gap"], sup.reason
+    waited, err, final, _ = recover(g)
+    print(f"\ncrane_sim killed at {(t_kill - t_start) * 1e-9:.1f} s of paper1 (command {np.round(u_kill, 3)} m/s), "
+          f"restarted 1 s of sim time later: {reason}; {len(after)} commands, largest "
+          f"{np.abs(after).max():.3f} m/s; crane moved {1e3 * excursion:.3f} mm; estimator re-initialised {reinit}x; "
+          f"resync after {waited:.2f} s; new goal: max {1e3 * err.max():.2f} mm, final {1e3 * final:.2f} mm")
+    assert frozen, "something moved on while the clock source was dead"
+    assert "watchdog" in reason and sup.counts["ramp_time_jumps"] >= 1 and reinit >= 1
+    assert max(abs(u_kill[0]), abs(u_kill[1])) > 0.5, "killed at speed"
+    # the ramp continued where 1 s of the rate limit brings it: no command moved the restarted crane
+    assert np.all(np.array(after) == 0.0) and excursion < 1e-6, (after[:3], excursion)
+    # the re-initialised filter does not know the swing (initial.swing_std 0.05 rad; under a standing trolley its
+    # sign is unobservable, NUMERICS.md) although this crane hangs still: the goal runs with that uncertainty
+    # (measured 6.7-7.2 mm max and final), within the bounds of a recovery from a swinging stop
+    e_max, e_final = residual_bounds(g)
+    assert err.max() < e_max and final < e_final, (err.max(), final, e_max, e_final)
+    assert_commands_safe([u for t_cmd, u in g.cmd_times if t_cmd >= t_restart])
 
 #: node -> [(parameter, value, part of the reason)] that must be refused while the crane tracks paper1
 STORM_INVALID = {

@@ -128,6 +128,18 @@ def test_limiter_recovers_from_out_of_range_previous():
     assert lim.apply(5.0, -5.0) == (L.ds[1], L.dl[0])
 
 
+def test_limiter_decay_advances_a_ramp_to_zero_by_its_duration():
+    lim = CommandLimiter(L, DT)
+    lim.reset((0.8, -0.5))
+    lim.decay(0.1)   # 0.1 s at 3 m/s^2 (Limits.accel): 0.3 m/s off each magnitude, signs kept
+    assert lim.previous == pytest.approx((0.8 - L.accel[0] * 0.1, -0.5 + L.accel[1] * 0.1), abs=1e-12)
+    lim.decay(1.0)   # never past zero
+    assert lim.previous == (0.0, 0.0) and lim.apply(0.0, 0.0) == (0.0, 0.0)
+    for bad in (-1e-3, math.nan, math.inf):
+        with pytest.raises(ControllerInputError):
+            lim.decay(bad)
+
+
 @pytest.mark.parametrize("bad", [
     dict(y=(1.0, float("nan"), 0.0)), dict(v=(0.0, 0.0, float("inf"))), dict(y_d=(1.0, 2.0)),
     dict(u_d=(0.0, float("nan"))), dict(v_d="abc"), dict(y=None)])

@@ -10,7 +10,9 @@ until the first start or stop) and only from a consistent state: both inputs fre
 ``EnableTolerances`` of the desired state. TRACKING -> STOPPED by ``stop`` (e-stop), by the watchdog (an input
 older than ``input_timeout`` on the node clock, checked on ``tick`` and before waiting for a feedforward), by a
 controller error or by a clock jump; a fault stop stays until the next ``enable``. ``tick`` (a steady timer at
-the control rate) keeps publishing the ramp when estimates stop arriving.
+the control rate) keeps publishing the ramp when estimates stop arriving; after a gap between ticks (the clock
+jumped forward: a sim-time clock source restarted; or the process stalled) the ramp continues where the rate
+limit, an acceleration, has brought it over that time, not where it was.
 
 Damped hold (``damp_swing``, after a stop from tracking): a stop at speed leaves the load swinging, and the model
 has no damping of its own, so without feedback the swing would never decay and the load could never be brought
@@ -98,11 +100,12 @@ class FeedbackSupervisor:
         # node clock (ns) an input is current as of: its arrival, or its stamp if that is older (a delayed stream)
         self.est_arrival = self.ff_arrival = None
         self._ramp_ns = None         # node clock of the last watchdog ramp command (tick)
+        self._tick_ns = None         # node clock of the last tick
         self._now_max = None
         self.counts = dict.fromkeys(("commands", "tracking_commands", "ramp_commands", "saturated",
                                      "unanswered", "advanced", "waited", "watchdog_trips", "controller_errors",
                                      "clock_jumps", "ticks", "holds", "damp_commands",
-                                     "answered_by_watchdog", "late_estimates"), 0)
+                                     "answered_by_watchdog", "late_estimates", "ramp_time_jumps"), 0)
 
     # ------------------------------------------------------------------------------------------ set-up
     def set_law(self, law) -> None:
@@ -172,6 +175,7 @@ class FeedbackSupervisor:
         """Watchdog at the control rate: trips on stale inputs; returns a ramp command while estimates stop."""
         self._clock(now_ns)
         self.counts["ticks"] += 1
+        gap, self._tick_ns = (0 if self._tick_ns is None else now_ns - self._tick_ns), now_ns
         est_stale, ff_stale = self._stale(self.est_arrival, now_ns), self._stale(self.ff_arrival, now_ns)
         if self.state == TRACKING and (est_stale or ff_stale):
             self.counts["watchdog_trips"] += 1
@@ -180,6 +184,11 @@ class FeedbackSupervisor:
         if est_stale and self.est_arrival is not None:   # estimates stopped (not: not started yet)
             self.pending = self.rest = None
             self._damp_ok = False   # the estimator may restart: its swing is unverified (module docstring)
+            if gap > 2 * self.dt_ns:
+                # the clock jumped (a restarted sim-time clock source) or ticks were missed: the ramp is where
+                # the rate limit, an acceleration, allows after that time (drives stopped meanwhile stay so)
+                self.law.limiter.decay((gap - self.dt_ns) * 1e-9)
+                self.counts["ramp_time_jumps"] += 1
             cmd = self._ramp(None)
             if cmd is not None:
                 self._ramp_ns = now_ns

@@ -119,6 +119,14 @@ class CommandLimiter:
             return 0.0 if d <= 0.0 else a * (math.sqrt(T * T + 2.0 * d / a) - T)
         return -vmax(x - lo), vmax(hi - x)
 
+    def decay(self, seconds: float) -> None:
+        """Advance a ramp to zero by ``seconds`` without emitting: lower the previous command towards zero by
+        ``accel * seconds`` per joint (the ramp a period of that length allows; after a clock jump)."""
+        if not (math.isfinite(seconds) and seconds >= 0.0):
+            raise ControllerInputError(f"decay time must be a finite number >= 0 s, got {seconds!r}")
+        self._prev = tuple(math.copysign(max(abs(p) - d / self.dt * seconds, 0.0), p)
+                           for p, d in zip(self._prev, self._du))
+
     @property
     def previous(self) -> tuple:
         """The last emitted command (u_s, u_l) in m/s."""
