@@ -23,12 +23,14 @@ def _recording(p, lim, traj, n):
     sol = make_solver("gc3", p, DT).solve(traj, t_end=n * DT)
     plant = CranePlant(PlantConfig.for_crane(p, lim, DT, SensorNoise()))
     plant.reset(sol.y[0])
-    meas, cmds = [], []
+    meas, cmds, cost = [], [], np.empty(n)
     for k in range(n):
         u = sol.zoh_input(k * DT)
         cmds.append(u)
+        t0 = time.perf_counter_ns()
         meas.append(plant.step(u))
-    return meas, cmds
+        cost[k] = time.perf_counter_ns() - t0
+    return meas, cmds, cost
 
 
 def _time_mode(mode, p, lim, traj, meas, cmds):
@@ -56,7 +58,7 @@ def _time_mode(mode, p, lim, traj, meas, cmds):
 
 def run(rounds: int = 3, n: int = 1000):
     p, lim, traj = CraneParams(), Limits(), paper_trajectory("paper1")
-    meas, cmds = _recording(p, lim, traj, n)
+    meas, cmds, plant_ns = _recording(p, lim, traj, n)
     acc = {m: {k: [] for k in ("total", "feedforward", "ukf", "law")} for m in MODES}
     for _ in range(rounds):
         for m in MODES:
@@ -67,6 +69,7 @@ def run(rounds: int = 3, n: int = 1000):
         a = {k: np.concatenate(v) / 1e3 for k, v in acc[m].items()}
         rows.append(dict(mode=m, **{f"{k}_median_us": float(np.median(v)) for k, v in a.items()},
                          total_p99_us=float(np.percentile(a["total"], 99))))
+    rows.append(dict(mode="plant", plant_step_median_us=float(np.median(plant_ns)) / 1e3))
     return rows
 
 
@@ -74,5 +77,9 @@ def print_table(rows):
     print("One control period offline (GC3 feedforward step + UKF predict/update + feedback law), trajectory 1")
     print(f"{'mode':<6}{'total med us':>13}{'total p99 us':>13}{'feedforward':>12}{'UKF':>9}{'law':>8}{'% of 10 ms':>11}")
     for r in rows:
+        if r["mode"] == "plant":
+            print(f"simulated plant step (crane_sim: 10 RK4 substeps + sensor noise): {r['plant_step_median_us']:.1f} us "
+                  f"median, {r['plant_step_median_us'] / 1e2:.2f} % of the 10 ms period")
+            continue
         print(f"{r['mode']:<6}{r['total_median_us']:>13.1f}{r['total_p99_us']:>13.1f}{r['feedforward_median_us']:>12.1f}"
               f"{r['ukf_median_us']:>9.1f}{r['law_median_us']:>8.1f}{100 * r['total_median_us'] / 1e4:>11.2f}")

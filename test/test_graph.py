@@ -135,8 +135,10 @@ def test_graph_tracks_paper1_in_sim_time_with_one_command_per_period(bringup, tm
     assert ctl["unanswered"] == 0, ctl
     assert ctl["watchdog_trips"] == 0 and ctl["dropped"] == 0 and ctl["ramp_commands"] == 0, ctl
     # The recorder's view (commands matched to estimates by DDS publish times) agrees; as an observer it may lose
-    # a sample when it lags (keep-last writers), so allow 1 % of the judged periods to look unanswered.
-    assert timing["periods"] >= 1200 and timing["periods_judged"] >= 0.95 * timing["periods"], timing
+    # a sample when it lags (keep-last writers, depth 10 = 100 ms of sim time, which runs faster than real time):
+    # it lost 0 % on a quiet machine and 9 % of the estimates once with two busy loops competing for both cores,
+    # while the nodes' counters were perfect. So 85 % judged, and 1 % of those may look unanswered.
+    assert timing["periods"] >= 1200 and timing["periods_judged"] >= 0.85 * timing["periods"], timing
     assert timing["extra_commands"] == 0, timing
     assert timing["missed_cycles"] <= 0.01 * timing["periods_judged"], timing
     assert res["exit_codes"] == {name: 0 for name in res["pids"]}, res["exit_codes"]

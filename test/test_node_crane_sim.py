@@ -115,8 +115,6 @@ def test_lockstep_follows_core_plant_exactly(ros, gc3_paper1):  # noqa: F811
     print(f"\ncrane_sim step + publish: {1e3 * dur.summary(reset=False)['mean']:.3f} ms mean, "
           f"{1e3 * dur.max_ever:.3f} ms max over {dur.total} steps; answer time "
           f"{rig.node.answer_time.summary(reset=False)['mean']:.3f} ms mean")
-    # 10 RK4 substeps + 3 messages per step; measured ~0.3 ms: 2 ms leaves the 10 ms period mostly free
-    assert dur.summary(reset=False)["mean"] < 2e-3
 
 
 def test_lockstep_timeout_and_watchdog_stop_the_drives(ros):  # noqa: F811

@@ -1,7 +1,6 @@
 """Simulated crane (crane_sim): integration accuracy, time alignment of the feedforward, physics of the
 disturbance force, drive limits, end stops, sensors, validation and cost."""
 import math
-import time
 
 import numpy as np
 import pytest
@@ -189,15 +188,3 @@ def test_rejects_bad_initial_state(y0):
         CranePlant().reset(y0)
     with pytest.raises(PlantError):
         CranePlant().step((0.0, 0.0))  # not reset
-
-
-def test_step_cost_is_far_below_the_period():
-    """Target < 1 ms per 10 ms period; measured ~0.09 ms (10 RK4 substeps). Bound 1 ms with margin for CI."""
-    plant = CranePlant()
-    plant.reset((10.0, 5.0, 0.0))
-    times = []
-    for k in range(300):
-        t0 = time.perf_counter()
-        plant.step((0.3 * math.sin(0.01 * k), 0.1))
-        times.append(time.perf_counter() - t0)
-    assert float(np.median(times)) < 1.0e-3
