@@ -11,9 +11,10 @@ Time bases
     use_sim_time) steps the plant over [t_k-1, t_k), t_k = origin + k dt on the timer's phase, with the latest
     command; a timer late by whole periods catches up (at most ``max_catch_up`` steps) and publishes once.
   sim time (``sim_time.publish_clock: true``): this node is the clock source. It publishes /clock t_k and the
-    measurements at t_k (t_k = sim_time.start + k dt), then waits, spinning, for a new command (any command
-    message received after that publish) or ``sim_time.command_timeout`` of wall time (a missed step: the plant
-    steps with the held command). With ``sim_time.real_time_factor`` 0 the step happens in the command callback
+    measurements at t_k (t_k = sim_time.start + k dt), then waits, spinning, for the answer (the next command of
+    the answering publisher, published after the measurements: ``_answers``; other commands are held but count as
+    ``foreign_commands`` / ``stale_commands``) or ``sim_time.command_timeout`` of wall time (a missed step: the
+    plant steps with the held command). With ``sim_time.real_time_factor`` 0 the step happens in the command callback
     (as fast as the graph answers), else a steady timer paces it to at most that factor. Nothing blocks the
     executor. Before the first step it waits (``sim_time.wait_for_graph``) for a /joint_states subscriber and a
     command publisher, publishing /clock t_0 so that the other nodes have a time.
@@ -105,7 +106,7 @@ SPECS = (
 
 _COUNTERS = ("steps", "published", "commands_received", "invalid_commands", "invalid_commands_size",
              "invalid_commands_nonfinite", "watchdog_stops", "missed_steps", "catch_up_steps", "skipped_periods",
-             "duplicate_ticks", "clock_backwards", "gusts")
+             "duplicate_ticks", "clock_backwards", "gusts", "foreign_commands", "stale_commands")
 _WAIT_GRAPH, _LOCKSTEP, _FAULT = "waiting for graph", "lockstep", "fault"
 
 
@@ -160,7 +161,8 @@ class CraneSimNode(CraneNode):
         self.k = 0
         self.t_ns = None                       # stamp of the state the plant is in
         self._cmd, self._cmd_ns, self.stopped = None, None, False
-        self._answered, self._publish_wall = False, 0
+        self._answered, self._publish_wall, self._publish_sys = False, 0, 0
+        self._expect_seq = None                # DDS publication sequence number of the next answer
         self._missed_window, self.fault = 0, ""
         self.rtf = v["sim_time.real_time_factor"]
 
@@ -199,11 +201,12 @@ class CraneSimNode(CraneNode):
     def _now_ns(self) -> int:
         return self.t_ns if self.sim_mode else self.get_clock().now().nanoseconds
 
-    def _on_command(self, msg: Float64MultiArray) -> None:
+    def _on_command(self, msg: Float64MultiArray, info) -> None:
         self.diag.count("commands_received")
-        if self.sim_mode and not self._answered and self.state == _LOCKSTEP:
+        answers = self.sim_mode and self._answers(info)
+        if answers:
             self.answer_time.add((time.monotonic_ns() - self._publish_wall) * 1e-6)
-        self._answered = True   # any message answers the lockstep, a valid one also replaces the held command
+            self._answered = True   # an invalid answer answers too (the drives hold, as after a lost one)
         try:
             u = command_from_msg(msg)
         except MessageError as exc:
@@ -212,8 +215,29 @@ class CraneSimNode(CraneNode):
             self.get_logger().warn(f"command ignored: {exc}", throttle_duration_sec=1.0)
         else:
             self._cmd, self._cmd_ns = tuple(u.tolist()), self._now_ns()
-        if self.sim_mode and self.rtf == 0.0 and self.state == _LOCKSTEP:
+        if answers and self.rtf == 0.0:
             self._lockstep_step()
+
+    def _answers(self, info) -> bool:
+        """Sim time: does this command answer the measurements published last? It must continue the DDS
+        publication sequence of the previous answer (one writer, the controller: a command of another
+        publisher is held but answers nothing) and be published after those measurements (a late second command
+        of the previous period does not answer the next one). Without either, a stray command would step the
+        plant early and every later answer would be taken one period late. The sequence is re-learnt from the
+        next command after a lockstep timeout (a restarted controller is a new writer)."""
+        seq, src = info.get("publication_sequence_number"), info.get("source_timestamp")
+        ours = self._expect_seq is None or seq is None or seq == self._expect_seq
+        if not ours:
+            self.diag.count("foreign_commands")
+            return False
+        if seq is not None:
+            self._expect_seq = seq + 1
+        if self.state != _LOCKSTEP or self._answered:
+            return False
+        if src is not None and src < self._publish_sys:
+            self.diag.count("stale_commands")
+            return False
+        return True
 
     def _drive_command(self, now_ns: int) -> tuple:
         """The latest valid command, or zero once it is older than command_timeout (watchdog)."""
@@ -245,8 +269,8 @@ class CraneSimNode(CraneNode):
     def _publish(self) -> None:
         t, m = self.t_ns, self._m
         if self.sim_mode:
+            self._answered, self._publish_wall, self._publish_sys = False, time.monotonic_ns(), time.time_ns()
             self.pub_clock.publish(clock_msg(t))
-            self._answered, self._publish_wall = False, time.monotonic_ns()
         self.pub_force.publish(wrench_msg(t, m.rope_force))
         _, y, vel = self.plant.true_state
         self.pub_truth.publish(estimate_msg(t, y, vel))
@@ -274,6 +298,7 @@ class CraneSimNode(CraneNode):
         elif time.monotonic_ns() - self._publish_wall > _ns(self.params["sim_time.command_timeout"]):
             self.diag.count("missed_steps")
             self._missed_window += 1
+            self._expect_seq = None   # whoever answers next (a restarted controller: a new writer)
             self.get_logger().warn("no command within sim_time.command_timeout: stepping with the held command",
                                    throttle_duration_sec=1.0)
             self._lockstep_step()
@@ -349,6 +374,7 @@ class CraneSimNode(CraneNode):
         _, y, _ = self.plant.true_state
         u = self._cmd or (0.0, 0.0)
         return [("mode", "sim time" if self.sim_mode else "real time"),
+                ("command publishers", str(self.sub_cmd.get_publisher_count())),
                 ("time since start [s]", f"{self.plant.t:.3f}"),
                 ("held command [m/s]", f"{u[0]:.4f}, {u[1]:.4f}"), ("swing phi [rad]", f"{y[2]:.5f}"),
                 ("gust", "none" if self.gust is None else f"{self.gust.amplitude:g} N from {self.gust.start:.3f} s "

@@ -117,6 +117,36 @@ def test_lockstep_follows_core_plant_exactly(ros, gc3_paper1):  # noqa: F811
           f"{rig.node.answer_time.summary(reset=False)['mean']:.3f} ms mean")
 
 
+def test_lockstep_answer_is_the_controllers_next_command_not_any_command(ros, gc3_paper1):  # noqa: F811
+    """A second command publisher (a teleop, a test tool) and a late duplicate used to answer the lockstep: the
+    plant stepped early with the held command and every later answer was taken one period late (12 mm on
+    trajectory 1). Now the answer continues the answering writer's publication sequence and is published after
+    the measurements; the plant equals the core plant stepped with each answer, before and after the strays."""
+    rig = Rig(ros, **SIM, sensor_noise=False, **{"sim_time.command_timeout": 5.0})
+    foreign = ros.publisher(Float64MultiArray, "/velocity_controller/commands", publisher_qos("commands"))
+    assert ros.wait_for(lambda: rig.node.sub_cmd.get_publisher_count() == 2, 10.0)
+    n = 300
+    for k in range(n):
+        meas, y, v = rig.wait_js(START_NS + k * DT_NS)
+        rig.check_core(meas, y, v)
+        u = gc3_paper1.zoh_input(k * DT)
+        if k in (50, 51, 150):
+            foreign.publish(Float64MultiArray(data=[0.5, -0.5]))   # before the controller answers
+        rig.answer(u)
+        rig.core_meas = rig.core.step(u)
+    rig.wait_js(START_NS + n * DT_NS)
+    c = rig.node.diag.counters
+    assert c["steps"] == n and c["foreign_commands"] == 3 and c["missed_steps"] == 0, c
+    assert c["commands_received"] == n + 3
+    # the next command of the answering writer, but published before the measurements it would answer (a
+    # second command of the previous period, delivered late): held, not an answer
+    node = rig.node
+    late = {"publication_sequence_number": node._expect_seq, "source_timestamp": node._publish_sys - 1}
+    assert not node._answers(late) and c["stale_commands"] == 1 and not node._answered
+    on_time = {"publication_sequence_number": node._expect_seq, "source_timestamp": node._publish_sys + 1}
+    assert node._answers(on_time)
+
+
 def test_lockstep_timeout_and_watchdog_stop_the_drives(ros):  # noqa: F811
     rig = Rig(ros, **SIM, sensor_noise=False, **{"sim_time.command_timeout": 0.02})
     u = (0.3, 0.1)
