@@ -22,6 +22,7 @@ from std_msgs.msg import String
 from crane_sc.bringup import bag as bagmod
 from crane_sc.bringup import graph
 from crane_sc.cli.main import main as crane_sc
+from crane_sc.core.params import Limits
 from crane_sc.interfaces import TOPICS
 from ros_harness import REPO, ros  # noqa: F401 - fixture
 
@@ -165,6 +166,23 @@ def test_crane_sc_plot_reads_the_bag(recorded, tmp_path, capsys):
     assert crane_sc(["plot", str(bag), str(out / f"{STEM}.csv"), "--out", str(png)]) == 0
     assert png.stat().st_size > 20000
     assert "load error along the path: max" in capsys.readouterr().out
+
+
+def test_a_bag_is_judged_against_the_limits_of_its_run(recorded, tmp_path, capsys):
+    """The bringup stores the run's limits.* in the bag (LIMITS_FILE); plot and run_from_bag judge violations
+    against them, or against an explicit --params-file (a bag recorded on another crane)."""
+    _, _, _, bag, *_ = _ok(recorded)
+    lim, source = bagmod.bag_limits(bag)
+    assert source == str(bag / bagmod.LIMITS_FILE) and lim == Limits()   # the shipped config = the defaults
+    _, metrics, _ = bagmod.run_from_bag(bag)
+    assert not metrics["limit_violations"]
+    tight = tmp_path / "tight.yaml"   # paper1 drives the trolley at up to 0.8 m/s
+    tight.write_text('"/**":\n  ros__parameters:\n    limits:\n      ds_max: 0.5\n')
+    _, metrics, rec = bagmod.run_from_bag(bag, tight)
+    assert rec.limits_source == str(tight) and metrics["limit_violations"], metrics
+    assert crane_sc(["plot", str(bag), "--params-file", str(tight), "--out", str(tmp_path / "t.png")]) == 0
+    assert f"limits of {tight}" in capsys.readouterr().out
+    assert crane_sc(["plot", str(bag), "--params-file", str(tmp_path / "missing.yaml")]) == 2
 
 
 def test_a_bag_without_the_simulator_truth_is_plotted_from_the_estimate(recorded, tmp_path):

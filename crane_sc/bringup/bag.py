@@ -33,7 +33,10 @@ import numpy as np
 from ..interfaces import COMMAND_JOINTS, ESTIMATE_JOINTS, MEASURED_JOINTS, TOPICS, QosIntent
 
 __all__ = ["BagError", "BagRecorder", "bag_topics", "is_bag", "bag_info", "read_bag", "recording_from_bag",
-           "run_from_bag", "step_from_bag", "STORE", "STORAGE"]
+           "run_from_bag", "bag_limits", "step_from_bag", "STORE", "STORAGE", "LIMITS_FILE"]
+
+#: the run's limits.* values the bringup writes into a bag directory (a ROS params file; ros2 bag ignores it)
+LIMITS_FILE = "crane_sc_limits.yaml"
 
 #: rosbags typestore name and storage plugin name (the ``rosbags`` enums are imported lazily)
 STORE, STORAGE = "ros2_jazzy", "mcap"
@@ -256,16 +259,36 @@ def recording_from_bag(path) -> SimpleNamespace:
     return rec
 
 
-def run_from_bag(path):
+def bag_limits(path, params_file=None):
+    """(Limits, source) a bag's run is judged against: ``params_file`` if given, else the LIMITS_FILE the bringup
+    wrote into the bag, else the shipped config (a bag of ``ros2 bag record`` on another crane: pass its file)."""
+    from ..nodes.parameters import limits
+    from .processes import limit_values
+    from .processes import params_file as shipped
+
+    src = Path(params_file) if params_file else Path(path) / LIMITS_FILE
+    if not src.is_file():
+        if params_file:
+            raise BagError(f"params file {params_file} not found")
+        src = shipped()
+    try:
+        return limits(limit_values(src)), str(src)
+    except ValueError as exc:
+        raise BagError(f"limits of {src}: {exc}") from None
+
+
+def run_from_bag(path, params_file=None):
     """(run, metrics, rec) of a recorded run: the bringup's evaluation (crane_sc.bringup.recorder.evaluate) of the
-    bag's rows; ``run`` has t, z_d, z, y, v, y_hat, u, u_d like the bringup's CSV. BagError if it cannot."""
-    from ..core.params import Limits
+    bag's rows against ``bag_limits``; ``run`` has t, z_d, z, y, v, y_hat, u, u_d like the bringup's CSV;
+    ``rec.limits_source`` says where the limits came from. BagError if it cannot."""
     from .recorder import evaluate
     from .report import _dt
 
+    lim, source = bag_limits(path, params_file)
     rec = recording_from_bag(path)
+    rec.limits_source = source
     try:
-        run, metrics = evaluate(rec, _dt(rec), Limits(), math.inf)
+        run, metrics = evaluate(rec, _dt(rec), lim, math.inf)
     except ValueError as exc:
         raise BagError(f"{path}: {exc} (needs {TOPICS['reference'].name}, {TOPICS['true_state'].name} or "
                        f"{TOPICS['state_estimate'].name}, and {TOPICS['commands'].name})") from None

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from ..cli.common import point
 from ..core.params import Limits
-from .processes import NODE_MODULES, GraphProcesses, cpu_seconds, params_file
+from .processes import NODE_MODULES, GraphProcesses, cpu_seconds, limit_values, params_file, write_limit_values
 
 __all__ = ["CONTROLLERS", "add_arguments", "build_parser", "run", "main", "node_arguments"]
 
@@ -249,6 +249,12 @@ class _Run:
         self.executor.shutdown(timeout_sec=2.0)
         if self.bag is not None:   # no callbacks after the executor stopped: the queue is complete
             counts = self.bag.close()
+            from .bag import LIMITS_FILE
+            try:   # what `crane-sc plot DIR` judges limit violations against
+                write_limit_values(Path(self.bag.path) / LIMITS_FILE,
+                                   limit_values(self.args.params_file or params_file(), self.args.param))
+            except OSError as exc:
+                print(f"crane_bringup: could not write {LIMITS_FILE} into the bag: {exc}", flush=True)
             err = f"; WRITE ERROR: {self.bag.error}" if self.bag.error is not None else ""
             print(f"crane_bringup: wrote bag {self.bag.path} ({sum(counts.values())} messages on "
                   f"{sum(1 for n in counts.values() if n)} of {len(counts)} topics){err}", flush=True)
@@ -306,38 +312,11 @@ def run(args) -> int:
 
 
 def run_limits(args) -> Limits:
-    """The limits the nodes ran with: the params file's ``/**`` and feedback_controller ``limits.*`` (the
-    controller enforces them), then ``-p`` overrides; the defaults of LIMIT_SPECS for what neither sets."""
-    import yaml
+    """The limits the nodes ran with (crane_sc.bringup.processes.limit_values of the params file and ``-p``)."""
+    from ..nodes.parameters import limits
 
-    from ..nodes.parameters import LIMIT_SPECS, limits
-
-    values = {s.name: s.default for s in LIMIT_SPECS}
     try:
-        doc = yaml.safe_load(Path(args.params_file or params_file()).read_text()) or {}
-    except (OSError, yaml.YAMLError):
-        doc = {}
-
-    def flat(d, prefix=""):
-        for k, v in (d or {}).items():
-            if isinstance(v, dict):
-                yield from flat(v, f"{prefix}{k}.")
-            else:
-                yield prefix + k, v
-    for section in ("/**", "feedback_controller"):
-        for k, v in flat((doc.get(section) or {}).get("ros__parameters")):
-            if k in values:
-                values[k] = v
-    for item in args.param:
-        node, _, rest = item.partition(":")
-        name, _, value = rest.partition(":=")
-        if node in ("feedback_controller", "/**") and name in values:
-            try:
-                values[name] = float(value)
-            except ValueError:
-                pass
-    try:
-        return limits(values)
+        return limits(limit_values(args.params_file or params_file(), args.param))
     except ValueError:
         return Limits()
 

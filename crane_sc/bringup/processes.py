@@ -21,7 +21,7 @@ from pathlib import Path
 import crane_sc
 
 __all__ = ["NODE_MODULES", "NodeProcess", "GraphProcesses", "params_file", "source_root", "node_env",
-           "cpu_seconds"]
+           "cpu_seconds", "limit_values", "write_limit_values"]
 
 #: node name -> module run with ``python -m`` (the console scripts of setup.py call the same ``main``)
 NODE_MODULES = {
@@ -88,6 +88,53 @@ def _child_setup(rt_priority: int | None = None) -> None:
     if rt_priority is not None:
         # real-time FIFO scheduling (needs root or CAP_SYS_NICE): a PermissionError here fails Popen
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
+
+
+def limit_values(path, param_overrides=()) -> dict:
+    """``limits.*`` values the nodes run with for params file ``path``: its ``/**`` and feedback_controller
+    sections (the controller enforces the limits), then ``node:name:=value`` overrides of those two; the defaults
+    of LIMIT_SPECS for what neither sets. An unreadable file gives the defaults."""
+    import yaml
+
+    from ..nodes.parameters import LIMIT_SPECS
+
+    values = {s.name: s.default for s in LIMIT_SPECS}
+    try:
+        doc = yaml.safe_load(Path(path).read_text()) or {}
+    except (OSError, yaml.YAMLError):
+        doc = {}
+
+    def flat(d, prefix=""):
+        for k, v in (d or {}).items():
+            if isinstance(v, dict):
+                yield from flat(v, f"{prefix}{k}.")
+            else:
+                yield prefix + k, v
+    for section in ("/**", "feedback_controller"):
+        for k, v in flat((doc.get(section) or {}).get("ros__parameters") if isinstance(doc, dict) else None):
+            if k in values:
+                values[k] = v
+    for item in param_overrides:
+        node, _, rest = item.partition(":")
+        name, _, value = rest.partition(":=")
+        if node in ("feedback_controller", "/**") and name in values:
+            try:
+                values[name] = float(value)
+            except ValueError:
+                pass
+    return values
+
+
+def write_limit_values(path, values: dict) -> None:
+    """Write ``limits.*`` values as a params file (``/**`` section) that limit_values reads back."""
+    import yaml
+
+    nested: dict = {}
+    for name, v in values.items():
+        group, _, key = name.partition(".")
+        nested.setdefault(group, {})[key] = float(v)
+    Path(path).write_text("# limits.* of the crane_sc run recorded here (crane_bringup --bag)\n"
+                          + yaml.safe_dump({"/**": {"ros__parameters": nested}}, sort_keys=True))
 
 
 def cpu_seconds(pid: int) -> float | None:

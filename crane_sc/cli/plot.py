@@ -28,6 +28,9 @@ def add_parser(sub) -> None:
     ap.add_argument("csv", nargs="+", metavar="RUN", help="run CSV file(s) or bag directories")
     ap.add_argument("--out", help="PNG file (default: the first RUN with .png)")
     ap.add_argument("--title", help="figure title (default: the file names)")
+    ap.add_argument("--params-file", default=None, help="bags: the params file whose /** and feedback_controller "
+                    "limits.* the run is judged against (default: the limits crane_bringup --bag stored in the bag, "
+                    "else the shipped config/crane_sc.yaml)")
     ap.set_defaults(run=run)
 
 
@@ -59,23 +62,23 @@ def load_run(path: str) -> SimpleNamespace:
     return SimpleNamespace(**run)
 
 
-def load_bag_run(path: str) -> SimpleNamespace:
+def load_bag_run(path: str, params_file=None) -> SimpleNamespace:
     """A bag as the object load_run returns (the bringup's evaluation of its messages); prints its metrics."""
     from ..analysis.metrics import format_metrics
     from ..bringup.bag import BagError, run_from_bag
 
     try:
-        run, metrics, rec = run_from_bag(path)
+        run, metrics, rec = run_from_bag(path, params_file)
     except BagError as exc:
         raise CLIError(str(exc)) from None
     note = " (no /crane_sim/true_state: 'actual' is the state estimate)" if rec.truth_is_estimate else ""
-    print(f"{path}: {len(run.t)} samples{note}\n{format_metrics(metrics)}")
+    print(f"{path}: {len(run.t)} samples{note}; limits of {rec.limits_source}\n{format_metrics(metrics)}")
     return SimpleNamespace(**{k: getattr(run, k) for k in FIELDS})
 
 
-def load_any(path: str) -> SimpleNamespace:
+def load_any(path: str, params_file=None) -> SimpleNamespace:
     """load_bag_run for a directory, load_run for a file."""
-    return load_bag_run(path) if os.path.isdir(path) else load_run(path)
+    return load_bag_run(path, params_file) if os.path.isdir(path) else load_run(path)
 
 
 def run(args) -> int:
@@ -84,7 +87,7 @@ def run(args) -> int:
         label = os.path.splitext(os.path.basename(os.path.normpath(path)))[0]
         while label in runs:
             label += "'"
-        runs[label] = load_any(path)
+        runs[label] = load_any(path, args.params_file)
     out = args.out or os.path.splitext(os.path.normpath(args.csv[0]))[0] + ".png"
     plot_runs(runs, out, args.title or ", ".join(runs))
     print(f"wrote {out}")
