@@ -12,8 +12,8 @@ Time bases
     command; a timer late by whole periods catches up (at most ``max_catch_up`` steps) and publishes once.
   sim time (``sim_time.publish_clock: true``): this node is the clock source. It publishes /clock t_k and the
     measurements at t_k (t_k = sim_time.start + k dt), then waits, spinning, for the answer (the next command of
-    the answering publisher, published after the measurements: ``_answers``; other commands are held but count as
-    ``foreign_commands`` / ``stale_commands``) or ``sim_time.command_timeout`` of wall time (a missed step: the
+    the answering publisher, published after the measurements: ``_answers``; the plant holds it, other commands
+    are ignored and counted as ``foreign_commands`` / ``stale_commands``) or ``sim_time.command_timeout`` of wall time (a missed step: the
     plant steps with the held command). With ``sim_time.real_time_factor`` 0 the step happens in the command callback
     (as fast as the graph answers), else a steady timer paces it to at most that factor. Nothing blocks the
     executor. Before the first step it waits (``sim_time.wait_for_graph``) for a /joint_states subscriber and a
@@ -214,15 +214,16 @@ class CraneSimNode(CraneNode):
             self.diag.count("invalid_commands_" + exc.kind)
             self.get_logger().warn(f"command ignored: {exc}", throttle_duration_sec=1.0)
         else:
-            self._cmd, self._cmd_ns = tuple(u.tolist()), self._now_ns()
+            if answers or not self.sim_mode:   # in lockstep the plant holds the answer, nothing else
+                self._cmd, self._cmd_ns = tuple(u.tolist()), self._now_ns()
         if answers and self.rtf == 0.0:
             self._lockstep_step()
 
     def _answers(self, info) -> bool:
         """Sim time: does this command answer the measurements published last? It must continue the DDS
         publication sequence of the previous answer (one writer, the controller: a command of another
-        publisher is held but answers nothing) and be published after those measurements (a late second command
-        of the previous period does not answer the next one). Without either, a stray command would step the
+        publisher answers nothing) and be published after those measurements (a late second command of the
+        previous period does not answer the next one). Without either, a stray command would step the
         plant early and every later answer would be taken one period late. The sequence is re-learnt from the
         next command after a lockstep timeout (a restarted controller is a new writer)."""
         seq, src = info.get("publication_sequence_number"), info.get("source_timestamp")

@@ -139,7 +139,7 @@ def test_lockstep_answer_is_the_controllers_next_command_not_any_command(ros, gc
     assert c["steps"] == n and c["foreign_commands"] == 3 and c["missed_steps"] == 0, c
     assert c["commands_received"] == n + 3
     # the next command of the answering writer, but published before the measurements it would answer (a
-    # second command of the previous period, delivered late): held, not an answer
+    # second command of the previous period, delivered late): ignored, not an answer
     node = rig.node
     late = {"publication_sequence_number": node._expect_seq, "source_timestamp": node._publish_sys - 1}
     assert not node._answers(late) and c["stale_commands"] == 1 and not node._answered
