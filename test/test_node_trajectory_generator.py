@@ -159,6 +159,22 @@ def test_replan_mid_motion_is_continuous(rig):
     assert not any(m.data.startswith("finished 1") for m in rig.status.msgs), "plan 1 was superseded"
 
 
+def test_replan_that_misses_its_start_is_refused_and_the_plan_goes_on(ros):  # noqa: F811
+    # lead_time 0 -> the minimum of 2 ticks (20 ms of sim time) ahead; sim time moves 5 ticks on while the worker
+    # plans (a re-plan takes 20-80 ms of wall time, 5 ticks a few ms), then stands: the planned start has passed
+    rig = Rig(ros, **{"planning.lead_time": 0.0})
+    rig.tick(2)
+    rig.goal(11.0, 7.0)
+    rig.wait_status("accepted")
+    rig.tick(150)
+    rig.goal(13.5, 5.0)
+    assert rig.ros.wait_for(lambda: any(m.data.startswith("planning 2") for m in rig.status.msgs), 10.0)
+    rig.tick(5)
+    text = rig.wait_status("refused 2")
+    assert "missed the planned start by" in text and "raise planning.lead_time" in text, text
+    assert rig.run_until(lambda: any(m.data.startswith("finished 1") for m in rig.status.msgs), 3000)
+
+
 def test_out_of_range_goals_are_refused_and_reference_stays_at_rest(rig):
     rig.tick()
     rig.goal(15.0, 20.0)   # rope range is [3, 12] m

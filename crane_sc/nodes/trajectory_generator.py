@@ -292,7 +292,9 @@ class TrajectoryGenerator(CraneNode):
             if t_start is None:
                 t_start = self._origin_ns + (k_next + 1) * self.dt_ns
             elif self._origin_ns + (k_next + 1) * self.dt_ns > t_start:
-                self._refuse(pid, f"{what}: planning took {elapsed:.3f} s, longer than planning.lead_time")
+                late = (self._origin_ns + (k_next + 1) * self.dt_ns - t_start) * 1e-9
+                self._refuse(pid, f"{what}: planning took {elapsed:.3f} s of wall time and missed the planned "
+                                  f"start by {late:.3f} s of node time (raise planning.lead_time)")
                 return
             plan.plan_id = pid
             self.planner.install(plan, t_start)
