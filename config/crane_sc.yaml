@@ -67,6 +67,7 @@ feedback_controller:
     stop:
       damp_swing: true             # after a stop ramp, hold rest where the drives stopped and damp the swing
     input_timeout: 0.03            # s (node clock), older estimate / feedforward -> stop, ramp to zero (3 periods)
+    driver_timeout: 0.03           # s, the driver's command watchdog (a long gap: the ramp goes on from there)
     stamp_tolerance: 1.0e-6        # s, matching window of the feedforward (t - dt - tol, t + tol]
     stamp_future_tolerance: 0.05   # s, inputs stamped later than clock + this are dropped
     enable:                        # tracking starts only this close to the desired state

@@ -64,6 +64,7 @@ feedback_controller:
     autostart: false               # tracking starts only on ~/enable (operator)
     hold_when_stopped: true        # zero commands keep flowing while stopped
     input_timeout: 0.03            # s, stale estimate / feedforward -> stop (3 periods)
+    driver_timeout: 0.03           # s, the driver's command watchdog (a long gap: the ramp goes on from there)
     enable:                        # ~/enable is refused unless the crane is this close to the reference
       max_position_error: 0.02     # m
       max_angle_error: 0.02        # rad

@@ -309,7 +309,7 @@ def test_killed_crane_sim_freezes_sim_time_and_a_restarted_one_is_taken_up_witho
           f"{np.abs(after).max():.3f} m/s; crane moved {1e3 * excursion:.3f} mm; estimator re-initialised {reinit}x; "
           f"resync after {waited:.2f} s; new goal: max {1e3 * err.max():.2f} mm, final {1e3 * final:.2f} mm")
     assert frozen, "something moved on while the clock source was dead"
-    assert "watchdog" in reason and sup.counts["ramp_time_jumps"] >= 1 and reinit >= 1
+    assert "watchdog" in reason and sup.counts["ramp_restarts"] >= 1 and reinit >= 1
     assert max(abs(u_kill[0]), abs(u_kill[1])) > 0.5, "killed at speed"
     # the ramp continued where 1 s of the rate limit brings it: no command moved the restarted crane
     assert np.all(np.array(after) == 0.0) and excursion < 1e-6, (after[:3], excursion)

@@ -54,6 +54,10 @@ SPECS = (
               "feedback law (lqr, smc; sc has no feedback); false: hold zero velocity, the swing stays"),
     ParamSpec("input_timeout", 0.03, "s (node clock) after which an input counts as stale: tracking stops and "
               "the command ramps to zero (default 3 periods at 100 Hz)", (0.001, 10.0)),
+    ParamSpec("driver_timeout", 0.03, "s: the driver's command watchdog (crane_sim command_timeout, the "
+              "driver-side guard of docs/real_crane.md); after a gap without commands longer than this plus "
+              "input_timeout, a stop ramp continues where the watchdog and the drive acceleration limit have "
+              "brought the drives (zero after a long gap), not from the last command", (0.001, 10.0)),
     ParamSpec("stamp_tolerance", 1e-6, "s a stamp may lie off the matching grid (feedforward window "
               "(t - dt - tol, t + tol] of an estimate stamped t)", (0.0, 0.1), read_only=True),
     ParamSpec("stamp_future_tolerance", 0.05, "s an input stamp may lie ahead of the node clock before it is "
@@ -138,7 +142,7 @@ class FeedbackController(CraneNode):
         self.supervisor = FeedbackSupervisor(
             self._take_law(v), self.dt_ns, int(round(v["stamp_tolerance"] * 1e9)),
             int(round(v["input_timeout"] * 1e9)), int(round(v["stamp_future_tolerance"] * 1e9)), _tolerances(v),
-            v["autostart"], v["hold_when_stopped"], v["stop.damp_swing"])
+            v["autostart"], v["hold_when_stopped"], v["stop.damp_swing"], int(round(v["driver_timeout"] * 1e9)))
 
         self.pub = self.create_publisher(Float64MultiArray, v["topics.commands"], publisher_qos("commands"))
         self.create_subscription(JointTrajectory, v["topics.feedforward"], self._on_feedforward,
@@ -186,6 +190,7 @@ class FeedbackController(CraneNode):
             sup.set_law(self._take_law(v))
             self.get_logger().info(f"feedback law rebuilt: mode {v['mode']}")
         sup.timeout_ns = int(round(v["input_timeout"] * 1e9))
+        sup.driver_timeout_ns = int(round(v["driver_timeout"] * 1e9))
         self.watch_est.timeout_ns = self.watch_ff.timeout_ns = sup.timeout_ns
         sup.future_ns = int(round(v["stamp_future_tolerance"] * 1e9))
         sup.tolerances, sup.hold = _tolerances(v), v["hold_when_stopped"]

@@ -10,9 +10,11 @@ until the first start or stop) and only from a consistent state: both inputs fre
 ``EnableTolerances`` of the desired state. TRACKING -> STOPPED by ``stop`` (e-stop), by the watchdog (an input
 older than ``input_timeout`` on the node clock, checked on ``tick`` and before waiting for a feedforward), by a
 controller error or by a clock jump; a fault stop stays until the next ``enable``. ``tick`` (a steady timer at
-the control rate) keeps publishing the ramp when estimates stop arriving; after a gap between ticks (the clock
-jumped forward: a sim-time clock source restarted; or the process stalled) the ramp continues where the rate
-limit, an acceleration, has brought it over that time, not where it was.
+the control rate) keeps publishing the ramp when estimates stop arriving. Every call first checks the gaps
+(``_gaps``): an input older than ``input_timeout`` trips the watchdog in whichever call sees it first, and after
+a long gap without commands (beyond ``driver_timeout`` + ``input_timeout``: a stalled process, a restarted driver
+or sim-time clock source) the ramp continues from where the driver's watchdog and the drives' acceleration limit
+have brought the drives, not from the last command.
 
 Damped hold (``damp_swing``, after a stop from tracking): a stop at speed leaves the load swinging, and the model
 has no damping of its own, so without feedback the swing would never decay and the load could never be brought
@@ -83,8 +85,9 @@ class FeedbackSupervisor:
 
     def __init__(self, law, dt_ns: int, tol_ns: int, input_timeout_ns: int, future_tol_ns: int,
                  tolerances: EnableTolerances = EnableTolerances(), autostart: bool = False,
-                 hold_when_stopped: bool = True, damp_swing: bool = True):
+                 hold_when_stopped: bool = True, damp_swing: bool = True, driver_timeout_ns: int = 30_000_000):
         self.law = law
+        self.driver_timeout_ns = int(driver_timeout_ns)
         self.dt_ns, self.tol_ns, self.timeout_ns = int(dt_ns), int(tol_ns), int(input_timeout_ns)
         self.future_ns = int(future_tol_ns)
         self.tolerances, self.autostart, self.hold = tolerances, bool(autostart), bool(hold_when_stopped)
@@ -100,12 +103,13 @@ class FeedbackSupervisor:
         # node clock (ns) an input is current as of: its arrival, or its stamp if that is older (a delayed stream)
         self.est_arrival = self.ff_arrival = None
         self._ramp_ns = None         # node clock of the last watchdog ramp command (tick)
-        self._tick_ns = None         # node clock of the last tick
+        self._emit_ns = None         # node clock of the last command emitted
+        self._now_ns = None          # node clock of the call being handled
         self._now_max = None
         self.counts = dict.fromkeys(("commands", "tracking_commands", "ramp_commands", "saturated",
                                      "unanswered", "advanced", "waited", "watchdog_trips", "controller_errors",
                                      "clock_jumps", "ticks", "holds", "damp_commands",
-                                     "answered_by_watchdog", "late_estimates", "ramp_time_jumps"), 0)
+                                     "answered_by_watchdog", "late_estimates", "ramp_restarts"), 0)
 
     # ------------------------------------------------------------------------------------------ set-up
     def set_law(self, law) -> None:
@@ -132,6 +136,30 @@ class FeedbackSupervisor:
             if self.state == TRACKING:
                 self._stop("clock jumped back", fault=True)
         self._now_max = now_ns if self._now_max is None else max(self._now_max, now_ns)
+        self._now_ns = now_ns
+        self._gaps(now_ns)
+
+    def _gaps(self, now_ns: int) -> None:
+        """Run by every call before it looks at its input. An input that stopped for longer than input_timeout
+        trips the watchdog whichever call sees it first (after a clock jump an input may arrive before the
+        tick). A gap without commands beyond the driver's command watchdog (``driver_timeout_ns``) plus the
+        input watchdog (a stalled controller, a restarted driver or sim-time clock source; not the normal
+        watchdog stop, which ramps from the last command) means the driver zeroed the drives and their
+        acceleration limit has slowed them since: the rate limit continues from where they are (zero after a
+        long gap), so the ramp never sets slowed or stopped drives moving again."""
+        if self.state == TRACKING:
+            for arrival, what in ((self.est_arrival, "state estimate"), (self.ff_arrival, "feedforward")):
+                if arrival is not None and now_ns - arrival > self.timeout_ns:
+                    self.counts["watchdog_trips"] += 1
+                    self._stop(f"watchdog: {what} older than {self.timeout_ns * 1e-9:g} s", fault=True)
+                    break
+        gap = None if self._emit_ns is None else now_ns - self._emit_ns
+        if gap is not None and gap > self.driver_timeout_ns + self.timeout_ns \
+                and self.law.limiter.previous != (0.0, 0.0):
+            # the driver's watchdog zeroed the drives driver_timeout after the last command and their
+            # acceleration limit (the rate limit's) has slowed them since: continue the ramp from there
+            self.law.limiter.decay((gap - self.driver_timeout_ns) * 1e-9)
+            self.counts["ramp_restarts"] += 1
 
     def _check_future(self, t_ns: int, now_ns: int, what: str) -> None:
         if t_ns > now_ns + self.future_ns:
@@ -175,7 +203,6 @@ class FeedbackSupervisor:
         """Watchdog at the control rate: trips on stale inputs; returns a ramp command while estimates stop."""
         self._clock(now_ns)
         self.counts["ticks"] += 1
-        gap, self._tick_ns = (0 if self._tick_ns is None else now_ns - self._tick_ns), now_ns
         est_stale, ff_stale = self._stale(self.est_arrival, now_ns), self._stale(self.ff_arrival, now_ns)
         if self.state == TRACKING and (est_stale or ff_stale):
             self.counts["watchdog_trips"] += 1
@@ -184,11 +211,6 @@ class FeedbackSupervisor:
         if est_stale and self.est_arrival is not None:   # estimates stopped (not: not started yet)
             self.pending = self.rest = None
             self._damp_ok = False   # the estimator may restart: its swing is unverified (module docstring)
-            if gap > 2 * self.dt_ns:
-                # the clock jumped (a restarted sim-time clock source) or ticks were missed: the ramp is where
-                # the rate limit, an acceleration, allows after that time (drives stopped meanwhile stay so)
-                self.law.limiter.decay((gap - self.dt_ns) * 1e-9)
-                self.counts["ramp_time_jumps"] += 1
             cmd = self._ramp(None)
             if cmd is not None:
                 self._ramp_ns = now_ns
@@ -266,6 +288,7 @@ class FeedbackSupervisor:
 
     def _emit(self, u, kind: str, t_ns) -> Command:
         sat = kind == "track" and bool(self.law.limiter.saturated)
+        self._emit_ns = self._now_ns
         self.counts["commands"] += 1
         self.counts[_COUNT_OF_KIND[kind]] += 1
         if sat:
