@@ -13,7 +13,7 @@ Time bases
   sim time (``sim_time.publish_clock: true``): this node is the clock source. It publishes /clock t_k and the
     measurements at t_k (t_k = sim_time.start + k dt), then waits, spinning, for the answer (the next command of
     the answering publisher, published after the measurements: ``_answers``; the plant holds it, other commands
-    are ignored and counted as ``foreign_commands`` / ``stale_commands``) or ``sim_time.command_timeout`` of wall time (a missed step: the
+    are ignored and counted as ``foreign_commands`` / ``stale_commands`` / ``extra_commands``) or ``sim_time.command_timeout`` of wall time (a missed step: the
     plant steps with the held command). With ``sim_time.real_time_factor`` 0 the step happens in the command callback
     (as fast as the graph answers), else a steady timer paces it to at most that factor. Nothing blocks the
     executor. Before the first step it waits (``sim_time.wait_for_graph``) for a /joint_states subscriber and a
@@ -106,8 +106,12 @@ SPECS = (
 
 _COUNTERS = ("steps", "published", "commands_received", "invalid_commands", "invalid_commands_size",
              "invalid_commands_nonfinite", "watchdog_stops", "missed_steps", "catch_up_steps", "skipped_periods",
-             "duplicate_ticks", "clock_backwards", "gusts", "foreign_commands", "stale_commands")
+             "duplicate_ticks", "clock_backwards", "gusts", "foreign_commands", "stale_commands", "extra_commands")
 _WAIT_GRAPH, _LOCKSTEP, _FAULT = "waiting for graph", "lockstep", "fault"
+#: rmw_message_info_t's "sequence numbers unsupported" (UINT64_MAX); any value this large means the same
+_SEQ_UNSUPPORTED = 2 ** 63
+#: how far the answering writer's sequence may jump in one step (samples replaced before they were sent)
+_SEQ_WINDOW = 16
 
 
 def _ns(seconds: float) -> int:
@@ -221,19 +225,30 @@ class CraneSimNode(CraneNode):
 
     def _answers(self, info) -> bool:
         """Sim time: does this command answer the measurements published last? It must continue the DDS
-        publication sequence of the previous answer (one writer, the controller: a command of another
-        publisher answers nothing) and be published after those measurements (a late second command of the
-        previous period does not answer the next one). Without either, a stray command would step the
-        plant early and every later answer would be taken one period late. The sequence is re-learnt from the
-        next command after a lockstep timeout (a restarted controller is a new writer)."""
+        publication sequence of the previous answer (one writer, the controller; a gap of up to _SEQ_WINDOW is
+        allowed: a keep-last writer may replace a sample it had not sent; a command of another publisher answers
+        nothing) and be published after those measurements (a late second command of the previous period does
+        not answer the next one). Without either, a stray command would step the plant early and every later
+        answer would be taken one period late. The sequence is re-learnt from the next command after a lockstep
+        timeout (a restarted controller is a new writer); an RMW without sequence numbers or source timestamps
+        (reported as UINT64_MAX / 0) leaves only the rule "first command after the measurements".
+
+        Not covered: after a lockstep timeout the controller's late answer to the previous measurements, if
+        published after the next ones, is taken as their answer (the counters show the timeout); a publisher
+        whose command comes first after a timeout takes the sequence over."""
         seq, src = info.get("publication_sequence_number"), info.get("source_timestamp")
-        ours = self._expect_seq is None or seq is None or seq == self._expect_seq
-        if not ours:
+        seq = None if seq is None or seq >= _SEQ_UNSUPPORTED else int(seq)
+        src = src if src else None
+        expect = self._expect_seq
+        if not (expect is None or seq is None or expect <= seq < expect + _SEQ_WINDOW):
             self.diag.count("foreign_commands")
             return False
         if seq is not None:
             self._expect_seq = seq + 1
-        if self.state != _LOCKSTEP or self._answered:
+        if self.state != _LOCKSTEP:
+            return False
+        if self._answered:
+            self.diag.count("extra_commands")   # a second command of the controller for one step
             return False
         if src is not None and src < self._publish_sys:
             self.diag.count("stale_commands")

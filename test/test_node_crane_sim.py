@@ -144,7 +144,16 @@ def test_lockstep_answer_is_the_controllers_next_command_not_any_command(ros, gc
     late = {"publication_sequence_number": node._expect_seq, "source_timestamp": node._publish_sys - 1}
     assert not node._answers(late) and c["stale_commands"] == 1 and not node._answered
     on_time = {"publication_sequence_number": node._expect_seq, "source_timestamp": node._publish_sys + 1}
-    assert node._answers(on_time)
+    assert node._answers(on_time) and node._expect_seq == on_time["publication_sequence_number"] + 1
+    node._answered = True
+    again = {"publication_sequence_number": node._expect_seq + 2, "source_timestamp": node._publish_sys + 2}
+    assert not node._answers(again) and c["extra_commands"] == 1   # a gap in our own sequence is still ours
+    # an RMW without sequence numbers and source timestamps (UINT64_MAX, 0): the first command answers
+    node._answered = False
+    blind = {"publication_sequence_number": 2 ** 64 - 1, "source_timestamp": 0}
+    assert node._answers(blind)
+    node._answered = True
+    assert not node._answers(blind) and c["extra_commands"] == 2
 
 
 def test_lockstep_timeout_and_watchdog_stop_the_drives(ros):  # noqa: F811
