@@ -134,9 +134,10 @@ class SwingEstimator:
     accel_limits : 2 floats or None
         Drive acceleration limits (|s''|, |l''|) in m/s^2 clipping (u - v) / tau in the process model, as the
         drives (and crane_sim) do; default Limits().accel. None: pure Eq. 7.
-    substeps : int
-        RK4 steps per predict; one 10 ms step follows the plant to 1e-7 rad over 10 s of trajectory 1
-        without measurements (test_ukf).
+    substeps : int or None
+        RK4 steps per predict; default: steps no longer than the fastest drive time constant (RK4 on the
+        drive lag is unstable beyond 2.8 tau), so one step at 100 Hz (tau_l = 20 ms), five at 10 Hz. One 10 ms
+        step follows the plant to 1e-7 rad over 10 s of trajectory 1 without measurements (test_ukf).
     alpha, beta, kappa : float
         Merwe scaled sigma-point parameters.
     """
@@ -144,12 +145,15 @@ class SwingEstimator:
     def __init__(self, params: CraneParams, dt: float, accel_std=(0.05, 0.05, 0.002),
                  measurement_noise: MeasurementNoise = MeasurementNoise(),
                  initial_std=(2e-3, 2e-3, 2e-3, 1e-3, 1e-3, 2e-3), use_velocity: bool = False,
-                 accel_limits: Optional[tuple] = Limits().accel, substeps: int = 1,
+                 accel_limits: Optional[tuple] = Limits().accel, substeps: Optional[int] = None,
                  alpha: float = 0.5, beta: float = 2.0, kappa: float = 0.0):
         if not isinstance(params, CraneParams):
             raise EstimatorError("params must be a CraneParams")
         if not isinstance(measurement_noise, MeasurementNoise):
             raise EstimatorError("measurement_noise must be a MeasurementNoise")
+        if substeps is None:   # RK4 steps no longer than the fastest drive time constant (stable, accurate)
+            substeps = max(1, math.ceil(float(dt) / min(params.tau_s, params.tau_l) - 1e-9)) \
+                if isinstance(dt, (int, float)) and dt > 0 else 1
         if isinstance(substeps, bool) or not isinstance(substeps, int) or not 1 <= substeps <= 100:
             raise EstimatorError(f"substeps must be an integer in [1, 100], got {substeps!r}")
         self.p, self.dt = params, _pos(dt, "dt in s")
@@ -237,6 +241,8 @@ class SwingEstimator:
         v = np.zeros(3) if v is None else _vec(v, 3, "v")
         if not y[1] > 0.0:
             raise EstimatorError(f"rope length must be > 0 m, got {y[1]!r}")
+        if not abs(y[2]) < _MAX_SWING:
+            raise EstimatorError(f"swing angle must be within +-pi/2 rad (load below the trolley), got {y[2]!r}")
         std = self._initial_std if std is None else _vec(std, 6, "std", positive=True)
         self._ukf.x = np.r_[y, v]
         self._ukf.P = np.diag(std ** 2)
@@ -268,8 +274,10 @@ class SwingEstimator:
         idx, vals = z
         x0, p0 = self._ukf.x.copy(), self._ukf.P.copy()
         # filterpy calls hx once per sigma point, in the order of sigmas_f: hand it the rows of one batch call
-        rows = iter(self._hx(self._ukf.sigmas_f, self._u, idx))
-        self._guarded(x0, p0, lambda: self._ukf.update(vals, R=np.diag(self._r[list(idx)]), hx=lambda _s: next(rows)))
+        def step():
+            rows = iter(self._hx(self._ukf.sigmas_f, self._u, idx))   # inside the guard: it may overflow too
+            self._ukf.update(vals, R=np.diag(self._r[list(idx)]), hx=lambda _s: next(rows))
+        self._guarded(x0, p0, step)
         res = self._ukf.y
         self._nis = float(res @ self._ukf.SI @ res)
 

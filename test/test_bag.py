@@ -183,6 +183,10 @@ def test_a_bag_is_judged_against_the_limits_of_its_run(recorded, tmp_path, capsy
     assert crane_sc(["plot", str(bag), "--params-file", str(tight), "--out", str(tmp_path / "t.png")]) == 0
     assert f"limits of {tight}" in capsys.readouterr().out
     assert crane_sc(["plot", str(bag), "--params-file", str(tmp_path / "missing.yaml")]) == 2
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("limits: [unclosed\n")
+    with pytest.raises(bagmod.BagError, match="cannot read the params file"):
+        bagmod.bag_limits(bag, bad)
 
 
 def test_a_bag_without_the_simulator_truth_is_plotted_from_the_estimate(recorded, tmp_path):

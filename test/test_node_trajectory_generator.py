@@ -1,5 +1,6 @@
 """trajectory_generator node, in process: rate, goals, re-plans, refusals (sim time driven tick by tick)."""
 import math
+import threading
 
 import numpy as np
 import pytest
@@ -160,16 +161,19 @@ def test_replan_mid_motion_is_continuous(rig):
 
 
 def test_replan_that_misses_its_start_is_refused_and_the_plan_goes_on(ros):  # noqa: F811
-    # lead_time 0 -> the minimum of 2 ticks (20 ms of sim time) ahead; sim time moves 5 ticks on while the worker
-    # plans (a re-plan takes 20-80 ms of wall time, 5 ticks a few ms), then stands: the planned start has passed
+    # lead_time 0 -> the minimum of 2 ticks (20 ms of sim time) ahead; the planner is held until sim time has
+    # moved 5 ticks on, so the planned start has passed when it is done
     rig = Rig(ros, **{"planning.lead_time": 0.0})
     rig.tick(2)
     rig.goal(11.0, 7.0)
     rig.wait_status("accepted")
     rig.tick(150)
+    release, plan_job = threading.Event(), rig.gen._plan_job
+    rig.gen._plan_job = lambda *a: (release.wait(10.0), plan_job(*a))
     rig.goal(13.5, 5.0)
     assert rig.ros.wait_for(lambda: any(m.data.startswith("planning 2") for m in rig.status.msgs), 10.0)
     rig.tick(5)
+    release.set()
     text = rig.wait_status("refused 2")
     assert "missed the planned start by" in text and "raise planning.lead_time" in text, text
     assert rig.run_until(lambda: any(m.data.startswith("finished 1") for m in rig.status.msgs), 3000)

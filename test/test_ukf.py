@@ -231,6 +231,34 @@ def test_batched_models_match_the_scalar_model():
     assert clipped > 0
 
 
+def test_swing_beyond_the_models_domain_counts_as_divergence():
+    """phi is a plain real (no wrap-around): |phi| >= pi/2 (load at or above the trolley) is outside the model of
+    a taut rope; reset refuses it, and a filter driven there reports divergence and keeps its last estimate."""
+    est = SwingEstimator(P, DT)
+    with pytest.raises(EstimatorError, match="pi/2"):
+        est.reset((10.0, 5.0, 1.6))
+    est.reset((10.0, 5.0, 1.5), (0.0, 0.0, 3.0), std=(1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3))
+    before = est.y
+    with pytest.raises(EstimatorDivergedError):
+        for _ in range(20):   # swinging up at 3 rad/s: past pi/2 within a few periods
+            est.predict((0.0, 0.0))
+    assert abs(est.y[2]) < math.pi / 2 and est.y != before
+
+
+@pytest.mark.parametrize("rate_hz", [10.0, 12.5, 100.0])
+def test_default_substeps_keep_the_process_model_stable_at_low_rates(rate_hz):
+    """RK4 on the drive lag (tau_l = 20 ms) is unstable for steps beyond 2.8 tau: the default splits dt into
+    steps no longer than tau. Predict only, a step command of 0.5 m/s on both drives for 1 s: the drive
+    velocities settle on the command (exact solution 0.5 m/s to 1e-20 after 1 s)."""
+    dt = 1.0 / rate_hz
+    est = SwingEstimator(P, dt, accel_limits=None)
+    est.reset((10.0, 5.0, 0.0))
+    for _ in range(int(round(rate_hz))):
+        est.predict((0.5, 0.5))
+    assert est._substeps == max(1, math.ceil(dt / min(P.tau_s, P.tau_l) - 1e-9))
+    assert est.v[0] == pytest.approx(0.5, abs=1e-6) and est.v[1] == pytest.approx(0.5, abs=1e-6), est.v
+
+
 def test_divergence_restores_last_estimate():
     """A process model that overflows (absurd command, no drive limit) must not leak NaN or inf: error raised,
     estimate kept. (With the default drive acceleration limits such a command is merely clipped.)"""

@@ -272,7 +272,7 @@ def bag_limits(path, params_file=None):
             raise BagError(f"params file {params_file} not found")
         src = shipped()
     try:
-        return limits(limit_values(src)), str(src)
+        return limits(limit_values(src, strict=True)), str(src)
     except ValueError as exc:
         raise BagError(f"limits of {src}: {exc}") from None
 

@@ -253,7 +253,7 @@ class _Run:
             try:   # what `crane-sc plot DIR` judges limit violations against
                 write_limit_values(Path(self.bag.path) / LIMITS_FILE,
                                    limit_values(self.args.params_file or params_file(), self.args.param))
-            except OSError as exc:
+            except (OSError, ValueError, TypeError) as exc:
                 print(f"crane_bringup: could not write {LIMITS_FILE} into the bag: {exc}", flush=True)
             err = f"; WRITE ERROR: {self.bag.error}" if self.bag.error is not None else ""
             print(f"crane_bringup: wrote bag {self.bag.path} ({sum(counts.values())} messages on "

@@ -90,10 +90,11 @@ def _child_setup(rt_priority: int | None = None) -> None:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
 
 
-def limit_values(path, param_overrides=()) -> dict:
+def limit_values(path, param_overrides=(), strict: bool = False) -> dict:
     """``limits.*`` values the nodes run with for params file ``path``: its ``/**`` and feedback_controller
-    sections (the controller enforces the limits), then ``node:name:=value`` overrides of those two; the defaults
-    of LIMIT_SPECS for what neither sets. An unreadable file gives the defaults."""
+    sections (the controller enforces the limits), then the bringup's ``feedback_controller:name:=value``
+    overrides (it passes ``node:...`` overrides to that node only); the defaults of LIMIT_SPECS for what neither
+    sets. An unreadable or malformed file gives the defaults, or raises ValueError if ``strict``."""
     import yaml
 
     from ..nodes.parameters import LIMIT_SPECS
@@ -101,7 +102,11 @@ def limit_values(path, param_overrides=()) -> dict:
     values = {s.name: s.default for s in LIMIT_SPECS}
     try:
         doc = yaml.safe_load(Path(path).read_text()) or {}
-    except (OSError, yaml.YAMLError):
+        if not isinstance(doc, dict):
+            raise ValueError("not a mapping of node sections")
+    except (OSError, yaml.YAMLError, ValueError) as exc:
+        if strict:
+            raise ValueError(f"cannot read the params file {path}: {exc}") from None
         doc = {}
 
     def flat(d, prefix=""):
@@ -111,13 +116,14 @@ def limit_values(path, param_overrides=()) -> dict:
             else:
                 yield prefix + k, v
     for section in ("/**", "feedback_controller"):
-        for k, v in flat((doc.get(section) or {}).get("ros__parameters") if isinstance(doc, dict) else None):
+        sec = doc.get(section)
+        for k, v in flat(sec.get("ros__parameters") if isinstance(sec, dict) else None):
             if k in values:
                 values[k] = v
     for item in param_overrides:
         node, _, rest = item.partition(":")
         name, _, value = rest.partition(":=")
-        if node in ("feedback_controller", "/**") and name in values:
+        if node == "feedback_controller" and name in values:
             try:
                 values[name] = float(value)
             except ValueError:

@@ -259,7 +259,8 @@ def _timing(rec, est, cmd, answer, lo, hi, n_periods, dt_ns) -> dict:
     js = {int(r[0]): r[2] for r in rec.joint_states}
     lat = [cmd[answer[i][0], 1] - js[int(est[i, 0])] for i in rows if answer.get(i) and int(est[i, 0]) in js]
     out["latency_joint_states_to_command_ms"] = percentiles(lat, 1e-6)
-    # the driver's own period jitter (/joint_states publish times, consecutive stamps): the floor of the above
+    # the driver's own period jitter (/joint_states publish times, consecutive stamps): the floor of the above;
+    # like the command jitter, meaningful in real time only (in sim time a period lasts what the graph needs)
     stamps = sorted(s for s in js if lo <= s <= hi)
     js_period = [js[b] - js[a] for a, b in zip(stamps, stamps[1:]) if abs(b - a - dt_ns) < 0.5 * dt_ns]
     out["joint_states_jitter_ms"] = percentiles(np.abs(np.array(js_period) - dt_ns), 1e-6)

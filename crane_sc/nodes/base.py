@@ -7,10 +7,11 @@ For the swing estimator (three subscriptions, five publishers with /parameter_ev
 core at 100 Hz, a sixth of its whole budget (measured side by side; bench/graph.py has the per-node CPU).
 CraneNode creates publishers and subscriptions without them unless a caller passes its own ``event_callbacks``.
 
-Nothing is lost in practice: the QoS of crane_sc (crane_sc.interfaces) makes every subscription best-effort /
-volatile (compatible with every writer) and every publisher reliable / volatile (compatible with every reader
-except a transient-local one), and the other end of an incompatible pair (ros2 topic echo, rclcpp and rclpy nodes
-with their defaults) still logs the mismatch.
+What the handlers would have said: crane_sc's QoS (crane_sc.interfaces) makes the subscriptions to measurement
+topics a foreign driver publishes best-effort / volatile (compatible with every writer), every publisher reliable
+/ volatile (compatible with every reader except a transient-local one) and its internal streams reliable on both
+ends; a mismatch is still logged by the other end of the pair (ros2 topic echo, rclcpp and rclpy nodes with their
+defaults), and a missing stream shows on /diagnostics as a stale input.
 """
 from __future__ import annotations
 
