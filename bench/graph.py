@@ -5,7 +5,8 @@ duration after the plan was accepted, with the light recorder (``--record timing
 estimate and the commands only). Jitter = |command period - dt| from the controller's publish times (DDS source
 timestamps); latency = publish time of a command minus that of the /joint_states message of the estimate it
 answered (driver -> estimator -> controller); CPU = (utime + stime) / wall of each process from /proc/<pid>/stat;
-missed = periods whose measurement got no command (estimate skipped or unanswered). Each rate runs twice, side by
+missed = periods whose measurement got no command (estimate skipped or unanswered); driver p99 = the period jitter
+of /joint_states itself (crane_sim's timer), the floor of the command jitter. Each rate runs twice, side by
 side: normal scheduling and SCHED_FIFO (``crane_bringup --rt-priority``; root or CAP_SYS_NICE, else skipped).
 
     python bench/graph.py [--duration 60] [--quick] [--rates 100 500]
@@ -70,14 +71,15 @@ def print_table(rows):
     print("ROS graph in real time (crane_bringup, paper1, SC+LQR): command jitter |period - dt|, "
           "/joint_states -> command latency, CPU per process")
     print(f"{'rate':>6}{'sched':>7}{'dur s':>7}{'jitter p50/p99/max ms':>24}{'latency p50/p99/max ms':>25}"
-          f"{'missed/periods':>16}  controller")
+          f"{'missed/periods':>16}{'driver p99':>11}  controller")
     for r in rows:
         t = r["timing"]
         jit, lat = t.get("command_jitter_ms", {}), t.get("latency_joint_states_to_command_ms", {})
         print(f"{r['rate']:>5g}H{r['sched']:>7}{r['duration']:>7g}"
               f"{'/'.join(_f(jit, k) for k in ('p50', 'p99', 'max')):>24}"
               f"{'/'.join(_f(lat, k) for k in ('p50', 'p99', 'max')):>25}"
-              f"{str(t.get('missed_cycles', '-')) + '/' + str(t.get('periods', '-')):>16}  "
+              f"{str(t.get('missed_cycles', '-')) + '/' + str(t.get('periods', '-')):>16}"
+              f"{_f(t.get('joint_states_jitter_ms', {}), 'p99'):>11}  "
               + ("ok" if r["ok"] else f"FAILED: {r['failure']}"))
     print(f"{'CPU %':>13}" + "".join(f"{n.split(' ')[0][:14]:>15}" for n in NODES))
     for r in rows:
