@@ -42,6 +42,8 @@ def test_counts_and_timing_of_a_known_recording():
     assert t["command_jitter_ms"]["max"] == pytest.approx(0.2, abs=1e-9)
     assert t["latency_joint_states_to_command_ms"]["p50"] == pytest.approx(0.8, abs=1e-9)
     assert t["latency_joint_states_to_command_ms"]["max"] == pytest.approx(0.8, abs=1e-9)
+    assert t["latency_joint_states_to_estimate_ms"]["max"] == pytest.approx(0.5, abs=1e-9)
+    assert t["latency_estimate_to_command_ms"]["p50"] == pytest.approx(0.3, abs=1e-9)
 
 
 def test_nothing_to_evaluate_is_an_error():

@@ -259,6 +259,11 @@ def _timing(rec, est, cmd, answer, lo, hi, n_periods, dt_ns) -> dict:
     js = {int(r[0]): r[2] for r in rec.joint_states}
     lat = [cmd[answer[i][0], 1] - js[int(est[i, 0])] for i in rows if answer.get(i) and int(est[i, 0]) in js]
     out["latency_joint_states_to_command_ms"] = percentiles(lat, 1e-6)
+    # its two hops: driver -> estimator (publish of the estimate), estimator -> controller (publish of the command)
+    out["latency_joint_states_to_estimate_ms"] = percentiles(
+        [est[i, 8] - js[int(est[i, 0])] for i in rows if int(est[i, 0]) in js], 1e-6)
+    out["latency_estimate_to_command_ms"] = percentiles([cmd[answer[i][0], 1] - est[i, 8] for i in rows
+                                                         if answer.get(i)], 1e-6)
     # the driver's own period jitter (/joint_states publish times, consecutive stamps): the floor of the above;
     # like the command jitter, meaningful in real time only (in sim time a period lasts what the graph needs)
     stamps = sorted(s for s in js if lo <= s <= hi)

@@ -77,7 +77,8 @@ def format_timing(t: dict, counters: dict | None = None) -> str:
         f"command period (publish times) p50/p99/max {_ms(t['command_period_ms'])} ms; jitter |period - dt| "
         f"p50/p99/max {_ms(t['command_jitter_ms'])} ms (the driver's /joint_states: {_ms(t['joint_states_jitter_ms'])} ms)",
         f"latency /joint_states -> command p50/p99/max {_ms(t['latency_joint_states_to_command_ms'])} ms "
-        f"({t['latency_joint_states_to_command_ms']['n']} matched)",
+        f"({t['latency_joint_states_to_command_ms']['n']} matched; estimator hop "
+        f"{_ms(t['latency_joint_states_to_estimate_ms'])}, controller hop {_ms(t['latency_estimate_to_command_ms'])} ms)",
     ])
 
 
