@@ -151,12 +151,11 @@ class SwingEstimator:
             raise EstimatorError("params must be a CraneParams")
         if not isinstance(measurement_noise, MeasurementNoise):
             raise EstimatorError("measurement_noise must be a MeasurementNoise")
+        self.p, self.dt = params, _pos(dt, "dt in s")
         if substeps is None:   # RK4 steps no longer than the fastest drive time constant (stable, accurate)
-            substeps = max(1, math.ceil(float(dt) / min(params.tau_s, params.tau_l) - 1e-9)) \
-                if isinstance(dt, (int, float)) and dt > 0 else 1
+            substeps = max(1, math.ceil(self.dt / min(params.tau_s, params.tau_l) - 1e-9))
         if isinstance(substeps, bool) or not isinstance(substeps, int) or not 1 <= substeps <= 100:
             raise EstimatorError(f"substeps must be an integer in [1, 100], got {substeps!r}")
-        self.p, self.dt = params, _pos(dt, "dt in s")
         self._initial_std = _vec(initial_std, 6, "initial_std", positive=True)
         self._alim = None if accel_limits is None else tuple(_vec(accel_limits, 2, "accel_limits", True))
         self._substeps = substeps
