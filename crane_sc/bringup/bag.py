@@ -30,7 +30,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from ..interfaces import COMMAND_JOINTS, ESTIMATE_JOINTS, MEASURED_JOINTS, TOPICS, QosIntent
+from ..interfaces import COMMAND_JOINTS, TOPICS, QosIntent
 
 __all__ = ["BagError", "BagRecorder", "bag_topics", "is_bag", "bag_info", "read_bag", "recording_from_bag",
            "run_from_bag", "bag_limits", "step_from_bag", "STORE", "STORAGE", "LIMITS_FILE"]
@@ -109,6 +109,8 @@ class BagRecorder:
         from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
         from rclpy.serialization import deserialize_message
 
+        from .recorder import source_ns
+
         if spec.name not in self._conns or spec.name in self._subs:
             raise BagError(f"{spec.name}: not a topic of this bag, or subscribed already")
         if qos is None:   # reliable like every crane_sc publisher; transient_local only where the writer is
@@ -119,7 +121,7 @@ class BagRecorder:
         with_info = callback is not None and _takes_info(callback)
 
         def on_raw(data: bytes, info) -> None:
-            put((conn, info.get("source_timestamp") or info["received_timestamp"], data))
+            put((conn, source_ns(info), data))
             if callback is not None:
                 msg = deserialize_message(data, cls)
                 callback(msg, info) if with_info else callback(msg)
@@ -198,18 +200,12 @@ def read_bag(path, topics) -> dict:
     return out
 
 
-def _joint(msg, names):
-    from ..nodes.conversions import MessageError, joint_state_from_msg
-    try:
-        return joint_state_from_msg(msg, names, need_velocity=False)
-    except MessageError:
-        return None
-
-
 def recording_from_bag(path) -> SimpleNamespace:
-    """The rows crane_sc.bringup.recorder.GraphRecorder keeps (same layouts), rebuilt from a bag; the node clock at
+    """The rows crane_sc.bringup.recorder.GraphRecorder keeps, rebuilt from a bag by the recorder's own row builders
+    (reference_row, state_row, ...; a bag's time is the recorder's source_ns of the message); the node clock at
     a message is the latest /clock before it in sim time, else its bag time (real time: system clock)."""
-    from ..nodes.conversions import MessageError, feedforward_from_msg, stamp_ns
+    from ..nodes.conversions import stamp_ns
+    from .recorder import command_row, feedforward_row, joint_states_row, reference_row, state_row
 
     name = {k: t.name for k, t in TOPICS.items()}
     msgs = read_bag(path, set(name.values()))
@@ -221,7 +217,10 @@ def recording_from_bag(path) -> SimpleNamespace:
               for _, m in get(key)[:1]]
     stamp0 = min(stamps, default=0)
 
-    def times(t: int) -> tuple:   # (node clock, source, received) as the recorder's rows
+    def stamp(t_ns: int) -> int:
+        return t_ns - stamp0
+
+    def times(t: int) -> tuple:   # (node clock, source, received) as the recorder's rows; bag time = source_ns
         if len(clock_t):
             i = int(np.searchsorted(clock_t, t, side="right")) - 1
             clock = clock_v[i] if i >= 0 else 0
@@ -229,31 +228,18 @@ def recording_from_bag(path) -> SimpleNamespace:
             clock = t
         return clock, t - sys0, t - sys0
 
-    rec = SimpleNamespace(reference=[], feedforward=[], truth=[], estimate=[], joint_states=[], commands=[],
-                          plan_status=[], diagnostics={}, diag_base={}, truth_is_estimate=False)
-    for _, m in get("reference"):
-        if m.points:
-            p = m.points[0]
-            rec.reference.append((stamp_ns(m.header.stamp) - stamp0, *p.positions, *p.velocities,
-                                  *p.accelerations))
-    for _, m in get("feedforward"):
-        try:
-            f = feedforward_from_msg(m)
-        except MessageError:
-            continue
-        rec.feedforward.append((f.t_ns - stamp0, *f.u, *f.y))
-    for key, rows in (("true_state", rec.truth), ("state_estimate", rec.estimate)):
-        for t, m in get(key):
-            if (r := _joint(m, ESTIMATE_JOINTS)) is not None and r[2] is not None:
-                rows.append((r[0] - stamp0, *r[1], *r[2], *times(t)))
-    for t, m in get("joint_states"):
-        if (r := _joint(m, MEASURED_JOINTS)) is not None:
-            rec.joint_states.append((r[0] - stamp0, *times(t)))
-    for t, m in get("commands"):
-        if len(m.data) == 2:
-            clock, src, rcv = times(t)
-            rec.commands.append((clock, src, float(m.data[0]), float(m.data[1]), rcv))
-    rec.plan_status = [(times(t)[0], m.data) for t, m in get("plan_status")]
+    def kept(key, build) -> list:   # build(msg, bag time) -> row or None
+        return [row for t, m in get(key) if (row := build(m, t)) is not None]
+
+    rec = SimpleNamespace(
+        reference=kept("reference", lambda m, t: reference_row(m, stamp)),
+        feedforward=kept("feedforward", lambda m, t: feedforward_row(m, stamp)),
+        truth=kept("true_state", lambda m, t: state_row(m, stamp, times(t))),
+        estimate=kept("state_estimate", lambda m, t: state_row(m, stamp, times(t))),
+        joint_states=kept("joint_states", lambda m, t: joint_states_row(m, stamp, times(t))),
+        commands=kept("commands", lambda m, t: command_row(m, times(t))),
+        plan_status=[(times(t)[0], m.data) for t, m in get("plan_status")],
+        diagnostics={}, diag_base={}, truth_is_estimate=False)
     if not rec.truth and rec.estimate:   # a real crane: the estimate is the best account of the load
         rec.truth, rec.truth_is_estimate = list(rec.estimate), True
     return rec
@@ -281,14 +267,13 @@ def run_from_bag(path, params_file=None):
     """(run, metrics, rec) of a recorded run: the bringup's evaluation (crane_sc.bringup.recorder.evaluate) of the
     bag's rows against ``bag_limits``; ``run`` has t, z_d, z, y, v, y_hat, u, u_d like the bringup's CSV;
     ``rec.limits_source`` says where the limits came from. BagError if it cannot."""
-    from .recorder import evaluate
-    from .report import _dt
+    from .recorder import control_period, evaluate
 
     lim, source = bag_limits(path, params_file)
     rec = recording_from_bag(path)
     rec.limits_source = source
     try:
-        run, metrics = evaluate(rec, _dt(rec), lim, math.inf)
+        run, metrics = evaluate(rec, control_period(rec), lim, math.inf)
     except ValueError as exc:
         raise BagError(f"{path}: {exc} (needs {TOPICS['reference'].name}, {TOPICS['true_state'].name} or "
                        f"{TOPICS['state_estimate'].name}, and {TOPICS['commands'].name})") from None

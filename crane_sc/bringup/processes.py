@@ -21,7 +21,7 @@ from pathlib import Path
 import crane_sc
 
 __all__ = ["NODE_MODULES", "NodeProcess", "GraphProcesses", "params_file", "source_root", "node_env",
-           "cpu_seconds", "limit_values", "write_limit_values"]
+           "cpu_seconds", "limit_values", "write_limit_values", "log_tail"]
 
 #: node name -> module run with ``python -m`` (the console scripts of setup.py call the same ``main``)
 NODE_MODULES = {
@@ -172,10 +172,15 @@ class NodeProcess:
         return self.exit_code
 
     def tail(self, n: int = 15) -> str:
-        try:
-            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-n:])
-        except OSError:
-            return ""
+        return log_tail(self.log_path, n)
+
+
+def log_tail(path, n: int = 15) -> str:
+    """The last ``n`` lines of the log file ``path`` ("" if it cannot be read or ``path`` is None)."""
+    try:
+        return "\n".join(Path(path).read_text(errors="replace").splitlines()[-n:])
+    except (OSError, TypeError):
+        return ""
 
 
 class GraphProcesses:

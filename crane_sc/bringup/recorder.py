@@ -38,13 +38,78 @@ from ..interfaces import QosIntent
 #: the recorder wants every sample: reliable (matches every crane_sc publisher) and a deep queue
 _RECORD_QOS = QosIntent("reliable", "volatile", 200, "recording")
 
-__all__ = ["GraphRecorder", "evaluate", "evaluate_timing", "percentiles", "CSV_COLUMNS", "TIMING_TOPICS"]
+__all__ = ["GraphRecorder", "evaluate", "evaluate_timing", "percentiles", "control_period", "source_ns",
+           "reference_row", "feedforward_row", "state_row", "joint_states_row", "command_row", "CSV_COLUMNS",
+           "TIMING_TOPICS"]
 
 #: what ``--record timing`` subscribes (a light recorder for benchmarks at high rates)
 TIMING_TOPICS = ("joint_states", "state_estimate", "commands", "diagnostics", "plan_status")
 
 CSV_COLUMNS = ("t", "zd_x", "zd_z", "z_x", "z_z", "s", "l", "phi", "ds", "dl", "dphi", "s_hat", "l_hat", "phi_hat",
                "u_s", "u_l", "ud_s", "ud_l")
+
+
+def source_ns(info) -> int:
+    """The DDS source timestamp (publish time, system clock) of a message in ns from its rclpy message info; the
+    received timestamp where the RMW gives no source timestamp (0)."""
+    return info.get("source_timestamp") or info["received_timestamp"]
+
+
+# Row builders shared by GraphRecorder and crane_sc.bringup.bag.recording_from_bag, so that a bag gives the rows of
+# a live recording. ``stamp(t_ns)`` maps a message stamp to the recording's epoch (called only for a kept row);
+# ``times`` is (node clock at arrival, source timestamp, received timestamp) in ns. None: the message is skipped.
+def reference_row(msg, stamp):
+    """/crane/reference: (stamp, z_d, z_d', z_d'') of point 0."""
+    if not msg.points:
+        return None
+    p = msg.points[0]
+    return (stamp(stamp_ns(msg.header.stamp)), *p.positions, *p.velocities, *p.accelerations)
+
+
+def feedforward_row(msg, stamp):
+    """/crane/feedforward: (stamp, u_d, y_d)."""
+    try:
+        f = feedforward_from_msg(msg)
+    except MessageError:
+        return None
+    return (stamp(f.t_ns), *f.u, *f.y)
+
+
+def _joint(msg, names):
+    try:
+        return joint_state_from_msg(msg, names, need_velocity=False)
+    except MessageError:
+        return None
+
+
+def state_row(msg, stamp, times):
+    """/crane_sim/true_state or /crane/state_estimate: (stamp, y, v, clock, source, received); needs velocities."""
+    if (r := _joint(msg, ESTIMATE_JOINTS)) is None or r[2] is None:
+        return None
+    return (stamp(r[0]), *r[1], *r[2], *times)
+
+
+def joint_states_row(msg, stamp, times):
+    """/joint_states: (stamp, clock, source, received)."""
+    if (r := _joint(msg, MEASURED_JOINTS)) is None:
+        return None
+    return (stamp(r[0]), *times)
+
+
+def command_row(msg, times):
+    """/velocity_controller/commands (no stamp): (clock, source, u_s, u_l, received)."""
+    if len(msg.data) != 2:
+        return None
+    clock, src, rcv = times
+    return (clock, src, float(msg.data[0]), float(msg.data[1]), rcv)
+
+
+def control_period(rec) -> float:
+    """The control period in s from the message stamps of a recording (reference, else estimates)."""
+    stamps = np.array([r[0] for r in (rec.reference or rec.estimate)], dtype=float)
+    if len(stamps) < 2:
+        raise ValueError("too few messages to find the control period")
+    return float(np.median(np.diff(stamps))) / 1e9
 
 
 class GraphRecorder(CraneNode):
@@ -65,8 +130,8 @@ class GraphRecorder(CraneNode):
         self.subs = {}
         for key, typ, cb in (("reference", JointTrajectory, self._on_reference),
                              ("feedforward", JointTrajectory, self._on_feedforward),
-                             ("true_state", JointState, self._on_truth),
-                             ("state_estimate", JointState, self._on_estimate),
+                             ("true_state", JointState, self._state_callback(self.truth)),
+                             ("state_estimate", JointState, self._state_callback(self.estimate)),
                              ("joint_states", JointState, self._on_joint_states),
                              ("commands", Float64MultiArray, self._on_command),
                              ("diagnostics", DiagnosticArray, self._on_diagnostics),
@@ -83,7 +148,7 @@ class GraphRecorder(CraneNode):
 
     def _now(self, info):
         """(node clock at arrival, source timestamp, received timestamp) in ns (the latter two since sys0)."""
-        return (self.get_clock().now().nanoseconds, info["source_timestamp"] - self.sys0,
+        return (self.get_clock().now().nanoseconds, source_ns(info) - self.sys0,
                 info["received_timestamp"] - self.sys0)
 
     def _stamp(self, t_ns: int) -> int:
@@ -92,42 +157,27 @@ class GraphRecorder(CraneNode):
         return t_ns - self.stamp0
 
     def _on_reference(self, msg):
-        if self.recording and msg.points:
-            p = msg.points[0]
-            self.reference.append((self._stamp(stamp_ns(msg.header.stamp)), *p.positions, *p.velocities, *p.accelerations))
+        if self.recording and (row := reference_row(msg, self._stamp)) is not None:
+            self.reference.append(row)
 
     def _on_feedforward(self, msg):
-        if self.recording:
-            try:
-                f = feedforward_from_msg(msg)
-            except MessageError:
-                return
-            self.feedforward.append((self._stamp(f.t_ns), *f.u, *f.y))
+        if self.recording and (row := feedforward_row(msg, self._stamp)) is not None:
+            self.feedforward.append(row)
 
-    def _joint(self, msg, names):
-        try:
-            return joint_state_from_msg(msg, names, need_velocity=False)
-        except MessageError:
-            return None
-
-    # rows: truth / estimate (stamp, y, v, clock, source, received); joint_states (stamp, clock, source,
-    # received); commands (clock, source, u_s, u_l, received)
-    def _on_truth(self, msg, info):
-        if self.recording and (r := self._joint(msg, ESTIMATE_JOINTS)) is not None and r[2] is not None:
-            self.truth.append((self._stamp(r[0]), *r[1], *r[2], *self._now(info)))
-
-    def _on_estimate(self, msg, info):
-        if self.recording and (r := self._joint(msg, ESTIMATE_JOINTS)) is not None and r[2] is not None:
-            self.estimate.append((self._stamp(r[0]), *r[1], *r[2], *self._now(info)))
+    def _state_callback(self, rows: list):
+        """The callback of /crane_sim/true_state or /crane/state_estimate: its state_row into ``rows``."""
+        def on_state(msg, info):
+            if self.recording and (row := state_row(msg, self._stamp, self._now(info))) is not None:
+                rows.append(row)
+        return on_state
 
     def _on_joint_states(self, msg, info):
-        if self.recording and (r := self._joint(msg, MEASURED_JOINTS)) is not None:
-            self.joint_states.append((self._stamp(r[0]), *self._now(info)))
+        if self.recording and (row := joint_states_row(msg, self._stamp, self._now(info))) is not None:
+            self.joint_states.append(row)
 
     def _on_command(self, msg, info):
-        if self.recording and len(msg.data) == 2:
-            clock, src, rcv = self._now(info)
-            self.commands.append((clock, src, float(msg.data[0]), float(msg.data[1]), rcv))
+        if self.recording and (row := command_row(msg, self._now(info))) is not None:
+            self.commands.append(row)
 
     def _on_diagnostics(self, msg):
         for st in msg.status:

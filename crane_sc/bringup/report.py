@@ -9,19 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.metrics import format_metrics
-from .recorder import CSV_COLUMNS, evaluate, evaluate_timing
+from .processes import log_tail
+from .recorder import CSV_COLUMNS, control_period, evaluate, evaluate_timing
 
 __all__ = ["finish", "format_timing", "controller_fault"]
-
-_NS = 1_000_000_000
-
-
-def _dt(rec) -> float:
-    """The control period in s from the message stamps (reference, else estimates)."""
-    stamps = np.array([r[0] for r in (rec.reference or rec.estimate)], dtype=float)
-    if len(stamps) < 2:
-        raise ValueError("too few messages to find the control period")
-    return float(np.median(np.diff(stamps))) / _NS
 
 
 def controller_fault(rec) -> str | None:
@@ -100,9 +91,9 @@ def finish(rec, args, limits, failure, cpu, pids, exit_codes, logs) -> bool:
     run, metrics = None, {}
     try:
         if getattr(args, "record", "all") == "timing":
-            metrics = {"timing": evaluate_timing(rec, _dt(rec))}
+            metrics = {"timing": evaluate_timing(rec, control_period(rec))}
         else:
-            run, metrics = evaluate(rec, _dt(rec), limits, args.settle)
+            run, metrics = evaluate(rec, control_period(rec), limits, args.settle)
     except ValueError as exc:
         failure = failure or f"cannot evaluate the run: {exc}"
     if failure is None:
@@ -135,13 +126,7 @@ def finish(rec, args, limits, failure, cpu, pids, exit_codes, logs) -> bool:
         print("CPU per node [%]: " + ", ".join(f"{n} {c:.1f}" for n, c in cpu.items()))
     for name, code in exit_codes.items():
         if code not in (0, None):
-            print(f"{name} exited with code {code}; last log lines:\n{_tail(logs.get(name))}")
+            print(f"{name} exited with code {code}; last log lines:\n{log_tail(logs.get(name), 12)}")
     print(f"wrote {out / stem}.json" + (f"/.csv{'' if args.no_plot else '/.png'}" if run is not None else ""))
     return ok
 
-
-def _tail(path, n: int = 12) -> str:
-    try:
-        return "\n".join(Path(path).read_text(errors="replace").splitlines()[-n:])
-    except (OSError, TypeError):
-        return ""
