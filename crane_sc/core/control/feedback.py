@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 
 from ..params import CraneParams, Limits
-from .lqr import LQRController, linearize_rest, lqr_gain
+from .lqr import LQRController
 from .saturation import CommandLimiter, ControllerConfigError, check_vector
 from .smc import SlidingModeController
 
@@ -32,7 +32,8 @@ class FeedbackLaw:
     """Command (u_s, u_l) in m/s for one period; see the module docstring.
 
     ``lqr`` and ``smc`` are keyword dicts for LQRController (Q, R) and SlidingModeController (Table 3 names).
-    ``grid_step`` is the rope-length spacing (m) of the precomputed LQR gains.
+    ``grid_step`` is the rope-length spacing (m) of the precomputed LQR gains. ``limiter`` is the
+    CommandLimiter that emits every command of the mode (the controller's own for lqr and smc).
     """
 
     def __init__(self, mode: str, params: CraneParams, limits: Limits, dt: float, lqr: dict | None = None,
@@ -40,57 +41,35 @@ class FeedbackLaw:
         if mode not in MODES:
             raise ControllerConfigError(f"unknown feedback mode {mode!r}; choose from {MODES}")
         self.mode, self.schedule = mode, bool(schedule)
-        self.limiter = CommandLimiter(limits, dt, rate_limit=rate_limit)
         self._lqr = self._smc = None
         if mode == "lqr":
             self._lqr = LQRController(params, limits, dt, rate_limit=rate_limit, **(lqr or {}))
-            self.limiter = self._lqr.limiter
-            lo, hi = limits.l
-            n = max(int(math.ceil((hi - lo) / grid_step)), 1)
-            self._grid = [lo + (hi - lo) * i / n for i in range(n + 1)]
-            self._gains = [self._pack(lqr_gain(*linearize_rest(l, params), self._lqr.Q, self._lqr.R))
-                           for l in self._grid]
-            self._step = (hi - lo) / n
-            self.set_operating_point(0.5 * (lo + hi))
+            self._lqr.use_gain_grid(limits.l[0], limits.l[1], grid_step)
+            self.set_operating_point(0.5 * (limits.l[0] + limits.l[1]))
         elif mode == "smc":
             self._smc = SlidingModeController(params, limits, dt, rate_limit=rate_limit, **(smc or {}))
-            self.limiter = self._smc.limiter
-
-    @staticmethod
-    def _pack(K):
-        return (tuple(float(c) for c in K[0]), tuple(float(c) for c in K[1]))
-
-    def _select(self, l: float) -> None:
-        i = int(round((l - self._grid[0]) / self._step))
-        self._lqr._K = self._gains[min(max(i, 0), len(self._gains) - 1)]
+        ctrl = self._lqr or self._smc
+        self.limiter = CommandLimiter(limits, dt, rate_limit=rate_limit) if ctrl is None else ctrl.limiter
 
     def set_operating_point(self, l_f: float) -> None:
         """LQR: use the gain for the rope length l_f in m (the final state of the plan, Sect. 5)."""
         if self._lqr is not None:
             if not math.isfinite(l_f):
                 raise ControllerConfigError(f"operating-point rope length must be finite, got {l_f!r}")
-            self._select(l_f)
-            self.l_op = float(l_f)
+            self._lqr.select(l_f)
 
     @property
     def gain(self):
         """The LQR gain in use (2 x 6 nested tuples), or None."""
-        return None if self._lqr is None else self._lqr._K
+        return None if self._lqr is None else self._lqr.gain
 
     def reset(self, u_prev=(0.0, 0.0)) -> None:
         """Start (again) from the drives' current command u_prev in m/s (the rate limit refers to it)."""
-        for c in (self._lqr, self._smc):
-            if c is not None:
-                c.reset(u_prev)
-        self.limiter.reset(u_prev)
+        (self._lqr or self._smc or self.limiter).reset(u_prev)
 
     @property
     def saturated(self) -> bool:
         return self.limiter.saturated
-
-    @property
-    def sliding_surface(self):
-        return None if self._smc is None else self._smc.last_surface
 
     def command(self, y, v, ff) -> tuple:
         """(u_s, u_l) in m/s from the estimate (y, v) and the feedforward sample ``ff`` for this period.
@@ -104,6 +83,6 @@ class FeedbackLaw:
             return self.limiter.apply(u[0], u[1])
         if self.mode == "lqr":
             if self.schedule:
-                self._select(float(ff.y[1]))
+                self._lqr.select(float(ff.y[1]))
             return self._lqr.command(y, v, ff.y, ff.v, ff.u)
         return self._smc.command(y, v, ff.y, ff.v, dv_d=ff.dv)

@@ -33,7 +33,7 @@ import control
 import numpy as np
 
 from ..params import CraneParams, Limits
-from .saturation import CommandLimiter, ControllerConfigError, check_dt, check_vector
+from .saturation import CommandLimiter, ControllerConfigError, ControllerInputError, check_dt, check_vector
 
 __all__ = ["LQRController", "linearize_rest", "lqr_gain", "DEFAULT_Q", "DEFAULT_R"]
 
@@ -132,25 +132,55 @@ class LQRController:
         self.K = np.zeros((2, 6))
         self._K = ((0.0,) * 6, (0.0,) * 6)
         self.l_f = None
+        self._table = None
         self.set_operating_point(0.5 * (limits.l[0] + limits.l[1]) if l_f is None else l_f)
-        #: last feedback part u_LQR (m/s) before limiting, for diagnostics
-        self.last_feedback = (0.0, 0.0)
+
+    def _design(self, l_f: float) -> tuple:
+        """(l_f, K, K as nested tuples of Python floats for the numpy-free product of ``command``)."""
+        K = lqr_gain(*linearize_rest(l_f, self.p), self.Q, self.R)
+        return float(l_f), K, (tuple(float(c) for c in K[0]), tuple(float(c) for c in K[1]))
 
     def set_operating_point(self, l_f: float) -> np.ndarray:
         """Re-linearise at rest with rope length ``l_f`` (m) and recompute K; returns K (2, 6).
 
         On failure the previous gain stays in force and :class:`ControllerConfigError` is raised.
         """
-        A, B = linearize_rest(l_f, self.p)
-        K = lqr_gain(A, B, self.Q, self.R)
-        self.K, self.l_f = K, float(l_f)
-        self._K = (tuple(float(c) for c in K[0]), tuple(float(c) for c in K[1]))
-        return K
+        self.l_f, self.K, self._K = self._design(l_f)
+        return self.K
+
+    def use_gain_grid(self, l_lo: float, l_hi: float, step: float) -> None:
+        """Precompute K on an even grid of rope lengths from l_lo to l_hi (m), spacing at most ``step`` (m).
+
+        K depends on the rope length only, so :meth:`select` can then switch the operating point every period
+        without a Riccati solve or an allocation. The gain in force does not change here.
+        """
+        if not (math.isfinite(step) and step > 0.0):
+            raise ControllerConfigError(f"gain grid step must be a positive length in m, got {step!r}")
+        n = max(int(math.ceil((l_hi - l_lo) / step)), 1)
+        self._table = [self._design(l_lo + (l_hi - l_lo) * i / n) for i in range(n + 1)]
+        for _, K, _ in self._table:
+            K.flags.writeable = False  # shared with self.K after select: keep the table intact
+        self._grid = (l_lo, (l_hi - l_lo) / n)
+
+    def select(self, l: float) -> None:
+        """Use the gridded gain nearest to rope length ``l`` (m), clamped to the grid; ``K`` and ``l_f`` then
+        are those of the grid point. Needs :meth:`use_gain_grid`."""
+        if self._table is None:
+            raise ControllerConfigError("select needs a gain grid (use_gain_grid)")
+        if not math.isfinite(l):
+            raise ControllerInputError(f"rope length for the gain schedule must be finite, got {l!r}")
+        lo, step = self._grid
+        i = int(round((l - lo) / step))
+        self.l_f, self.K, self._K = self._table[min(max(i, 0), len(self._table) - 1)]
+
+    @property
+    def gain(self) -> tuple:
+        """The gain K in force as 2 x 6 nested tuples of floats."""
+        return self._K
 
     def reset(self, u_prev=(0.0, 0.0)) -> None:
         """Forget the previous command; the rate limit starts from ``u_prev`` (m/s)."""
         self.limiter.reset(u_prev)
-        self.last_feedback = (0.0, 0.0)
 
     def command(self, y, v, y_d, v_d, u_d=(0.0, 0.0)) -> tuple:
         """Command (u_s, u_l) in m/s from the estimate (y, v), the desired state (y_d, v_d) and u_d (m/s).
@@ -164,6 +194,5 @@ class LQRController:
         u_d = check_vector((0.0, 0.0) if u_d is None else u_d, 2, "u_d")
         e = (y[0] - y_d[0], y[1] - y_d[1], y[2] - y_d[2], v[0] - v_d[0], v[1] - v_d[1], v[2] - v_d[2])
         k0, k1 = self._K
-        fb = (-sum(k * x for k, x in zip(k0, e)), -sum(k * x for k, x in zip(k1, e)))
-        self.last_feedback = fb
-        return self.limiter.apply(u_d[0] + fb[0], u_d[1] + fb[1])
+        return self.limiter.apply(u_d[0] - sum(k * x for k, x in zip(k0, e)),
+                                  u_d[1] - sum(k * x for k, x in zip(k1, e)))

@@ -183,8 +183,6 @@ class SlidingModeController:
         self._vd_prev = None
         #: last sliding variable s (m/s), for diagnostics
         self.last_surface = (0.0, 0.0)
-        #: last desired actuated acceleration a* = (s'', l'') in m/s^2, before limiting
-        self.last_acceleration = (0.0, 0.0)
 
     # ------------------------------------------------------------------------------------ control
     def command(self, y, v, y_d, v_d, u_d=None, dv_d=None) -> tuple:
@@ -240,5 +238,4 @@ class SlidingModeController:
         a1 = -(-g10 * b0 + g00 * b1) / det
         self._vd_prev = v_d
         self.last_surface = (s0, s1)
-        self.last_acceleration = (a0, a1)
         return self.limiter.apply(v[0] + self._tau[0] * a0, v[1] + self._tau[1] * a1)
