@@ -234,13 +234,10 @@ class SwingEstimatorNode(CraneNode):
     # ------------------------------------------------------------------------------- measurement
     def _on_joint_states(self, msg: JointState) -> None:
         now = self.get_clock().now().nanoseconds
-        t0 = self.monitor.begin(now)
-        try:
+        with self.monitor.at(now):
             self.diag.count("received")
             self.js_watch.touch(now)
             self._handle(msg, now)
-        finally:
-            self.monitor.end(t0)
 
     def _drop(self, kind: str, reason: str) -> None:
         self.diag.count("dropped")

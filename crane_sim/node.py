@@ -320,19 +320,17 @@ class CraneSimNode(CraneNode):
             self._lockstep_step()
 
     def _lockstep_step(self) -> None:
-        t0 = self.monitor.begin(None)   # the sim-time period is dt by construction; wall pacing is the graph's
-        if self._step(self.t_ns):
-            self.t_ns += self.dt_ns
-            self._publish()
-        self.monitor.end(t0)
+        with self.monitor.at(None):   # the sim-time period is dt by construction; wall pacing is the graph's
+            if self._step(self.t_ns):
+                self.t_ns += self.dt_ns
+                self._publish()
 
     # ----------------------------------------------------------------------------------- real time
     def _tick(self) -> None:
         now = self.get_clock().now().nanoseconds
         if now == 0 or self.state == _FAULT:
             return   # use_sim_time and no /clock yet, or stopped
-        t0 = self.monitor.begin(now)
-        try:
+        with self.monitor.at(now):
             if self.origin is None:
                 self.origin, self.t_ns = now, now
                 self._publish()
@@ -358,8 +356,6 @@ class CraneSimNode(CraneNode):
                     return
             self.t_ns = self.origin + self.k * self.dt_ns
             self._publish()
-        finally:
-            self.monitor.end(t0)
 
     # ------------------------------------------------------------------------------------- gust
     def _on_apply_gust(self, request, response):

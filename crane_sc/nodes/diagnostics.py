@@ -67,10 +67,13 @@ class RingStats:
 
 
 class LoopMonitor:
-    """Timing of one periodic callback: call ``t0 = begin(now_ns)`` first and ``end(t0)`` last.
+    """Timing of one periodic callback: wrap its body in ``with monitor.at(now_ns):`` (or call
+    ``t0 = begin(now_ns)`` first and ``end(t0)`` last).
 
     Durations are wall time (perf_counter, s); periods are measured on the node clock ``now_ns`` (so under sim
-    time they are sim-time periods, as the timer's are).
+    time they are sim-time periods, as the timer's are). ``at`` keeps the start on the monitor and returns the
+    monitor itself, so the ``with`` form allocates nothing per call; it is not re-entrant (one callback, one
+    monitor).
     """
 
     def __init__(self, period_s: float, deadline_s: float | None = None, size: int = 1024):
@@ -83,6 +86,19 @@ class LoopMonitor:
         self._last_ns = None
         self._window_overruns = 0
         self._window_late = 0
+        self._t0_ns = 0
+
+    def at(self, now_ns: int | None = None) -> LoopMonitor:
+        """``with monitor.at(now_ns):`` times the block (its end is recorded also on return or exception)."""
+        self._t0_ns = self.begin(now_ns)
+        return self
+
+    def __enter__(self) -> LoopMonitor:
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        self.end(self._t0_ns)
+        return False
 
     def begin(self, now_ns: int | None = None) -> int:
         if now_ns is not None:

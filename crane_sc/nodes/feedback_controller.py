@@ -29,9 +29,8 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from ..core.control import MODES, FeedbackLaw, LQRController, SlidingModeController
-from ..interfaces import ESTIMATE_JOINTS
 from .base import CraneNode
-from .conversions import MessageError, command_msg, feedforward_from_msg, joint_state_from_msg
+from .conversions import MessageError, command_msg, estimate_from_msg, feedforward_from_msg
 from .diagnostics import ERROR, OK, WARN, NodeDiagnostics
 from .feedback_supervisor import TRACKING, EnableTolerances, FeedbackSupervisor, InputRejected
 from .parameters import CRANE_SPECS, LIMIT_SPECS, NodeParameters, ParamSpec, crane_params, limits, topic_spec
@@ -206,17 +205,15 @@ class FeedbackController(CraneNode):
 
     def _on_estimate(self, msg: JointState) -> None:
         now = self.get_clock().now().nanoseconds
-        t0 = self.monitor.begin(now)
-        self.diag.count("estimates")
-        try:
-            t_ns, y, v = joint_state_from_msg(msg, ESTIMATE_JOINTS, need_velocity=True)
-            cmd = self.supervisor.on_estimate(now, t_ns, y, v)
-            self.watch_est.touch(now)
-            self._publish(cmd, now)
-        except (MessageError, InputRejected) as exc:
-            self._drop(exc.kind, "state estimate", str(exc))
-        finally:
-            self.monitor.end(t0)
+        with self.monitor.at(now):
+            self.diag.count("estimates")
+            try:
+                t_ns, y, v = estimate_from_msg(msg)
+                cmd = self.supervisor.on_estimate(now, t_ns, y, v)
+                self.watch_est.touch(now)
+                self._publish(cmd, now)
+            except (MessageError, InputRejected) as exc:
+                self._drop(exc.kind, "state estimate", str(exc))
 
     def _on_feedforward(self, msg: JointTrajectory) -> None:
         now = self.get_clock().now().nanoseconds

@@ -101,13 +101,10 @@ class ScFeedforward(CraneNode):
 
     def _on_reference(self, msg: JointTrajectory) -> None:
         now = self.get_clock().now().nanoseconds
-        t0 = self.monitor.begin(now)
-        try:
+        with self.monitor.at(now):
             self.reference_watch.touch(now)
             self.diag.count("received")
             self._handle(msg, now)
-        finally:
-            self.monitor.end(t0)
 
     def _handle(self, msg: JointTrajectory, now: int) -> None:
         try:

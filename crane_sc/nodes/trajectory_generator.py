@@ -117,7 +117,7 @@ class TrajectoryGenerator(CraneNode):
         self.create_subscription(PointStamped, v["topics.goal"], self._on_goal, subscription_qos("goal"))
         self.create_subscription(String, v["topics.trajectory_request"], self._on_request,
                                  subscription_qos("trajectory_request"))
-        self._estimate = None   # (arrival clock ns, load (x, z), load speed m/s)
+        self._latest_estimate = None   # (arrival clock ns, y, v) of the latest valid state estimate
         self.create_subscription(JointState, v["topics.state_estimate"], self._on_estimate,
                                  subscription_qos("state_estimate"))
         self.create_service(Trigger, "~/resync", self._on_resync)
@@ -140,31 +140,30 @@ class TrajectoryGenerator(CraneNode):
         now = self.get_clock().now().nanoseconds
         if now == 0:
             return   # use_sim_time and no /clock yet
-        t0 = self.tick_monitor.begin(now)
-        k = (now - self._origin_ns) // self.dt_ns
-        with self._lock:
-            if self._k_last is not None:
-                if k == self._k_last:
-                    self.diag.count("duplicate_ticks")
-                    return
-                if k < self._k_last:   # clock went back (sim restarted): keep z_d continuous in plan time
-                    self.planner.shift((k - self._k_last - 1) * self.dt_ns)
-                    self._generation += 1   # a plan being computed refers to the old time line
-                    self.diag.count("clock_jumps")
-                    self.get_logger().warn("clock jumped back; plan shifted to continue smoothly",
-                                           throttle_duration_sec=1.0)
-                elif k > self._k_last + 1:
-                    self.diag.count("missed_ticks", k - self._k_last - 1)
-            self._k_last = k
-            t_ns = self._origin_ns + k * self.dt_ns
-            finished = self.planner.advance(t_ns)
-            samples = self.planner.samples(t_ns, self.dt_ns, 3)
-            for pid in finished:
-                self.diag.count("finished")
-                self._status("finished", pid, "at rest at ({:.3f}, {:.3f}) m".format(*samples[0][0]))
-        self.pub_ref.publish(reference_msg(t_ns, self.dt_ns, samples))
-        self.diag.count("published")
-        self.tick_monitor.end(t0)
+        with self.tick_monitor.at(now):
+            k = (now - self._origin_ns) // self.dt_ns
+            with self._lock:
+                if self._k_last is not None:
+                    if k == self._k_last:
+                        self.diag.count("duplicate_ticks")
+                        return
+                    if k < self._k_last:   # clock went back (sim restarted): keep z_d continuous in plan time
+                        self.planner.shift((k - self._k_last - 1) * self.dt_ns)
+                        self._generation += 1   # a plan being computed refers to the old time line
+                        self.diag.count("clock_jumps")
+                        self.get_logger().warn("clock jumped back; plan shifted to continue smoothly",
+                                               throttle_duration_sec=1.0)
+                    elif k > self._k_last + 1:
+                        self.diag.count("missed_ticks", k - self._k_last - 1)
+                self._k_last = k
+                t_ns = self._origin_ns + k * self.dt_ns
+                finished = self.planner.advance(t_ns)
+                samples = self.planner.samples(t_ns, self.dt_ns, 3)
+                for pid in finished:
+                    self.diag.count("finished")
+                    self._status("finished", pid, "at rest at ({:.3f}, {:.3f}) m".format(*samples[0][0]))
+            self.pub_ref.publish(reference_msg(t_ns, self.dt_ns, samples))
+            self.diag.count("published")
 
     # ----------------------------------------------------------------------------------- goals, requests
     def _on_goal(self, msg: PointStamped) -> None:
@@ -204,16 +203,26 @@ class TrajectoryGenerator(CraneNode):
         except MessageError:   # a stale or future estimate must not decide where to resync
             self.diag.count("invalid_messages")
             return
+        self._latest_estimate = (min(now, t), y, v)   # derived only when ~/resync asks (_estimate)
+
+    @property
+    def _estimate(self):
+        """(arrival clock ns, load (x, z) in m (Eq. 50), load speed in m/s, peak load speed of the swing in m/s)
+        of the latest valid state estimate, or None; derived on demand (~/resync is rare, estimates are not)."""
+        if self._latest_estimate is None:
+            return None
+        arrival, y, v = self._latest_estimate
         x2, z2, dx2, dz2 = load_state(y, v)
         # peak load speed of the swing (pendulum of length l, omega = sqrt(g / l)): at a turning point of the
         # swing the load stands still for an instant, far from where it will hang at rest
         omega = math.sqrt(self.crane.g / y[1])
         swing = y[1] * math.hypot(omega * y[2], v[2])
-        self._estimate = (min(now, t), (x2, z2), math.hypot(dx2, dz2), swing)
+        return arrival, (x2, z2), math.hypot(dx2, dz2), swing
 
     def _on_resync(self, _request, response):
         v = self.params.values
         est, now = self._estimate, self.get_clock().now().nanoseconds
+        outside = None if est is None else goal_range_reason(est[1], self.limits)
         if est is None or now - est[0] > v["resync.estimate_timeout"] * 1e9:
             response.success, response.message = False, "no recent state estimate: cannot tell where the load is"
         elif est[2] > v["resync.max_speed"]:
@@ -223,9 +232,8 @@ class TrajectoryGenerator(CraneNode):
             response.success = False
             response.message = (f"the load swings (peak speed {est[3]:.3f} m/s); wait until the swing is damped "
                                 "(feedback_controller stop.damp_swing)")
-        elif goal_range_reason(est[1], self.limits):
-            response.success, response.message = False, "load outside the workspace: " + goal_range_reason(
-                est[1], self.limits)
+        elif outside:
+            response.success, response.message = False, "load outside the workspace: " + outside
         else:
             with self._lock:
                 self._generation += 1   # plans being computed refer to the old reference
