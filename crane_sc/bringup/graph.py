@@ -22,6 +22,8 @@ from pathlib import Path
 
 from ..cli.common import point
 from ..core.params import Limits
+from ..core.trajectory import PAPER_TRAJECTORIES
+from ..interfaces import DIAGNOSTIC_HARDWARE_ID
 from .processes import NODE_MODULES, GraphProcesses, cpu_seconds, limit_values, params_file, write_limit_values
 
 __all__ = ["CONTROLLERS", "add_arguments", "build_parser", "run", "main", "node_arguments"]
@@ -30,17 +32,26 @@ __all__ = ["CONTROLLERS", "add_arguments", "build_parser", "run", "main", "node_
 CONTROLLERS = {"sc": "sc", "sc+lqr": "lqr", "smc": "smc"}
 EXIT_OK, EXIT_FAILED, EXIT_INTERRUPTED = 0, 1, 130
 #: nodes whose counters are reported for the run (node_counters)
-_COUNTED = ("crane_sc/crane_sim", "crane_sc/feedback_controller", "crane_sc/swing_estimator")
+_COUNTED = tuple(f"{DIAGNOSTIC_HARDWARE_ID}/{n}" for n in ("crane_sim", "feedback_controller", "swing_estimator"))
 
 
 class RunFailed(Exception):
     """The run cannot go on; the message says why."""
 
 
+class NodeDied(RunFailed):
+    """A node process exited during the run."""
+
+    @classmethod
+    def of(cls, dead) -> "NodeDied":
+        """The failure of the (name, exit code) pairs of GraphProcesses.dead()."""
+        return cls("node died: " + ", ".join(f"{n} (exit code {c})" for n, c in dead))
+
+
 def add_arguments(ap: argparse.ArgumentParser, out_dir: str = "results/bringup") -> None:
     """The bringup's options (also those of ``crane-sc demo``)."""
     what = ap.add_mutually_exclusive_group()
-    what.add_argument("--trajectory", choices=("paper1", "paper2", "paper3"), default="paper1",
+    what.add_argument("--trajectory", choices=sorted(PAPER_TRAJECTORIES), default="paper1",
                       help="the paper's trajectory, sent as /crane/trajectory_request")
     what.add_argument("--goal", type=point, metavar="X,Z", help="load goal in m (z down), sent as /crane/goal")
     ap.add_argument("--controller", choices=sorted(CONTROLLERS), default="sc+lqr")
@@ -111,6 +122,9 @@ class _Run:
         from .recorder import TIMING_TOPICS, GraphRecorder
 
         self.args, self.rclpy = args, rclpy
+        # the params file the nodes get and the limits.* they run with: read once, for the bag and the evaluation
+        self.params = Path(args.params_file) if args.params_file else params_file()
+        self.limit_values = limit_values(self.params, args.param)
         self.stop = threading.Event()
         self.wall_deadline = time.monotonic() + args.deadline
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
@@ -135,7 +149,7 @@ class _Run:
                 raise KeyboardInterrupt
             dead = self.procs.dead()
             if dead:
-                raise RunFailed("node died: " + ", ".join(f"{n} (exit code {c})" for n, c in dead))
+                raise NodeDied.of(dead)
             if time.monotonic() > self.wall_deadline:
                 raise RunFailed(f"hard deadline of {self.args.deadline:g} s reached while waiting for {what}")
             if clock == "wall" and time.monotonic() > t_end:
@@ -167,8 +181,7 @@ class _Run:
         from ..nodes.qos import publisher_qos
 
         args, rec = self.args, self.rec
-        params = Path(args.params_file) if args.params_file else params_file()
-        out = Path(args.out_dir)
+        params, out = self.params, Path(args.out_dir)
         self.procs = GraphProcesses(out / "logs", rt_priority=args.rt_priority)
         for name, module in NODE_MODULES.items():
             self.procs.start(name, module, node_arguments(name, args, params))
@@ -224,9 +237,7 @@ class _Run:
             t_stop = rec.get_clock().now().nanoseconds + int(args.settle * 1e9)
             self.spin_until(lambda: rec.get_clock().now().nanoseconds >= t_stop, args.settle * 10 + 60,
                             "the settle time", clock="node")
-        cpu = {n: (100.0 * (cpu_seconds(p) - self.cpu0[n][0]) / (time.monotonic() - self.cpu0[n][1])
-                   if cpu_seconds(p) is not None and self.cpu0[n][0] is not None else math.nan)
-               for n, p in self._cpu_pids().items()}
+        cpu = {n: self._cpu_percent(n, cpu_seconds(p)) for n, p in self._cpu_pids().items()}
         self._fresh_diagnostics()
         return cpu
 
@@ -237,9 +248,17 @@ class _Run:
         try:
             self.spin_until(lambda: all(rec.diag_seq.get(k, 0) > seq.get(k, 0) for k in _COUNTED), 3.0,
                             "fresh diagnostics")
-        except RunFailed as exc:
-            if "node died" in str(exc):
-                raise   # otherwise: counters of the last status received
+        except NodeDied:
+            raise
+        except RunFailed:
+            pass   # counters of the last status received
+
+    def _cpu_percent(self, name: str, cpu_s) -> float:
+        """CPU use of ``name`` in % of a core since the plan was sent (NaN if its process is gone)."""
+        cpu0, t0 = self.cpu0[name]
+        if cpu_s is None or cpu0 is None:
+            return math.nan
+        return 100.0 * (cpu_s - cpu0) / (time.monotonic() - t0)
 
     def _cpu_pids(self) -> dict:
         return {**self.procs.pids(), "crane_bringup (recorder)": os.getpid()}
@@ -251,8 +270,7 @@ class _Run:
             counts = self.bag.close()
             from .bag import LIMITS_FILE
             try:   # what `crane-sc plot DIR` judges limit violations against
-                write_limit_values(Path(self.bag.path) / LIMITS_FILE,
-                                   limit_values(self.args.params_file or params_file(), self.args.param))
+                write_limit_values(Path(self.bag.path) / LIMITS_FILE, self.limit_values)
             except (OSError, ValueError, TypeError) as exc:
                 print(f"crane_bringup: could not write {LIMITS_FILE} into the bag: {exc}", flush=True)
             err = f"; WRITE ERROR: {self.bag.error}" if self.bag.error is not None else ""
@@ -295,7 +313,7 @@ def run(args) -> int:
         cpu = r.execute()
         dead = r.procs.dead()
         if dead:
-            failure = "node died: " + ", ".join(f"{n} (exit code {c})" for n, c in dead)
+            failure = str(NodeDied.of(dead))
     except RunFailed as exc:
         failure = str(exc)
     except KeyboardInterrupt:
@@ -307,16 +325,17 @@ def run(args) -> int:
         backstop.cancel()
         for s, h in previous.items():
             signal.signal(s, h)
-    ok = finish(r.rec, args, run_limits(args), failure, cpu, pids, exit_codes, logs)
+    ok = finish(r.rec, args, run_limits(r.limit_values), failure, cpu, pids, exit_codes, logs)
     return code if code else (EXIT_OK if ok else EXIT_FAILED)
 
 
-def run_limits(args) -> Limits:
-    """The limits the nodes ran with (crane_sc.bringup.processes.limit_values of the params file and ``-p``)."""
+def run_limits(values: dict) -> Limits:
+    """The limits the nodes ran with from their ``limits.*`` ``values`` (crane_sc.bringup.processes.limit_values
+    of the params file and ``-p``); the defaults if they are invalid."""
     from ..nodes.parameters import limits
 
     try:
-        return limits(limit_values(args.params_file or params_file(), args.param))
+        return limits(values)
     except ValueError:
         return Limits()
 

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.metrics import format_metrics
+from ..interfaces import DIAGNOSTIC_HARDWARE_ID
 from .processes import log_tail
 from .recorder import CSV_COLUMNS, control_period, evaluate, evaluate_timing
 
@@ -17,7 +18,7 @@ __all__ = ["finish", "format_timing", "controller_fault"]
 
 def controller_fault(rec) -> str | None:
     """Why the feedback controller stopped on a fault, from its latest diagnostics, or None."""
-    st = rec.diagnostics.get("crane_sc/feedback_controller")
+    st = rec.diagnostics.get(f"{DIAGNOSTIC_HARDWARE_ID}/feedback_controller")
     if st is None:
         return "no diagnostics from feedback_controller"
     trips = st["values"].get("watchdog_trips", "0")
@@ -38,7 +39,7 @@ def node_counters(rec) -> dict:
     """Change of the nodes' counters between the plan's acceptance and the end (authoritative counts)."""
     out = {}
     for node, keys in COUNTERS.items():
-        name = f"crane_sc/{node}"
+        name = f"{DIAGNOSTIC_HARDWARE_ID}/{node}"
         end, base = rec.diagnostics.get(name), rec.diag_base.get(name)
         if end is None:
             continue
