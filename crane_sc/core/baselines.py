@@ -23,6 +23,7 @@ from scipy.integrate import solve_ivp
 from scipy.interpolate import BPoly
 
 from . import model
+from .control.saturation import check_dt
 from .feedforward import FeedforwardSample
 from .flatness import flat_state
 from .params import CraneParams
@@ -42,18 +43,12 @@ def _check_ref(ref) -> np.ndarray:
     return r
 
 
-def _check_dt(dt) -> float:
-    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (math.isfinite(dt) and 0.0 < dt <= 1.0):
-        raise ValueError(f"control period dt must be in (0, 1] s, got {dt!r}")
-    return float(dt)
-
-
 class HermiteMidpoint:
     """z .. z'''' at t_k + dt/2 from the samples at t_k and t_k+1: a fixed linear map, built once with
     ``scipy.interpolate.BPoly.from_derivatives`` on unit data (the interpolant is linear in its data)."""
 
     def __init__(self, dt: float):
-        self.dt = _check_dt(dt)
+        self.dt = check_dt(dt, error=ValueError)
         basis = np.eye(10)
         self._w = np.empty((5, 10))
         for j in range(10):
@@ -70,7 +65,7 @@ class _Stream:
     def __init__(self, params: CraneParams, dt: float):
         if not isinstance(params, CraneParams):
             raise TypeError("params must be a CraneParams")
-        self.params, self._dt = params, _check_dt(dt)
+        self.params, self._dt = params, check_dt(dt, error=ValueError)
         self._mid = HermiteMidpoint(self._dt)
         self._t = None
 

@@ -34,29 +34,28 @@ class ControllerSingularError(ControllerError):
     """The control law cannot be evaluated at this state (e.g. the SMC matrix M_s is singular)."""
 
 
-def check_vector(x, n: int, name: str) -> tuple:
-    """Return ``x`` as a tuple of ``n`` finite Python floats, or raise :class:`ControllerInputError`.
+def check_vector(x, n: int, name: str, error: type = ControllerInputError) -> tuple:
+    """Return ``x`` as a tuple of ``n`` finite Python floats, or raise ``error`` (:class:`ControllerInputError`).
 
     Accepts any sequence (tuple, list, 1-D numpy array); cheap enough for 100 Hz use.
     """
     try:
-        if len(x) != n:
-            raise ControllerInputError(f"{name} must have {n} entries, got {len(x)}")
-        out = tuple(float(c) for c in x)
+        size = len(x)
+        out = tuple(float(c) for c in x) if size == n else None
     except (TypeError, ValueError) as exc:
-        if isinstance(exc, ControllerInputError):
-            raise
-        raise ControllerInputError(f"{name} must be a sequence of {n} numbers, got {x!r}") from exc
+        raise error(f"{name} must be a sequence of {n} numbers, got {x!r}") from exc
+    if out is None:
+        raise error(f"{name} must have {n} entries, got {size}")
     for c in out:
         if not math.isfinite(c):
-            raise ControllerInputError(f"{name} contains a non-finite value: {out!r}")
+            raise error(f"{name} contains a non-finite value: {out!r}")
     return out
 
 
-def check_dt(dt) -> float:
-    """Control period in s: finite and in (0, 1] s, else :class:`ControllerConfigError`."""
+def check_dt(dt, error: type = ControllerConfigError) -> float:
+    """Control period in s: finite and in (0, 1] s, else ``error`` (:class:`ControllerConfigError`)."""
     if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not math.isfinite(dt) or not 0.0 < dt <= 1.0:
-        raise ControllerConfigError(f"control period dt must be in (0, 1] s, got {dt!r}")
+        raise error(f"control period dt must be in (0, 1] s, got {dt!r}")
     return float(dt)
 
 
