@@ -3,21 +3,26 @@
 In-process (fixture ``ros``): a fresh rclpy Context per test, one SingleThreadedExecutor, a helper node that
 publishes and records; ``wait_for(predicate, timeout)`` spins until the predicate holds (no fixed sleeps), and
 ``wait_matched`` waits on get_subscription_count / get_publisher_count. ``SimClock`` drives /clock so that nodes
-with use_sim_time run tick by tick, deterministically.
+with use_sim_time run tick by tick, deterministically. ``call`` calls a service, ``last_status`` picks a node's
+latest DiagnosticStatus, ``node_in_context`` builds one node in a context of its own (global ROS arguments).
 
-Subprocess (fixture ``launcher``): ``start(module, ros_args)`` runs ``python -m module --ros-args ...`` with
-ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, the run's ROS_DOMAIN_ID and ROS_LOG_DIR (test/conftest.py sets them),
-in its own process group, with a hard deadline (SIGTERM, then SIGKILL). The finalizer stops every process it
-started, also when the test fails.
+Subprocess (fixture ``launcher``): ``start(module, ros_args)`` runs ``python -m module --ros-args ...``,
+``spawn(cmd)`` any command (``bringup_cmd(args)``: crane_bringup), with the environment of the bringup's nodes
+(crane_sc.bringup.processes.node_env: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, unbuffered output, the source tree
+on PYTHONPATH in a checkout) and the run's ROS_DOMAIN_ID and ROS_LOG_DIR (test/conftest.py sets them), in its own
+process group, with a hard deadline (SIGTERM, then SIGKILL). The finalizer stops every process it started, also
+when the test fails.
 """
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
 import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -30,9 +35,16 @@ from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
-REPO = Path(__file__).resolve().parents[1]
+from crane_sc.bringup.processes import node_env
+from crane_sc.interfaces import DIAGNOSTIC_HARDWARE_ID
 
-__all__ = ["shipped_config_diff", "RosHarness", "Recorder", "SimClock", "NodeProcess", "ProcessLauncher", "ros", "launcher", "REPO"]
+REPO = Path(__file__).resolve().parents[1]
+#: `make test`: run the installed console scripts (config from share/crane_sc), not the source tree's modules
+INSTALLED = os.environ.get("CRANE_SC_REQUIRE_INSTALLED") == "1"
+
+__all__ = ["shipped_config_diff", "node_in_context", "node_classes", "last_status", "diag_statuses", "RosHarness",
+           "Recorder", "SimClock", "Process", "ProcessLauncher", "bringup_cmd", "ros", "launcher", "REPO",
+           "INSTALLED"]
 
 
 class Recorder:
@@ -69,10 +81,26 @@ class RosHarness:
     def add(self, node_cls, **params):
         """Construct ``node_cls`` in this context with parameter overrides (dots allowed via ``**{...}``)."""
         overrides = [Parameter(k, value=v) for k, v in params.items()]
-        node = node_cls(context=self.context, parameter_overrides=overrides)
+        return self.adopt(node_cls(context=self.context, parameter_overrides=overrides))
+
+    def adopt(self, node):
+        """Spin ``node`` (built in ``self.context``) and destroy it on close."""
         self._nodes.append(node)
         self.executor.add_node(node)
         return node
+
+    def remove(self, node) -> None:
+        """Stop spinning ``node`` and destroy it now (to the others: its process crashed)."""
+        self.executor.remove_node(node)
+        self._nodes.remove(node)
+        node.destroy_node()
+
+    def call(self, client, request, timeout: float = 10.0):
+        """Call a service and return its response; waits ``timeout`` s for the server, then as long for the answer."""
+        assert client.wait_for_service(timeout_sec=timeout), f"service {client.srv_name} not available"
+        fut = client.call_async(request)
+        assert self.wait_for(fut.done, timeout), f"no answer from {client.srv_name}"
+        return fut.result()
 
     def publisher(self, msg_type, topic: str, qos: QoSProfile):
         return self.helper.create_publisher(msg_type, topic, qos)
@@ -135,6 +163,18 @@ class SimClock:
         return ok and self.harness.wait_for(lambda: node.get_clock().now().nanoseconds == self.now_ns, timeout)
 
 
+def diag_statuses(diagnostics: Recorder, node: str) -> list:
+    """Every DiagnosticStatus of crane_sc node ``node`` (named crane_sc/<node>) in a /diagnostics Recorder."""
+    name = f"{DIAGNOSTIC_HARDWARE_ID}/{node}"
+    return [st for arr in diagnostics.msgs for st in arr.status if st.name == name]
+
+
+def last_status(diagnostics: Recorder, node: str):
+    """The latest DiagnosticStatus of ``node`` in a /diagnostics Recorder (None before the first)."""
+    sts = diag_statuses(diagnostics, node)
+    return sts[-1] if sts else None
+
+
 @pytest.fixture
 def ros():
     """A RosHarness, closed after the test."""
@@ -146,20 +186,21 @@ def ros():
 
 
 # ------------------------------------------------------------------------------------------- subprocess
-class NodeProcess:
-    """A node in a subprocess (own process group), output collected by a reader thread."""
+def bringup_cmd(args=()) -> list:
+    """crane_bringup with ``args``: the installed console script under `make test`, else the source tree's."""
+    if INSTALLED:
+        return [os.path.join(os.path.dirname(sys.executable), "crane_bringup"), *args]
+    return [sys.executable, "-m", "crane_sc.bringup", *args]
 
-    def __init__(self, module: str, ros_args=(), deadline_s: float = 60.0, args=()):
-        env = dict(os.environ)
-        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        env.pop("ROS_LOCALHOST_ONLY", None)
-        env["ROS_DOMAIN_ID"] = os.environ["ROS_DOMAIN_ID"]
-        env["ROS_LOG_DIR"] = os.environ["ROS_LOG_DIR"]
-        env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep)
-                                                           if p])
-        env["PYTHONUNBUFFERED"] = "1"
-        cmd = [sys.executable, "-m", module, *args, "--ros-args", *ros_args]
-        self.proc = subprocess.Popen(cmd, env=env, cwd=str(REPO), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+
+class Process:
+    """``cmd`` in a subprocess (own process group), output collected line by line by a reader thread; after
+    ``deadline_s`` s it is stopped (SIGTERM to its group, then SIGKILL), whatever the test does."""
+
+    def __init__(self, cmd, deadline_s: float = 60.0, cwd=None):
+        self.cmd = list(cmd)
+        self.proc = subprocess.Popen(self.cmd, env=node_env(), cwd=None if cwd is None else str(cwd),
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                      text=True, start_new_session=True)
         self.lines: list = []
         self._cond = threading.Condition()
@@ -182,27 +223,42 @@ class NodeProcess:
         with self._cond:
             return "\n".join(self.lines)
 
-    def wait_output(self, text: str, timeout: float = 10.0) -> bool:
-        """Wait until a line containing ``text`` was printed (or the process ended)."""
+    def wait_line(self, pattern: str, timeout: float = 10.0):
+        """The first ``re.search(pattern, line)`` match of the output; waits up to ``timeout`` s for it (None if
+        it did not come, or the process ended without it)."""
         deadline = time.monotonic() + timeout
         with self._cond:
-            while not any(text in ln for ln in self.lines):
+            while True:
+                for ln in self.lines:
+                    m = re.search(pattern, ln)
+                    if m:
+                        return m
                 left = deadline - time.monotonic()
                 if left <= 0 or (self.proc.poll() is not None and not self._reader.is_alive()):
-                    return any(text in ln for ln in self.lines)
+                    return None
                 self._cond.wait(min(left, 0.1))
-            return True
+
+    def wait_output(self, text: str, timeout: float = 10.0) -> bool:
+        """Wait until a line containing ``text`` was printed (or the process ended)."""
+        return self.wait_line(re.escape(text), timeout) is not None
 
     def send(self, sig) -> None:
+        """``sig`` to the process group (nothing if it has exited)."""
         if self.proc.poll() is None:
-            os.killpg(self.proc.pid, sig)
+            try:
+                os.killpg(self.proc.pid, sig)
+            except ProcessLookupError:
+                pass
 
     def wait(self, timeout: float):
-        """Exit code, or None if still running after ``timeout`` s."""
+        """Exit code, or None if still running after ``timeout`` s; once it exited, ``output`` is complete."""
         try:
-            return self.proc.wait(timeout)
+            code = self.proc.wait(timeout)
         except subprocess.TimeoutExpired:
             return None
+        self._deadline.cancel()
+        self._reader.join(timeout=5.0)
+        return code
 
     def stop(self, sig=signal.SIGTERM, timeout: float = 5.0):
         """``sig``, then SIGKILL after ``timeout`` s; returns the exit code (negative = killed by a signal)."""
@@ -220,10 +276,14 @@ class ProcessLauncher:
     def __init__(self):
         self.procs: list = []
 
-    def start(self, module: str, ros_args=(), deadline_s: float = 60.0, args=()) -> NodeProcess:
-        p = NodeProcess(module, ros_args, deadline_s, args)
+    def spawn(self, cmd, deadline_s: float = 60.0, cwd=None) -> Process:
+        p = Process(cmd, deadline_s, cwd)
         self.procs.append(p)
         return p
+
+    def start(self, module: str, ros_args=(), deadline_s: float = 60.0, args=()) -> Process:
+        """``python -m module *args --ros-args *ros_args`` from the repository root."""
+        return self.spawn([sys.executable, "-m", module, *args, "--ros-args", *ros_args], deadline_s, cwd=REPO)
 
     def close(self) -> None:
         for p in self.procs:
@@ -240,17 +300,39 @@ def launcher():
         lp.close()
 
 
-def shipped_config_diff(node_cls, specs) -> dict:
-    """Parameters whose value (or type) from config/crane_sc.yaml differs from the SPECS default: {} when the shipped
-    file (/** and the node's section) states exactly the defaults."""
+# ------------------------------------------------------------------------------------------- node objects
+def node_classes() -> dict:
+    """Node name (crane_sc.interfaces.NODE_NAMES) -> the rclpy Node class that runs it (imported on demand)."""
+    from crane_estimator.node import SwingEstimatorNode
+    from crane_sc.nodes.feedback_controller import FeedbackController
+    from crane_sc.nodes.sc_feedforward import ScFeedforward
+    from crane_sc.nodes.trajectory_generator import TrajectoryGenerator
+    from crane_sim.node import CraneSimNode
+    return {"trajectory_generator": TrajectoryGenerator, "sc_feedforward": ScFeedforward,
+            "feedback_controller": FeedbackController, "swing_estimator": SwingEstimatorNode,
+            "crane_sim": CraneSimNode}
+
+
+@contextmanager
+def node_in_context(node_cls, ros_args=()):
+    """``node_cls`` built in a fresh Context whose global arguments are ``ros_args`` (as ros2 run gives them);
+    destroyed and the context shut down on exit."""
     ctx = Context()
-    rclpy.init(context=ctx, args=["--ros-args", "--params-file", str(REPO / "config" / "crane_sc.yaml")],
+    rclpy.init(args=["crane_sc_test", "--ros-args", *ros_args], context=ctx,
                signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = node_cls(context=ctx)
-        diff = {s.name: node.params[s.name] for s in specs if node.params[s.name] != s.default
-                or type(node.params[s.name]) is not type(s.default)}
-        node.destroy_node()
+        try:
+            yield node
+        finally:
+            node.destroy_node()
     finally:
         ctx.try_shutdown()
-    return diff
+
+
+def shipped_config_diff(node_cls, specs) -> dict:
+    """Parameters whose value (or type) from config/crane_sc.yaml differs from the SPECS default: {} when the shipped
+    file (/** and the node's section) states exactly the defaults."""
+    with node_in_context(node_cls, ["--params-file", str(REPO / "config" / "crane_sc.yaml")]) as node:
+        return {s.name: node.params[s.name] for s in specs if node.params[s.name] != s.default
+                or type(node.params[s.name]) is not type(s.default)}

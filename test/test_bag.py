@@ -1,9 +1,6 @@
 """rosbag2 recording (crane_bringup --bag) and what reads it back: rosbags, crane-sc plot, crane-sc identify."""
 import json
-import os
 import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -24,9 +21,8 @@ from crane_sc.bringup import graph
 from crane_sc.cli.main import main as crane_sc
 from crane_sc.core.params import Limits
 from crane_sc.interfaces import TOPICS
-from ros_harness import REPO, ros  # noqa: F401 - fixture
+from ros_harness import REPO, Process, bringup_cmd, ros  # noqa: F401 - fixture
 
-INSTALLED = os.environ.get("CRANE_SC_REQUIRE_INSTALLED") == "1"
 #: the paper's trajectory 1 (10 s: 4 m travel, 3 m lowering: enough excitation to identify both drives), then
 #: 1 s of settling; about 1150 periods in sim time
 STEM = "graph_paper1_sc-lqr"
@@ -34,21 +30,11 @@ STEM = "graph_paper1_sc-lqr"
 
 def _bringup(args, timeout_s=150.0):
     """crane_bringup to completion in its own process group (killed with its nodes on a timeout)."""
-    env = dict(os.environ)
-    if INSTALLED:
-        cmd = [os.path.join(os.path.dirname(sys.executable), "crane_bringup")]
-    else:
-        cmd = [sys.executable, "-m", "crane_sc.bringup"]
-        env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep)
-                                                           if p])
-    proc = subprocess.Popen(cmd + list(args), env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
-    try:
-        out, _ = proc.communicate(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        out, _ = proc.communicate()
-    return proc.returncode, out
+    p = Process(bringup_cmd(args), deadline_s=timeout_s + 10.0)
+    code = p.wait(timeout_s)
+    if code is None:
+        code = p.stop(signal.SIGKILL)
+    return code, p.output
 
 
 @pytest.fixture(scope="module")
@@ -284,13 +270,12 @@ def test_identify_a_drive_step_recorded_at_the_driver(ros, tmp_path, capsys):
     rec = bagmod.BagRecorder(tmp_path / "step", (TOPICS["joint_states"], TOPICS["commands"]), node=ros.helper)
     pub = step.StepPublisher("trolley", 0.2, 0.5, 1.5, 1.5, 100.0, context=ros.context,
                              parameter_overrides=[Parameter("use_sim_time", value=True)])
-    ros.executor.add_node(pub)
+    ros.adopt(pub)
     try:
         assert ros.wait_for(lambda: pub.done, timeout=60.0)
     finally:
         for n in (pub, sim):
-            ros.executor.remove_node(n)
-        pub.destroy_node()
+            ros.remove(n)
         counts = rec.close()
     assert counts["/joint_states"] >= 350 and rec.error is None, counts
     assert crane_sc(["identify", str(tmp_path / "step"), "--joint", "trolley", "--json"]) == 0

@@ -3,92 +3,19 @@ import json
 import os
 import re
 import signal
-import subprocess
-import sys
-import threading
 import time
 
 import numpy as np
 import pytest
 
-from ros_harness import REPO
-
-INSTALLED = os.environ.get("CRANE_SC_REQUIRE_INSTALLED") == "1"
-
-
-class Bringup:
-    """crane_bringup in its own process group with a hard deadline; output collected line by line."""
-
-    def __init__(self, args, deadline_s=120.0):
-        env = dict(os.environ)
-        if INSTALLED:   # `make test`: the installed console script, config from share/crane_sc
-            cmd = [os.path.join(os.path.dirname(sys.executable), "crane_bringup")]
-        else:
-            cmd = [sys.executable, "-m", "crane_sc.bringup"]
-            env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in env.get("PYTHONPATH", "").split(
-                os.pathsep) if p])
-        self.proc = subprocess.Popen(cmd + list(args), env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     text=True, start_new_session=True)
-        self.lines, self._cond = [], threading.Condition()
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-        self._killer = threading.Timer(deadline_s, lambda: self.signal_group(signal.SIGKILL))
-        self._killer.start()
-
-    def _read(self):
-        for line in self.proc.stdout:
-            with self._cond:
-                self.lines.append(line.rstrip("\n"))
-                self._cond.notify_all()
-
-    @property
-    def output(self):
-        with self._cond:
-            return "\n".join(self.lines)
-
-    def wait_line(self, pattern, timeout=60.0):
-        deadline = time.monotonic() + timeout
-        with self._cond:
-            while True:
-                for ln in self.lines:
-                    m = re.search(pattern, ln)
-                    if m:
-                        return m
-                if time.monotonic() > deadline or self.proc.poll() is not None:
-                    return None
-                self._cond.wait(0.1)
-
-    def signal_group(self, sig):
-        try:
-            os.killpg(self.proc.pid, sig)
-        except ProcessLookupError:
-            pass
-
-    def wait(self, timeout):
-        try:
-            return self.proc.wait(timeout)
-        finally:
-            self._killer.cancel()
-            self._reader.join(5.0)
-
-    def close(self):
-        if self.proc.poll() is None:
-            self.signal_group(signal.SIGKILL)
-            self.proc.wait(10.0)
-        self._killer.cancel()
+from ros_harness import bringup_cmd, launcher  # noqa: F401 - fixture
 
 
 @pytest.fixture
-def bringup():
-    started = []
-
-    def start(args, deadline_s=120.0):
-        b = Bringup(args, deadline_s)
-        started.append(b)
-        return b
-    yield start
-    for b in started:
-        b.close()
+def bringup(launcher):  # noqa: F811
+    """start(args, deadline_s): crane_bringup in its own process group with a hard deadline (ros_harness.Process);
+    whatever still runs is stopped after the test."""
+    return lambda args, deadline_s=120.0: launcher.spawn(bringup_cmd(args), deadline_s)
 
 
 def alive(pid: int) -> bool:
