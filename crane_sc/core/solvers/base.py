@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..flatness import flat_state
+from ..model import rope_force
 from ..params import CraneParams
 
 __all__ = ["SolverError", "SolverDivergedError", "StepResult", "FeedforwardSolution", "ServoConstraintSolver"]
@@ -72,6 +73,9 @@ class ServoConstraintSolver:
     reference, dt) is in ``self._xk``, ``self._ref`` and ``self.dt``. x, x_k and F are plain Python lists of
     floats: element-wise arithmetic on numpy scalars costs several times more at these sizes, and only the
     Newton matrix J (a preallocated array) goes to LAPACK.
+
+    Every formulation orders x as m velocities, then the m matching coordinates (s', l' first), then the
+    inputs: the backward-difference rows and the drive rows below are written once for all of them.
     """
 
     name = "base"
@@ -178,6 +182,31 @@ class ServoConstraintSolver:
             iterations=np.array([r.iterations for r in rows]),
             residual=np.array([r.residual for r in rows]), formulation=self.name, dt=self.dt)
 
+    # -------------------------------------------------------------------------------- shared rows
+    def _kinematic_rows(self, x, m: int) -> list:
+        """(y - y_k)/dt - v for the velocities x[0:m] and their coordinates x[m:2m] (Eq. 17, 23, 28)."""
+        dt, xk = self.dt, self._xk
+        return [(x[m + i] - xk[m + i]) / dt - x[i] for i in range(m)]
+
+    def _init_kinematics(self, J, m: int) -> None:
+        """Constant Jacobian of ``_kinematic_rows`` (rows 0 .. m-1)."""
+        idt = 1.0 / self.dt
+        for i in range(m):
+            J[i, i], J[i, m + i] = -1.0, idt
+
+    def _drive_rows(self, x, iu: int) -> tuple:
+        """Drives (Eq. 3, 4: first two rows of Eq. 7) with backward differences, tau (v - v_k)/dt + v - u,
+        for (s', l') = x[0:2] and (u_s, u_l) = x[iu:iu + 2]."""
+        p, dt, xk = self.p, self.dt, self._xk
+        ds, dl = x[0], x[1]
+        return (p.tau_s * ((ds - xk[0]) / dt) + ds - x[iu], p.tau_l * ((dl - xk[1]) / dt) + dl - x[iu + 1])
+
+    def _init_drive(self, J, row: int, iu: int) -> None:
+        """Jacobian of ``_drive_rows`` placed in rows ``row``, ``row + 1`` (constant)."""
+        idt, p = 1.0 / self.dt, self.p
+        J[row, 0], J[row, iu] = p.tau_s * idt + 1.0, -1.0
+        J[row + 1, 1], J[row + 1, iu + 1] = p.tau_l * idt + 1.0, -1.0
+
     # ------------------------------------------------------------------------------- subclass API
     def _pack(self, fs) -> list:
         raise NotImplementedError
@@ -189,4 +218,69 @@ class ServoConstraintSolver:
         raise NotImplementedError
 
     def _jacobian(self, x, J) -> None:
+        raise NotImplementedError
+
+
+def _lambda0(fs, p: CraneParams) -> float:
+    """Lagrange multiplier of a consistent start (RC3, RC5) from its rope force: F_S = -2 m lambda l (Eq. 13, 14)."""
+    return -fs.rope_force / (2.0 * p.load_mass * fs.y[1])
+
+
+class _GCSolver(ServoConstraintSolver):
+    """Rows shared by the generalized-coordinate formulations GC3 and GC5 (Sect. 3.1).
+
+    Unknowns x = [s', l', phi', s, l, phi, u_s, u_l] (Eq. 34):
+
+        F[0:3] = (y - y_k)/dt - v          (Eq. 17, 23)
+        F[3:6] = the formulation's rows     (``_rows``, ``_rows_jacobian``)
+        F[6:8] = h(y) - z_d                 (Eq. 19, 26)
+
+    Both build rows 3-5 from the residual of Eq. 7 discretised with Eq. 32, r = M (v - v_k)/dt - (q - k) - B u
+    (``_dynamics``), evaluated once per residual or Jacobian.
+    """
+
+    n = 8
+
+    def _pack(self, fs):
+        return [*fs.v, *fs.y, *fs.u]
+
+    def _result(self, iterations, residual):
+        x = self._x
+        y, v, u = (x[3], x[4], x[5]), (x[0], x[1], x[2]), (x[6], x[7])
+        return StepResult(self.t, u, y, v, rope_force(y, v, u, self.p), iterations, residual)
+
+    def _dynamics(self, x):
+        """(r, (s'', phi''), sin(phi), cos(phi)): r = M (v - v_k)/dt - (q - k) - B u of Eq. 7 (three rows) and
+        the backward differences of s' and phi' it uses."""
+        dt, xk = self.dt, self._xk
+        ds, dl, dphi, l, phi = x[0], x[1], x[2], x[4], x[5]
+        r0, r1 = self._drive_rows(x, 6)
+        a0, a2 = (ds - xk[0]) / dt, (dphi - xk[2]) / dt
+        sp, cp = math.sin(phi), math.cos(phi)
+        r2 = cp * a0 + l * a2 + self.p.g * sp + 2.0 * dphi * dl
+        return (r0, r1, r2), (a0, a2), sp, cp
+
+    def _init_jacobian(self, J):
+        self._init_kinematics(J, 3)
+        J[6, 3] = 1.0
+
+    def _residual(self, x):
+        dyn = self._dynamics(x)
+        sp, cp = dyn[2], dyn[3]
+        zd = self._ref[0]
+        return [*self._kinematic_rows(x, 3), *self._rows(x, dyn), x[3] + x[4] * sp - zd[0], x[4] * cp - zd[1]]
+
+    def _jacobian(self, x, J):
+        dyn = self._dynamics(x)
+        self._rows_jacobian(x, dyn, J)
+        sp, cp, l = dyn[2], dyn[3], x[4]
+        J[6, 4], J[6, 5] = sp, l * cp
+        J[7, 4], J[7, 5] = cp, -l * sp
+
+    def _rows(self, x, dyn) -> tuple:
+        """F[3:6] from x and ``_dynamics(x)``."""
+        raise NotImplementedError
+
+    def _rows_jacobian(self, x, dyn, J) -> None:
+        """The non-constant entries of J[3:6]."""
         raise NotImplementedError

@@ -15,7 +15,7 @@ z_d and (s, s') afterwards (Sect. 3.2).
 from __future__ import annotations
 
 from ..model import generalized_from_load, rope_force_from_lambda
-from .base import ServoConstraintSolver, StepResult
+from .base import ServoConstraintSolver, StepResult, _lambda0
 
 __all__ = ["RC3Solver"]
 
@@ -27,7 +27,7 @@ class RC3Solver(ServoConstraintSolver):
     n = 7
 
     def _pack(self, fs):
-        return [*fs.v[0:2], *fs.y[0:2], *fs.u, -fs.rope_force / (2.0 * self.p.load_mass * fs.y[1])]
+        return [*fs.v[0:2], *fs.y[0:2], *fs.u, _lambda0(fs, self.p)]
 
     def _result(self, iterations, residual):
         x = self._x
@@ -37,19 +37,14 @@ class RC3Solver(ServoConstraintSolver):
                           iterations, residual)
 
     def _init_jacobian(self, J):
-        idt, p = 1.0 / self.dt, self.p
-        J[0, 0], J[0, 2] = -1.0, idt
-        J[1, 1], J[1, 3] = -1.0, idt
-        J[2, 0], J[2, 4] = p.tau_s * idt + 1.0, -1.0
-        J[3, 1], J[3, 5] = p.tau_l * idt + 1.0, -1.0
+        self._init_kinematics(J, 2)   # Eq. 28
+        self._init_drive(J, 2, 4)     # Eq. 29, rows 1-2
 
     def _residual(self, x):
-        p, dt, xk = self.p, self.dt, self._xk
-        ds, dl, s, l, us, ul, lam = x
+        s, l, lam = x[2], x[3], x[6]
         (zx, zz), (ax, az) = self._ref[0], self._ref[2]
-        return [(s - xk[2]) / dt - ds, (l - xk[3]) / dt - dl,
-                p.tau_s * (ds - xk[0]) / dt + ds - us, p.tau_l * (dl - xk[1]) / dt + dl - ul,
-                ax - 2.0 * (zx - s) * lam, az - p.g - 2.0 * zz * lam, zz * zz + (zx - s) ** 2 - l * l]
+        return [*self._kinematic_rows(x, 2), *self._drive_rows(x, 4),
+                ax - 2.0 * (zx - s) * lam, az - self.p.g - 2.0 * zz * lam, zz * zz + (zx - s) ** 2 - l * l]
 
     def _jacobian(self, x, J):
         s, l, lam = x[2], x[3], x[6]

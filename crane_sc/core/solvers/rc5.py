@@ -3,7 +3,7 @@
 Unknowns x = [s', l', x2', z2', s, l, x2, z2, u_s, u_l, lambda]:
 
     F[0:4]  = (y_r - y_r,k)/dt - v_r                  (Eq. 17)
-    F[4:8]  = Eq. 13 with backward differences          (Eq. 18)
+    F[4:8]  = Eq. 13 with backward differences          (Eq. 18; rows 4-5 are the drives)
     F[8]    = z2^2 + (x2 - s)^2 - l^2                  (Eq. 14)
     F[9:11] = (x2, z2) - z_d                            (Eq. 27)
 
@@ -12,7 +12,7 @@ The load acceleration is the second backward difference of z_d here, so rounding
 from __future__ import annotations
 
 from ..model import generalized_from_load, rope_force_from_lambda
-from .base import ServoConstraintSolver, StepResult
+from .base import ServoConstraintSolver, StepResult, _lambda0
 
 __all__ = ["RC5Solver"]
 
@@ -25,8 +25,7 @@ class RC5Solver(ServoConstraintSolver):
 
     def _pack(self, fs):
         ref = self._ref
-        return [*fs.v[0:2], *ref[1], *fs.y[0:2], *ref[0], *fs.u,
-                -fs.rope_force / (2.0 * self.p.load_mass * fs.y[1])]
+        return [*fs.v[0:2], *ref[1], *fs.y[0:2], *ref[0], *fs.u, _lambda0(fs, self.p)]
 
     def _result(self, iterations, residual):
         x = self._x
@@ -35,23 +34,20 @@ class RC5Solver(ServoConstraintSolver):
                           iterations, residual)
 
     def _init_jacobian(self, J):
-        idt, p = 1.0 / self.dt, self.p
-        for i in range(4):
-            J[i, i], J[i, 4 + i] = -1.0, idt
-        J[4, 0], J[4, 8] = p.tau_s * idt + 1.0, -1.0
-        J[5, 1], J[5, 9] = p.tau_l * idt + 1.0, -1.0
-        J[6, 2] = idt
+        idt = 1.0 / self.dt
+        self._init_kinematics(J, 4)   # Eq. 17
+        self._init_drive(J, 4, 8)     # Eq. 18, drive rows
+        J[6, 2] = idt                 # Eq. 18, load rows: (x2' - x2'_k)/dt, (z2' - z2'_k)/dt
         J[7, 3] = idt
-        J[9, 6] = 1.0
+        J[9, 6] = 1.0                 # Eq. 27
         J[10, 7] = 1.0
 
     def _residual(self, x):
-        p, dt, xk = self.p, self.dt, self._xk
-        ds, dl, dx2, dz2, s, l, x2, z2, us, ul, lam = x
+        dt, xk = self.dt, self._xk
+        dx2, dz2, s, l, x2, z2, lam = x[2], x[3], x[4], x[5], x[6], x[7], x[10]
         zx, zz = self._ref[0]
-        return [(s - xk[4]) / dt - ds, (l - xk[5]) / dt - dl, (x2 - xk[6]) / dt - dx2, (z2 - xk[7]) / dt - dz2,
-                p.tau_s * (ds - xk[0]) / dt + ds - us, p.tau_l * (dl - xk[1]) / dt + dl - ul,
-                (dx2 - xk[2]) / dt - 2.0 * (x2 - s) * lam, (dz2 - xk[3]) / dt - p.g - 2.0 * z2 * lam,
+        return [*self._kinematic_rows(x, 4), *self._drive_rows(x, 8),
+                (dx2 - xk[2]) / dt - 2.0 * (x2 - s) * lam, (dz2 - xk[3]) / dt - self.p.g - 2.0 * z2 * lam,
                 z2 * z2 + (x2 - s) ** 2 - l * l, x2 - zx, z2 - zz]
 
     def _jacobian(self, x, J):
