@@ -80,9 +80,12 @@ class ServoConstraintSolver:
 
     name = "base"
     n = 0
+    # Plausibility bounds: a desired swing (rad) or a desired speed / input (m/s) beyond these is no crane
+    # motion but a diverged scheme or a jump in the reference; it is refused, never returned.
+    max_swing = 1.2
+    max_speed = 20.0
 
-    def __init__(self, params: CraneParams, dt: float, newton_max: int = 1, tol: float = 1e-9,
-                 max_swing: float = 1.2, max_speed: float = 20.0):
+    def __init__(self, params: CraneParams, dt: float, newton_max: int = 1, tol: float = 1e-9):
         if not isinstance(params, CraneParams):
             raise TypeError("params must be a CraneParams")
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and 0.0 < dt <= 1.0):
@@ -92,9 +95,6 @@ class ServoConstraintSolver:
         if not (math.isfinite(tol) and tol > 0.0):
             raise ValueError(f"Newton tolerance must be positive, got {tol!r}")
         self.p, self.dt, self.newton_max, self.tol = params, float(dt), newton_max, float(tol)
-        # Plausibility bounds: a desired swing (rad) or a desired speed / input (m/s) beyond these is no crane
-        # motion but a diverged scheme or a jump in the reference; it is refused, never returned.
-        self.max_swing, self.max_speed = float(max_swing), float(max_speed)
         self._x = [0.0] * self.n
         self._xk = [0.0] * self.n
         self._J = np.zeros((self.n, self.n))
