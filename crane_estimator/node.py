@@ -36,10 +36,10 @@ from crane_sc.core.params import SensorNoise
 from crane_sc.interfaces import MEASURED_JOINTS
 from crane_sc.nodes.base import CraneNode
 from crane_sc.nodes.conversions import (MessageError, command_from_msg, estimate_msg, joint_state_from_msg,
-                                        point_msg, rope_force_from_msg)
+                                        point_msg, rope_force_from_msg, seconds_ns)
 from crane_sc.nodes.diagnostics import ERROR, OK, NodeDiagnostics
-from crane_sc.nodes.parameters import (CRANE_SPECS, LIMIT_SPECS, NodeParameters, ParamSpec, crane_params, limits,
-                                       topic_spec)
+from crane_sc.nodes.parameters import (CRANE_SPECS, LIMIT_SPECS, NodeParameters, ParamSpec, crane_params, dt_ns,
+                                       limits, topic_spec)
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
 from crane_sc.nodes.runner import run_node
 
@@ -110,10 +110,6 @@ _COUNTERS = ("received", "published", "predicts", "bridged_predicts", "updates_w
              "rope_force_invalid", "commands", "commands_invalid", "commands_clipped", "command_timeouts")
 
 
-def _ns(seconds: float) -> int:
-    return int(round(seconds * 1e9))
-
-
 def _validate(v: dict) -> None:
     crane_params(v)
     limits(v)
@@ -127,7 +123,7 @@ def estimator_from_params(v: dict) -> SwingEstimator:
     """The SwingEstimator the node runs for parameter values ``v`` (also what tests compare with)."""
     noise = MeasurementNoise(**{f.name: v["measurement_noise." + f.name]
                                 for f in dataclasses.fields(MeasurementNoise)})
-    return SwingEstimator(crane_params(v), _ns(1.0 / v["rate_hz"]) * 1e-9,
+    return SwingEstimator(crane_params(v), dt_ns(v) * 1e-9,
                           accel_std=(v["process_noise.s"], v["process_noise.l"], v["process_noise.phi"]),
                           measurement_noise=noise, use_velocity=v["use_velocity"], accel_limits=limits(v).accel)
 
@@ -139,13 +135,12 @@ class SwingEstimatorNode(CraneNode):
         super().__init__("swing_estimator", **node_kwargs)
         self.params = NodeParameters(self, SPECS, validate=_validate, on_change=self._on_params)
         v = self.params.values
-        self.dt_ns = _ns(1.0 / v["rate_hz"])
+        self.dt_ns = dt_ns(v)
         self.estimator = estimator_from_params(v)
         self.velocity_limits = limits(v).velocity
         std = list(_UKF_DEFAULTS["initial_std"])
         std[2], std[5] = v["initial.swing_std"], v["initial.swing_rate_std"]
         self.unknown_swing_std = tuple(std)
-        self._on_params(v)
         self.ready = False          # filter initialised from a measurement
         self.t_prev = None          # stamp of the last processed measurement, ns
         self.initialised = 0        # how many times the filter was (re-)initialised
@@ -171,18 +166,17 @@ class SwingEstimatorNode(CraneNode):
         self.nis = self.diag.stats("NIS", size=256)
         self.js_watch = self.diag.watch("joint_states", v["joint_states_timeout"])
         self.force_watch = self.diag.watch("rope_force", v["rope_force_timeout"])
+        self._on_params(v)
         self.get_logger().info(f"UKF at dt = {self.dt_ns * 1e-6:g} ms: {v['topics.joint_states']}, "
                                f"{v['topics.rope_force']}, {v['topics.commands']} -> {v['topics.state_estimate']}")
 
     def _on_params(self, changed: dict) -> None:
         v = self.params.values
-        self.tol_ns, self.force_tol_ns = _ns(v["stamp_tolerance"]), _ns(v["rope_force_tolerance"])
-        self.future_ns, self.max_gap_ns = _ns(v["future_tolerance"]), _ns(v["max_gap"])
-        self.cmd_timeout_ns, self.resync_after = _ns(v["command_timeout"]), v["resync_after"]
-        if "joint_states_timeout" in changed and hasattr(self, "js_watch"):
-            self.js_watch.timeout_ns = _ns(changed["joint_states_timeout"])
-        if "rope_force_timeout" in changed and hasattr(self, "force_watch"):
-            self.force_watch.timeout_ns = _ns(changed["rope_force_timeout"])
+        self.tol_ns, self.force_tol_ns = seconds_ns(v["stamp_tolerance"]), seconds_ns(v["rope_force_tolerance"])
+        self.future_ns, self.max_gap_ns = seconds_ns(v["future_tolerance"]), seconds_ns(v["max_gap"])
+        self.cmd_timeout_ns, self.resync_after = seconds_ns(v["command_timeout"]), v["resync_after"]
+        self.js_watch.timeout_ns = seconds_ns(v["joint_states_timeout"])
+        self.force_watch.timeout_ns = seconds_ns(v["rope_force_timeout"])
 
     # ------------------------------------------------------------------------------------ inputs
     def _on_rope_force(self, msg: WrenchStamped) -> None:

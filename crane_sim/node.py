@@ -41,10 +41,10 @@ from crane_sc.core.params import CraneParams, SensorNoise
 from crane_sc.interfaces import MEASURED_JOINTS
 from crane_sc.nodes.base import CraneNode
 from crane_sc.nodes.conversions import (MessageError, clock_msg, command_from_msg, estimate_msg, joint_state_msg,
-                                        wrench_msg)
+                                        seconds_ns, wrench_msg)
 from crane_sc.nodes.diagnostics import ERROR, OK, WARN, NodeDiagnostics
 from crane_sc.nodes.parameters import (CRANE_SPECS, LIMIT_SPECS, ConfigurationError, NodeParameters, ParamSpec,
-                                       crane_params, limits, topic_spec)
+                                       crane_params, dt_ns, limits, topic_spec)
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
 from crane_sc.nodes.runner import run_node
 
@@ -114,10 +114,6 @@ _SEQ_UNSUPPORTED = 2 ** 63
 _SEQ_WINDOW = 16
 
 
-def _ns(seconds: float) -> int:
-    return int(round(seconds * 1e9))
-
-
 def plant_params(v: dict) -> CraneParams:
     """True physical parameters: ``plant.*``, where 0 means the shared ``crane.*`` value."""
     return CraneParams(**{k: (v["plant." + k] or v["crane." + k]) for k in ("tau_s", "tau_l", "g", "load_mass")})
@@ -125,7 +121,7 @@ def plant_params(v: dict) -> CraneParams:
 
 def plant_config_from_params(v: dict, disturbance=None) -> PlantConfig:
     """The PlantConfig the node simulates for parameter values ``v`` (laboratory sensors, limits.* end stops)."""
-    return PlantConfig.for_crane(plant_params(v), limits(v), _ns(1.0 / v["rate_hz"]) * 1e-9,
+    return PlantConfig.for_crane(plant_params(v), limits(v), dt_ns(v) * 1e-9,
                                  SensorNoise() if v["sensor_noise"] else None, seed=v["noise_seed"],
                                  substeps=v["plant.substeps"], disturbance=disturbance)
 
@@ -151,13 +147,14 @@ class CraneSimNode(CraneNode):
 
     def __init__(self, **node_kwargs):
         super().__init__("crane_sim", **node_kwargs)
-        self.params = NodeParameters(self, SPECS, validate=_validate)
+        self.params = NodeParameters(self, SPECS, validate=_validate, on_change=self._on_params)
         v = self.params.values
+        self._on_params(v)
         self.sim_mode = v["sim_time.publish_clock"]
         if self.sim_mode and self.get_parameter("use_sim_time").value:
             raise ConfigurationError("crane_sim: sim_time.publish_clock and use_sim_time are both true; the clock "
                                      "source cannot follow /clock")
-        self.dt_ns = _ns(1.0 / v["rate_hz"])
+        self.dt_ns = dt_ns(v)
         a, g0 = v["gust.amplitude"], v["gust.start"]
         self.gust = Gust(g0, v["gust.duration"], a) if g0 >= 0.0 and a != 0.0 else None
         self.plant = CranePlant(plant_config_from_params(v, self._disturbance))
@@ -183,7 +180,7 @@ class CraneSimNode(CraneNode):
         if self.sim_mode:
             self.pub_clock = self.create_publisher(Clock, v["topics.clock"], publisher_qos("clock"))
             self.answer_time = self.diag.stats("lockstep answer time [ms]")
-            self.t_ns = -(-_ns(v["sim_time.start"]) // self.dt_ns) * self.dt_ns   # on the dt grid of the others
+            self.t_ns = -(-seconds_ns(v["sim_time.start"]) // self.dt_ns) * self.dt_ns   # on the dt grid of the others
             self.state = _WAIT_GRAPH
             if not v["sim_time.wait_for_graph"]:
                 self._begin_lockstep()
@@ -196,6 +193,11 @@ class CraneSimNode(CraneNode):
                                + (f"clock source from t = {self.t_ns * 1e-9:g} s (real-time factor "
                                   f"{self.rtf or 'unlimited'})" if self.sim_mode else "real time")
                                + f", start y0 = {tuple(round(c, 4) for c in initial_state(v)[0])}")
+
+    def _on_params(self, changed: dict) -> None:
+        v = self.params.values   # the timeouts in ns, read every step
+        self.cmd_timeout_ns = seconds_ns(v["command_timeout"])
+        self.lockstep_timeout_ns = seconds_ns(v["sim_time.command_timeout"])
 
     def _disturbance(self, t: float) -> float:
         gust = self.gust
@@ -259,7 +261,7 @@ class CraneSimNode(CraneNode):
         """The latest valid command, or zero once it is older than command_timeout (watchdog)."""
         if self._cmd is None:
             return (0.0, 0.0)
-        if now_ns - self._cmd_ns > _ns(self.params["command_timeout"]):
+        if now_ns - self._cmd_ns > self.cmd_timeout_ns:
             if not self.stopped:
                 self.stopped = True
                 self.diag.count("watchdog_stops")
@@ -311,7 +313,7 @@ class CraneSimNode(CraneNode):
             return
         if self._answered:
             self._lockstep_step()
-        elif time.monotonic_ns() - self._publish_wall > _ns(self.params["sim_time.command_timeout"]):
+        elif time.monotonic_ns() - self._publish_wall > self.lockstep_timeout_ns:
             self.diag.count("missed_steps")
             self._missed_window += 1
             self._expect_seq = None   # whoever answers next (a restarted controller: a new writer)

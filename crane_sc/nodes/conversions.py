@@ -19,7 +19,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from ..interfaces import COMMAND_JOINTS, ESTIMATE_JOINTS, FEEDFORWARD_JOINTS, REFERENCE_JOINTS, REFERENCE_POINTS
 
 __all__ = [
-    "MessageError", "stamp_ns", "time_msg", "duration_ns", "duration_msg",
+    "MessageError", "seconds_ns", "stamp_ns", "time_msg", "duration_ns", "duration_msg",
     "reference_msg", "reference_from_msg", "feedforward_msg", "feedforward_from_msg", "FeedforwardMessage",
     "joint_state_msg", "joint_state_from_msg", "command_msg", "command_from_msg", "point_msg", "point_from_msg",
     "wrench_msg", "rope_force_from_msg", "estimate_msg", "estimate_from_msg", "clock_msg",
@@ -48,6 +48,11 @@ def _sized(values, n: int, what: str):
 
 
 # ------------------------------------------------------------------------------------------------ time
+def seconds_ns(seconds: float) -> int:
+    """A duration in s (a parameter) as integer ns, rounded to the nearest ns."""
+    return int(round(seconds * 1e9))
+
+
 def stamp_ns(t: Time) -> int:
     return int(t.sec) * 1_000_000_000 + int(t.nanosec)
 

@@ -19,6 +19,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 
 from ..interfaces import DIAGNOSTIC_HARDWARE_ID
+from .conversions import seconds_ns
 from .qos import publisher_qos
 
 __all__ = ["RingStats", "LoopMonitor", "InputWatch", "NodeDiagnostics", "OK", "WARN", "ERROR", "STALE"]
@@ -144,7 +145,7 @@ class InputWatch:
     """An input expected at least every ``timeout_s`` (node clock)."""
 
     def __init__(self, timeout_s: float):
-        self.timeout_ns = int(timeout_s * 1e9)
+        self.timeout_ns = seconds_ns(timeout_s)
         self.last_ns = None
         self.stale_events = 0
         self._stale = False

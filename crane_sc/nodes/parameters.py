@@ -8,7 +8,8 @@ rule (one ``validate(values)`` function) at start-up and on every run-time chang
 ``on_change(changed)``.
 
 Shared rows: CRANE_SPECS (Table 1), LIMIT_SPECS (Table 2) and ``topic_spec(key)`` for topic names;
-``crane_params(values)`` and ``limits(values)`` build the core dataclasses (their checks are the cross-field rules).
+``crane_params(values)`` and ``limits(values)`` build the core dataclasses (their checks are the cross-field rules);
+``dt_ns(values)`` is the node period 1/rate_hz in integer ns.
 YAML note: a float parameter needs a float literal (``100.0``, not ``100``), else rclpy refuses the type.
 """
 from __future__ import annotations
@@ -22,7 +23,7 @@ from ..core.params import CraneParams, Limits, ParameterError
 from ..interfaces import topic
 
 __all__ = ["ParamSpec", "NodeParameters", "ConfigurationError", "topic_spec", "CRANE_SPECS", "LIMIT_SPECS",
-           "crane_params", "limits"]
+           "crane_params", "limits", "dt_ns"]
 
 
 class ConfigurationError(ValueError):
@@ -111,6 +112,11 @@ _WITHIN_HARDWARE = {"limits.s_min": ("hardware.s_min", 1), "limits.s_max": ("har
                     "limits.ds_max": ("hardware.ds_max", -1), "limits.dl_max": ("hardware.dl_max", -1),
                     "limits.accel_s_max": ("hardware.accel_s_max", -1),
                     "limits.accel_l_max": ("hardware.accel_l_max", -1)}
+
+
+def dt_ns(values: dict) -> int:
+    """The period dt = 1/``rate_hz`` in integer ns (rounded): the exact grid of stamps and timers."""
+    return int(round(1e9 / values["rate_hz"]))
 
 
 def crane_params(values: dict) -> CraneParams:

@@ -16,10 +16,10 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ..core.solvers import SolverError, make_solver
 from .base import CraneNode
-from .conversions import MessageError, feedforward_msg, reference_from_msg
+from .conversions import MessageError, feedforward_msg, reference_from_msg, seconds_ns
 from .diagnostics import ERROR, OK, NodeDiagnostics
 from .feedforward_stream import FAULT, ReferenceFollower, ReferenceRejected
-from .parameters import CRANE_SPECS, NodeParameters, ParamSpec, crane_params, topic_spec
+from .parameters import CRANE_SPECS, NodeParameters, ParamSpec, crane_params, dt_ns, topic_spec
 from .qos import publisher_qos, subscription_qos
 from .runner import run_node
 
@@ -63,9 +63,9 @@ class ScFeedforward(CraneNode):
         super().__init__("sc_feedforward", **node_kwargs)
         self.params = NodeParameters(self, SPECS, validate=_validate, on_change=self._on_params)
         v = self.params.values
-        self.dt_ns = int(round(1e9 / v["rate_hz"]))
+        self.dt_ns = dt_ns(v)
         self.dt = self.dt_ns * 1e-9
-        self.tol_ns = int(round(v["stamp_tolerance"] * 1e9))
+        self.tol_ns = seconds_ns(v["stamp_tolerance"])
         self.solver = make_solver(v["formulation"], crane_params(v), self.dt, v["newton_max"], v["tol"])
         self.stream = ReferenceFollower(self.solver, self.dt_ns, self.tol_ns)
         if v["formulation"] in ("gc5", "rc5"):
@@ -92,7 +92,7 @@ class ScFeedforward(CraneNode):
         if "tol" in changed:
             self.solver.tol = float(changed["tol"])
         if "reference_timeout" in changed:
-            self.reference_watch.timeout_ns = int(changed["reference_timeout"] * 1e9)
+            self.reference_watch.timeout_ns = seconds_ns(changed["reference_timeout"])
 
     def _drop(self, kind: str, reason: str) -> None:
         self.diag.count("dropped")

@@ -35,7 +35,8 @@ from ..core.model import load_state
 from .base import CraneNode
 from .conversions import MessageError, estimate_from_msg, point_from_msg, reference_msg
 from .diagnostics import NodeDiagnostics
-from .parameters import CRANE_SPECS, LIMIT_SPECS, NodeParameters, ParamSpec, crane_params, limits, topic_spec
+from .parameters import (CRANE_SPECS, LIMIT_SPECS, NodeParameters, ParamSpec, crane_params, dt_ns, limits,
+                         topic_spec)
 from .qos import publisher_qos, subscription_qos
 from .reference_planner import (PlanningOptions, PlanRefused, ReferencePlanner, goal_range_reason, is_at_rest,
                                 plan_goal, plan_request)
@@ -101,7 +102,7 @@ class TrajectoryGenerator(CraneNode):
         super().__init__("trajectory_generator", **node_kwargs)
         self.params = NodeParameters(self, SPECS, validate=_validate, on_change=self._on_params)
         v = self.params.values
-        self.dt_ns = int(round(1e9 / v["rate_hz"]))
+        self.dt_ns = dt_ns(v)
         self.dt = self.dt_ns * 1e-9
         self._on_params(v)
         self.planner = ReferencePlanner((v["initial_load.x"], v["initial_load.z"]))
