@@ -30,10 +30,11 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ..core.control import MODES, FeedbackLaw, LQRController, SlidingModeController
 from .base import CraneNode
-from .conversions import MessageError, command_msg, estimate_from_msg, feedforward_from_msg
+from .conversions import MessageError, command_msg, estimate_from_msg, feedforward_from_msg, seconds_ns
 from .diagnostics import ERROR, OK, WARN, NodeDiagnostics
 from .feedback_supervisor import TRACKING, EnableTolerances, FeedbackSupervisor, InputRejected
-from .parameters import CRANE_SPECS, LIMIT_SPECS, NodeParameters, ParamSpec, crane_params, limits, topic_spec
+from .parameters import (CRANE_SPECS, LIMIT_SPECS, NodeParameters, ParamSpec, crane_params, dt_ns, limits,
+                         topic_spec)
 from .qos import publisher_qos, subscription_qos
 from .runner import run_node
 
@@ -106,7 +107,6 @@ def _floats(values, n: int, name: str) -> list:
 
 def build_law(v: dict) -> FeedbackLaw:
     """FeedbackLaw of the parameter values ``v`` (raises ControllerConfigError / ParameterError with the reason)."""
-    dt = 1.0 / v["rate_hz"]
     lqr = dict(Q=np.diag(_floats(v["lqr.q_diag"], 6, "lqr.q_diag")),
                R=np.diag(_floats(v["lqr.r_diag"], 2, "lqr.r_diag")))
     m2 = lambda key: np.reshape(_floats(v[key], 4, key), (2, 2))  # noqa: E731
@@ -114,7 +114,7 @@ def build_law(v: dict) -> FeedbackLaw:
                theta_u=_floats(v["smc.theta_u"], 2, "smc.theta_u"),
                lambda_u=_floats(v["smc.lambda_u"], 2, "smc.lambda_u"),
                kappa=_floats(v["smc.kappa"], 2, "smc.kappa"), phi=m2("smc.phi"))
-    p, lim, dt = crane_params(v), limits(v), round(dt * 1e9) * 1e-9
+    p, lim, dt = crane_params(v), limits(v), dt_ns(v) * 1e-9
     # the tuning of the other modes is checked too, so that a later mode switch cannot fail
     if v["mode"] != "lqr":
         LQRController(p, lim, dt, **lqr)
@@ -128,6 +128,13 @@ def _tolerances(v: dict) -> EnableTolerances:
                             v["enable.max_velocity_error"], v["enable.max_swing_rate_error"])
 
 
+def _settings(v: dict) -> dict:
+    """FeedbackSupervisor.configure arguments of the parameter values ``v`` (the run-time changeable ones)."""
+    return dict(input_timeout_ns=seconds_ns(v["input_timeout"]), future_tol_ns=seconds_ns(v["stamp_future_tolerance"]),
+                tolerances=_tolerances(v), hold_when_stopped=v["hold_when_stopped"], damp_swing=v["stop.damp_swing"],
+                driver_timeout_ns=seconds_ns(v["driver_timeout"]))
+
+
 class FeedbackController(CraneNode):
     """/crane/feedforward + /crane/state_estimate -> /velocity_controller/commands (one per estimate)."""
 
@@ -137,11 +144,9 @@ class FeedbackController(CraneNode):
         self._candidate = None     # (law-key values, FeedbackLaw) built by the last successful validation
         self.params = NodeParameters(self, SPECS, validate=self._validate, on_change=self._on_params)
         v = self.params.values
-        self.dt_ns = int(round(1e9 / v["rate_hz"]))
-        self.supervisor = FeedbackSupervisor(
-            self._take_law(v), self.dt_ns, int(round(v["stamp_tolerance"] * 1e9)),
-            int(round(v["input_timeout"] * 1e9)), int(round(v["stamp_future_tolerance"] * 1e9)), _tolerances(v),
-            v["autostart"], v["hold_when_stopped"], v["stop.damp_swing"], int(round(v["driver_timeout"] * 1e9)))
+        self.dt_ns = dt_ns(v)
+        self.supervisor = FeedbackSupervisor(self._take_law(v), self.dt_ns, seconds_ns(v["stamp_tolerance"]),
+                                             autostart=v["autostart"], **_settings(v))
 
         self.pub = self.create_publisher(Float64MultiArray, v["topics.commands"], publisher_qos("commands"))
         self.create_subscription(JointTrajectory, v["topics.feedforward"], self._on_feedforward,
@@ -158,7 +163,7 @@ class FeedbackController(CraneNode):
         self.watch_est = self.diag.watch("state estimate", v["input_timeout"])
         self.watch_ff = self.diag.watch("feedforward", v["input_timeout"])
         self._last_pub_ns = None
-        self._window_commands, self._window_start = 0, time.monotonic()
+        self._window_start = (time.monotonic(), 0)   # (wall s, supervisor commands) at the window's start
         self.timer = self.create_timer(self.dt_ns * 1e-9, self._tick)
         self.get_logger().info(f"mode {v['mode']} at {v['rate_hz']:g} Hz: {v['topics.feedforward']} + "
                                f"{v['topics.state_estimate']} -> {v['topics.commands']}; "
@@ -188,14 +193,8 @@ class FeedbackController(CraneNode):
         if any(k in _LAW_KEYS for k in changed):
             sup.set_law(self._take_law(v))
             self.get_logger().info(f"feedback law rebuilt: mode {v['mode']}")
-        sup.timeout_ns = int(round(v["input_timeout"] * 1e9))
-        sup.driver_timeout_ns = int(round(v["driver_timeout"] * 1e9))
+        sup.configure(**_settings(v))
         self.watch_est.timeout_ns = self.watch_ff.timeout_ns = sup.timeout_ns
-        sup.future_ns = int(round(v["stamp_future_tolerance"] * 1e9))
-        sup.tolerances, sup.hold = _tolerances(v), v["hold_when_stopped"]
-        if not v["stop.damp_swing"]:
-            sup.rest = None   # a hold in progress ends: ramp to zero from the current command
-        sup.damp_swing = v["stop.damp_swing"]
 
     # ------------------------------------------------------------------------------------- callbacks
     def _drop(self, kind: str, what: str, reason: str) -> None:
@@ -238,7 +237,6 @@ class FeedbackController(CraneNode):
         if cmd is None:
             return
         self.pub.publish(command_msg(cmd.u))   # finite and within the limits: CommandLimiter's guarantee
-        self._window_commands += 1
         if self._last_pub_ns is not None and now > self._last_pub_ns:
             self.command_period.add((now - self._last_pub_ns) * 1e-6)
         self._last_pub_ns = now
@@ -277,9 +275,10 @@ class FeedbackController(CraneNode):
             self.diag.status(OK, sup.reason)
         else:
             self.diag.status(WARN, f"stopped: {sup.reason}" + self._hold_text())
-        elapsed = max(time.monotonic() - self._window_start, 1e-9)
-        rate = self._window_commands / elapsed
-        self._window_commands, self._window_start = 0, time.monotonic()
+        # every command the supervisor emits is published (_publish)
+        now, commands = time.monotonic(), sup.counts["commands"]
+        rate = (commands - self._window_start[1]) / max(now - self._window_start[0], 1e-9)
+        self._window_start = (now, commands)
         return [("mode", self.params["mode"]), ("state", sup.state), ("enabled", str(sup.state == TRACKING)),
                 ("reason", sup.reason), ("command rate [Hz]", f"{rate:.2f}"),
                 ("last command [m/s]", "{:.4f}, {:.4f}".format(*sup.previous))] + \

@@ -87,12 +87,9 @@ class FeedbackSupervisor:
                  tolerances: EnableTolerances = EnableTolerances(), autostart: bool = False,
                  hold_when_stopped: bool = True, damp_swing: bool = True, driver_timeout_ns: int = 30_000_000):
         self.law = law
-        self.driver_timeout_ns = int(driver_timeout_ns)
-        self.dt_ns, self.tol_ns, self.timeout_ns = int(dt_ns), int(tol_ns), int(input_timeout_ns)
-        self.future_ns = int(future_tol_ns)
-        self.tolerances, self.autostart, self.hold = tolerances, bool(autostart), bool(hold_when_stopped)
-        self.damp_swing = bool(damp_swing)
+        self.dt_ns, self.tol_ns, self.autostart = int(dt_ns), int(tol_ns), bool(autostart)
         self.rest = None             # _Rest of the damped hold, once it began
+        self.configure(input_timeout_ns, future_tol_ns, tolerances, hold_when_stopped, damp_swing, driver_timeout_ns)
         self._damp_ok = False        # tracked since start, estimates without a stale spell since: may damp
         # keep the samples of twice the input timeout: a late estimate still finds the sample of its stamp
         self.buffer = FeedforwardBuffer(max(16, 2 * self.timeout_ns // self.dt_ns + 2))
@@ -112,6 +109,16 @@ class FeedbackSupervisor:
                                      "answered_by_watchdog", "late_estimates", "ramp_restarts"), 0)
 
     # ------------------------------------------------------------------------------------------ set-up
+    def configure(self, input_timeout_ns: int, future_tol_ns: int, tolerances: EnableTolerances,
+                  hold_when_stopped: bool, damp_swing: bool, driver_timeout_ns: int) -> None:
+        """Set the settings that may change at run time (the feedforward buffer keeps the size it got from the
+        first ``input_timeout_ns``)."""
+        self.timeout_ns, self.future_ns = int(input_timeout_ns), int(future_tol_ns)
+        self.driver_timeout_ns = int(driver_timeout_ns)
+        self.tolerances, self.hold, self.damp_swing = tolerances, bool(hold_when_stopped), bool(damp_swing)
+        if not self.damp_swing:
+            self.rest = None   # a hold in progress ends: ramp to zero from the current command
+
     def set_law(self, law) -> None:
         """Replace the law while stopped (mode or tuning change); the rate limit continues from the last command."""
         if self.state == TRACKING:
