@@ -24,7 +24,7 @@ from scipy.interpolate import BPoly
 
 from . import model
 from .control.saturation import check_dt
-from .feedforward import FeedforwardSample
+from .feedforward import FeedforwardSample, StreamBase
 from .flatness import flat_state
 from .params import CraneParams
 from .shaping import CausalShaper, make_shaper, pendulum_period
@@ -59,35 +59,16 @@ class HermiteMidpoint:
         return self._w @ np.vstack([ref_a, ref_b])
 
 
-class _Stream:
-    """Shared bookkeeping: time t_k of the last point, running flag, stop()."""
+class _Stream(StreamBase):
+    """StreamBase with the crane parameters and the mid-period reference interpolant."""
 
     def __init__(self, params: CraneParams, dt: float):
         if not isinstance(params, CraneParams):
             raise TypeError("params must be a CraneParams")
-        self.params, self._dt = params, check_dt(dt, error=ValueError)
+        super().__init__(check_dt(dt, error=ValueError))
+        self._what = type(self).__name__
+        self.params = params
         self._mid = HermiteMidpoint(self._dt)
-        self._t = None
-
-    @property
-    def dt(self) -> float:
-        return self._dt
-
-    @property
-    def running(self) -> bool:
-        return self._t is not None
-
-    @property
-    def t(self) -> float | None:
-        """Time t_k of the last point (the next sample is for [t_k, t_k+1)); None when stopped."""
-        return self._t
-
-    def stop(self) -> None:
-        self._t = None
-
-    def _require_running(self) -> None:
-        if self._t is None:
-            raise SolverError(f"{type(self).__name__} not started")
 
 
 class FlatnessStream(_Stream):
@@ -110,7 +91,7 @@ class FlatnessStream(_Stream):
         """(Re)start at t0 (s) from the reference sample ref0 = z_d(t0); any state of motion is fine."""
         if not math.isfinite(t0):
             raise ValueError(f"start time must be finite, got {t0!r}")
-        self._t = None
+        self.stop()
         self._ref = _check_ref(ref0)
         self._fs = self._flat(self._ref)
         self._t = float(t0)
@@ -119,7 +100,7 @@ class FlatnessStream(_Stream):
         try:
             return flat_state(ref, self.params)
         except ValueError as exc:
-            self._t = None
+            self.stop()
             raise SolverError(f"flatness feedforward: {exc}") from exc
 
     def advance(self, ref_next) -> FeedforwardSample:
@@ -181,7 +162,7 @@ class ShapedStream(_Stream):
         """Start at t0 (s) with the load at rest at ref0 = z_d(t0) (raises ValueError if it is moving)."""
         if not math.isfinite(t0):
             raise ValueError(f"start time must be finite, got {t0!r}")
-        self._t = None
+        self.stop()
         ref0 = _check_ref(ref0)
         if np.max(np.abs(ref0[1:])) > REST_TOL:
             raise ValueError("a shaped motion must start from rest (the shaper needs the command's past); "
@@ -208,7 +189,7 @@ class ShapedStream(_Stream):
         sol = solve_ivp(self._rhs, (0.0, self._dt), x0, method="DOP853", rtol=self.rtol, atol=1e-12, args=(u,))
         x1 = sol.y[:, -1]
         if not sol.success or not np.all(np.isfinite(x1)) or x1[1] <= 0.0:
-            self._t = None
+            self.stop()
             raise SolverError(f"shaped stream: nominal model integration failed at t = {self._t:.3f} s")
         dv = tuple(((x1[3:] - x0[3:]) / self._dt).tolist())
         y0, v0 = tuple(x0[:3].tolist()), tuple(x0[3:].tolist())

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 from .solvers import ServoConstraintSolver, SolverError
 
-__all__ = ["FeedforwardSample", "FeedforwardStream"]
+__all__ = ["FeedforwardSample", "FeedforwardStream", "StreamBase"]
 
 
 @dataclass(frozen=True)
@@ -33,34 +33,54 @@ class FeedforwardSample:
     residual: float     #: ||F||_max after the step (Eq. 35)
 
 
-class FeedforwardStream:
-    """Wraps a servo-constraint solver for use one step ahead in a loop running at the solver's dt."""
+class StreamBase:
+    """Bookkeeping of every feedforward stream (this module's and those of crane_sc.core.baselines): the period
+    ``dt`` in s, the time ``t`` = t_k of the last point (None while stopped), ``running`` and ``stop()``.
 
-    def __init__(self, solver: ServoConstraintSolver):
-        self.solver = solver
-        self._last = None
+    A subclass sets ``_t`` in ``start`` and ``advance`` and calls ``stop()`` on a failure.
+    """
+
+    _what = "feedforward stream"  #: subject of the 'not started' error
+
+    def __init__(self, dt: float):
+        self._dt = dt
+        self._t = None
 
     @property
     def dt(self) -> float:
-        return self.solver.dt
+        return self._dt
 
     @property
     def running(self) -> bool:
-        return self._last is not None
+        return self._t is not None
 
     @property
     def t(self) -> float | None:
-        """Time t_k of the last solution point (the next sample will be for [t_k, t_k+1))."""
-        return None if self._last is None else self._last.t
+        """Time t_k of the last point (the next sample will be for [t_k, t_k+1)); None when stopped."""
+        return self._t
+
+    def stop(self) -> None:
+        """Forget the motion; the next use needs ``start`` (after a fault or a stop)."""
+        self._t = None
+
+    def _require_running(self) -> None:
+        if self._t is None:
+            raise SolverError(f"{self._what} not started")
+
+
+class FeedforwardStream(StreamBase):
+    """Wraps a servo-constraint solver for use one step ahead in a loop running at the solver's dt."""
+
+    def __init__(self, solver: ServoConstraintSolver):
+        super().__init__(solver.dt)
+        self.solver = solver
+        self._last = None  # StepResult at t_k
 
     def start(self, t0: float, ref0) -> None:
         """(Re)start at t0 from the consistent state of the reference sample ref0 = z_d(t0) (5, 2)."""
-        self._last = None
+        self.stop()
         self._last = self.solver.reset(t0, ref0)
-
-    def stop(self) -> None:
-        """Forget the solution; the next use needs ``start`` (after a fault or a stop)."""
-        self._last = None
+        self._t = self._last.t
 
     def advance(self, ref_next) -> FeedforwardSample:
         """Step to t_k + dt with ref_next = z_d(t_k + dt); returns the feedforward for [t_k, t_k + dt).
@@ -68,18 +88,17 @@ class FeedforwardStream:
         On SolverError the stream stops (``running`` becomes False) and the error propagates: the caller must
         bring the crane to a safe stop and restart from a consistent reference.
         """
-        if self._last is None:
-            raise SolverError("feedforward stream not started")
+        self._require_running()
         prev = self._last
         try:
             nxt = self.solver.step(ref_next)
         except (SolverError, ValueError):
-            self._last = None
+            self.stop()
             raise
         idt = 1.0 / self.solver.dt
         dv = tuple((b - a) * idt for a, b in zip(prev.v, nxt.v))
         if not all(map(math.isfinite, dv)):
-            self._last = None
+            self.stop()
             raise SolverError("non-finite desired acceleration")
-        self._last = nxt
+        self._last, self._t = nxt, nxt.t
         return FeedforwardSample(prev.t, nxt.u, prev.y, prev.v, dv, nxt.rope_force, nxt.iterations, nxt.residual)
