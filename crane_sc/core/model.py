@@ -13,9 +13,9 @@ Redundant coordinates (Eq. 12-14) y_r = [s, l, x2, z2]:
 with the rope force F_S = -2 m lambda l (> 0 for a hanging load, lambda < 0).
 
 Scalar functions use ``math`` on purpose: these are evaluated once per control step on 3-vectors, where
-numpy's per-call overhead would dominate. ``accelerations``, ``swing_rhs`` and ``rope_force`` also take numpy
-rows (y = (s, l, phi) with each entry an array, one column per sample): the UKF evaluates all its sigma points
-in one call.
+numpy's per-call overhead would dominate. ``accelerations``, ``drive_accelerations``, ``swing_rhs`` and the
+rope-force functions also take numpy rows (y = (s, l, phi) with each entry an array, one column per sample):
+the UKF evaluates all its sigma points in one call.
 """
 from __future__ import annotations
 
@@ -26,9 +26,8 @@ import numpy as np
 from .params import CraneParams
 
 __all__ = [
-    "mass_matrix", "forces", "accelerations", "output", "output_jacobian", "output_jacobian_dot",
-    "null_space", "load_state", "rope_force_from_lambda", "lambda_from_load_acceleration",
-    "generalized_from_load", "rope_force", "swing_rhs",
+    "mass_matrix", "forces", "accelerations", "drive_accelerations", "output", "load_state",
+    "rope_force_from_lambda", "generalized_from_load", "rope_force", "rope_force_from_accelerations", "swing_rhs",
 ]
 
 
@@ -49,9 +48,24 @@ def forces(y, v, p: CraneParams) -> np.ndarray:
 
 def accelerations(y, v, u, p: CraneParams):
     """v' = M^-1 (q - k + B u) of Eq. 7, solved in closed form. Returns a tuple (s'', l'', phi'')."""
+    dds, ddl = drive_accelerations(v, u, p)
+    return dds, ddl, swing_rhs(y, v, dds, p)
+
+
+def drive_accelerations(v, u, p: CraneParams, accel_limits=None):
+    """(s'', l'') = ((u_s - s') / tau_s, (u_l - l') / tau_l) of the drives (Eq. 3, 4), in m/s^2.
+
+    ``accel_limits`` (|s''| max, |l''| max) in m/s^2 clips them as the drives' torque limits do (the simulated
+    crane and the UKF's process model); None: pure Eq. 7.
+    """
     dds = (u[0] - v[0]) / p.tau_s
     ddl = (u[1] - v[1]) / p.tau_l
-    return dds, ddl, swing_rhs(y, v, dds, p)
+    if accel_limits is not None:
+        a_s, a_l = accel_limits
+        if isinstance(dds, np.ndarray) or isinstance(ddl, np.ndarray):
+            return np.minimum(np.maximum(dds, -a_s), a_s), np.minimum(np.maximum(ddl, -a_l), a_l)
+        return min(max(dds, -a_s), a_s), min(max(ddl, -a_l), a_l)
+    return dds, ddl
 
 
 def swing_rhs(y, v, dds, p: CraneParams) -> float:
@@ -63,25 +77,6 @@ def swing_rhs(y, v, dds, p: CraneParams) -> float:
 def output(y):
     """Load position z = h(y) = (x2, z2) of Eq. 8 (z down)."""
     return y[0] + y[1] * math.sin(y[2]), y[1] * math.cos(y[2])
-
-
-def output_jacobian(y) -> np.ndarray:
-    """C = dh/dy of Eq. 21."""
-    sp, cp = math.sin(y[2]), math.cos(y[2])
-    return np.array([[1.0, sp, y[1] * cp], [0.0, cp, -y[1] * sp]])
-
-
-def output_jacobian_dot(y, v) -> np.ndarray:
-    """C' = d/dt (dh/dy), so that z'' = C v' + C' v."""
-    sp, cp = math.sin(y[2]), math.cos(y[2])
-    l, dl, dphi = y[1], v[1], v[2]
-    return np.array([[0.0, cp * dphi, dl * cp - l * sp * dphi],
-                     [0.0, -sp * dphi, -dl * sp - l * cp * dphi]])
-
-
-def null_space(y) -> np.ndarray:
-    """D with C D = 0 (Eq. 22): D = [-l, l sin(phi), cos(phi)] (its scale is free)."""
-    return np.array([-y[1], y[1] * math.sin(y[2]), math.cos(y[2])])
 
 
 def load_state(y, v):
@@ -96,21 +91,22 @@ def rope_force_from_lambda(lam: float, l: float, p: CraneParams) -> float:
     return -2.0 * p.load_mass * lam * l
 
 
-def lambda_from_load_acceleration(z2: float, ddz2: float, p: CraneParams) -> float:
-    """Lagrange multiplier from the vertical load equation of Eq. 13: z2'' = g + 2 z2 lambda."""
-    return (ddz2 - p.g) / (2.0 * z2)
-
-
 def rope_force(y, v, u, p: CraneParams) -> float:
     """Rope force F_S in N from the generalized state and input (load acceleration along the rope).
 
     The load acceleration follows from Eq. 7 and Eq. 8; F_S = m sqrt(x2''^2 + (g - z2'')^2) with the sign of
     (g - z2'') - the rope can only pull, so a negative value flags an infeasible (slack-rope) state.
     """
-    dds, ddl, ddphi = accelerations(y, v, u, p)
+    dds, ddl = drive_accelerations(v, u, p)
+    return rope_force_from_accelerations(y, v, dds, ddl, p)
+
+
+def rope_force_from_accelerations(y, v, dds, ddl, p: CraneParams) -> float:
+    """Rope force F_S in N for given drive accelerations s'', l'' (m/s^2), e.g. clipped ones (see rope_force)."""
     sin, cos = _trig(y[2])
     sp, cp = sin(y[2]), cos(y[2])
     l, dl, dphi = y[1], v[1], v[2]
+    ddphi = (-p.g * sp - 2.0 * dphi * dl - cp * dds) / l   # swing_rhs, sharing sin and cos
     ddx2 = dds + ddl * sp + 2.0 * dl * cp * dphi + l * (cp * ddphi - sp * dphi * dphi)
     ddz2 = ddl * cp - 2.0 * dl * sp * dphi - l * (sp * ddphi + cp * dphi * dphi)
     # Along the rope direction e = (sin phi, cos phi) pointing from trolley to load: m a.e = m g cos phi - F_S
