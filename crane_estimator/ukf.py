@@ -187,9 +187,7 @@ class SwingEstimator:
         def f(x):
             d = np.empty_like(x)
             d[0:3] = x[3:6]
-            dds, ddl = (u[0] - x[3]) * (1.0 / p.tau_s), (u[1] - x[4]) * (1.0 / p.tau_l)
-            if alim is not None:
-                dds, ddl = np.minimum(np.maximum(dds, -alim[0]), alim[0]), np.minimum(np.maximum(ddl, -alim[1]), alim[1])
+            dds, ddl = model.drive_accelerations(x[3:5], u, p, alim)
             d[3], d[4], d[5] = dds, ddl, model.swing_rhs(x[0:3], x[3:6], dds, p)
             return d
 
@@ -204,15 +202,10 @@ class SwingEstimator:
 
     def _hx(self, sigmas, u, idx=(0, 1, 2)):
         """Measurements [s, l, F_S, s', l'][idx] of all sigma points (rows of ``sigmas``) at once; the drive
-        accelerations in F_S are clipped as in the process model (model.rope_force with the equivalent input)."""
+        accelerations in F_S are clipped as in the process model."""
         x = sigmas.T
-        if self._alim is None:
-            ui = u
-        else:  # the input that reproduces the clipped drive accelerations (u - v) / tau
-            p, a = self.p, self._alim
-            ui = (x[3] + p.tau_s * np.minimum(np.maximum((u[0] - x[3]) / p.tau_s, -a[0]), a[0]),
-                  x[4] + p.tau_l * np.minimum(np.maximum((u[1] - x[4]) / p.tau_l, -a[1]), a[1]))
-        full = (x[0], x[1], model.rope_force(x[0:3], x[3:6], ui, self.p), x[3], x[4])
+        dds, ddl = model.drive_accelerations(x[3:5], u, self.p, self._alim)
+        full = (x[0], x[1], model.rope_force_from_accelerations(x[0:3], x[3:6], dds, ddl, self.p), x[3], x[4])
         return np.stack([full[i] for i in idx], axis=1)
 
     def _sqrt(self, a):

@@ -252,14 +252,9 @@ class CranePlant:
 
     def _drive_accel(self, x, u):
         """(s'', l'') of Eq. 3, 4, clipped to the acceleration limits and to zero at a blocking end stop."""
-        p = self.config.params
-        acc = [(u[0] - x[3]) / p.tau_s, (u[1] - x[4]) / p.tau_l]
-        for i in range(2):
-            if self._alim is not None:
-                acc[i] = min(max(acc[i], -self._alim[i]), self._alim[i])
-            if self._blocked[i]:
-                acc[i] = 0.0
-        return acc
+        dds, ddl = model.drive_accelerations(x[3:5], u, self.config.params, self._alim)
+        blocked = self._blocked
+        return 0.0 if blocked[0] else dds, 0.0 if blocked[1] else ddl
 
     def _rhs(self, t, x, u):
         p = self.config.params
@@ -306,10 +301,10 @@ class CranePlant:
     def true_rope_force(self) -> float:
         """Rope force F_S in N at the current state (disturbance included)."""
         self._check_ready()
-        p, x = self.config.params, self._x
+        x = self._x
         dds, ddl = self._drive_accel(x, self._u)
-        u_eff = (x[3] + p.tau_s * dds, x[4] + p.tau_l * ddl)  # reproduces the clipped accelerations
-        return model.rope_force(x[0:3], x[3:6], u_eff, p) + self._fd(self._t) * math.sin(x[2])
+        return (model.rope_force_from_accelerations(x[0:3], x[3:6], dds, ddl, self.config.params)
+                + self._fd(self._t) * math.sin(x[2]))
 
     def load_position(self) -> tuple:
         """True load position (x2, z2) in m, z down (Eq. 8)."""
