@@ -210,12 +210,9 @@ class FeedbackSupervisor:
         """Watchdog at the control rate: trips on stale inputs; returns a ramp command while estimates stop."""
         self._clock(now_ns)
         self.counts["ticks"] += 1
-        est_stale, ff_stale = self._stale(self.est_arrival, now_ns), self._stale(self.ff_arrival, now_ns)
-        if self.state == TRACKING and (est_stale or ff_stale):
-            self.counts["watchdog_trips"] += 1
-            self._stop(f"watchdog: {'state estimate' if est_stale else 'feedforward'} older than "
-                       f"{self.timeout_ns * 1e-9:g} s", fault=True)
-        if est_stale and self.est_arrival is not None:   # estimates stopped (not: not started yet)
+        # a stale input while tracking already tripped the watchdog in _clock -> _gaps (inputs are never missing
+        # while tracking: a start needs both, a clock jump that forgets them stops)
+        if self.est_arrival is not None and self._stale(self.est_arrival, now_ns):   # stopped (not: not started)
             self.pending = self.rest = None
             self._damp_ok = False   # the estimator may restart: its swing is unverified (module docstring)
             cmd = self._ramp(None)
