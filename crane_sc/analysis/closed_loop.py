@@ -43,8 +43,12 @@ LAB_NOISE = MeasurementNoise.from_sensors(LAB_SENSORS)
 
 
 def lab_plant_config(params: CraneParams | None = None, limits: Limits | None = None, dt: float = 0.01,
-                     noise: bool = True, seed: int = 0, **kw) -> PlantConfig:
-    """Plant with the laboratory sensor noise (or none), the given true parameters and limits."""
+                     noise: bool = True, seed: int = 0, tau_factor: float = 1.0, **kw) -> PlantConfig:
+    """Plant with the laboratory sensor noise (or none), the given true parameters and limits; ``tau_factor``
+    scales the true actuator time constants tau_s, tau_l (model mismatch of the drives)."""
+    if tau_factor != 1.0:
+        params = params or CraneParams()
+        params = params.with_(tau_s=tau_factor * params.tau_s, tau_l=tau_factor * params.tau_l)
     return PlantConfig.for_crane(params, limits, dt, LAB_SENSORS if noise else None, seed, **kw)
 
 
@@ -89,14 +93,14 @@ class LoopResult:
                                 self.u, self.u_d, self.rope_force])
 
 
-def _loop(plant, stream, traj, ctrl, est, t0, n_steps, params, pre_inputs=None, t_on=None):
-    """Run n_steps periods; before t_on (if given) the open-loop ``pre_inputs(t)`` drive the crane."""
+def _loop(plant, meas, stream, traj, ctrl, est, n_steps, pre_inputs=None, t_on=None):
+    """Run n_steps periods from t = 0, where the plant was reset and measured ``meas``; before t_on (if given)
+    the open-loop ``pre_inputs(t)`` drive the crane."""
     dt = plant.config.dt
     rows = []
-    meas = plant.last_measurement if hasattr(plant, "last_measurement") else None
     u_prev = (0.0, 0.0)
     for k in range(n_steps + 1):
-        t = t0 + k * dt
+        t = k * dt
         _, y, v = plant.true_state
         if est is not None:
             if k > 0:
@@ -127,7 +131,7 @@ def _loop(plant, stream, traj, ctrl, est, t0, n_steps, params, pre_inputs=None, 
     return np.array(rows)
 
 
-def _result(tab, tf, meta, limits):
+def _result(tab, tf, meta):
     c = {n: i for i, n in enumerate(LoopResult.COLUMNS)}
     g = lambda *names: tab[:, [c[n] for n in names]]  # noqa: E731
     res = LoopResult(t=tab[:, 0], z_d=g("zd_x", "zd_z"), z=g("z_x", "z_z"), z_hat=g("zhat_x", "zhat_z"),
@@ -137,16 +141,22 @@ def _result(tab, tf, meta, limits):
     return res
 
 
+def _phi_estimate_rms_deg(res: LoopResult) -> float:
+    """RMS error of the swing angle estimate in deg over the run."""
+    return float(np.degrees(np.sqrt(np.mean((res.y_hat[:, 2] - res.y[:, 2]) ** 2))))
+
+
 def run_closed_loop(traj, controller: str = "sc+lqr", estimator: str = "ukf", formulation: str = "gc3",
                     params: CraneParams | None = None, limits: Limits | None = None,
                     plant_config: PlantConfig | None = None, dt: float = 0.01, initial_trolley_error: float = 0.0,
                     t_settle: float = 5.0, newton_max: int = 1, stream=None,
-                    schedule: bool = False) -> LoopResult:
+                    schedule: bool = False, metrics_tf: float | None = None) -> LoopResult:
     """Track ``traj`` from rest at its start (trolley offset by ``initial_trolley_error`` m) for tf + t_settle s.
 
     ``params`` is the controller's model; ``plant_config.params`` the true crane (model mismatch when they
     differ). ``estimator`` is 'ukf' or 'truth'. ``stream``: a ready-made feedforward stream with the
     FeedforwardStream interface (e.g. crane_sc.core.baselines) used instead of ``make_solver(formulation)``.
+    ``metrics_tf``: end of the motion in s for the metrics (default traj.tf; a shaper's motion ends later).
     """
     params = params or CraneParams()
     limits = limits or Limits()
@@ -156,23 +166,23 @@ def run_closed_loop(traj, controller: str = "sc+lqr", estimator: str = "ukf", fo
     fs0, fsf = flat_state(traj.sample(0.0), params), flat_state(traj.sample(traj.tf), params)
     plant = CranePlant(plant_config)
     y0 = (fs0.y[0] + initial_trolley_error, fs0.y[1], 0.0)
-    plant.last_measurement = plant.reset(y0)
+    meas = plant.reset(y0)
     est = None
     if estimator == "ukf":
         est = SwingEstimator(params, dt, measurement_noise=LAB_NOISE, accel_limits=limits.accel)
-        m = plant.last_measurement
-        est.reset((m.s, m.l, 0.0))
+        est.reset((meas.s, meas.l, 0.0))
     if stream is None:
         stream = FeedforwardStream(make_solver(formulation, params, dt, newton_max))
     stream.start(0.0, traj.sample(0.0))
     ctrl = make_controller(controller, params, limits, dt, l_f=fsf.y[1], schedule=schedule)
     n = int(round((traj.tf + t_settle) / dt))
-    tab = _loop(plant, stream, traj, ctrl, est, 0.0, n, params)
+    tab = _loop(plant, meas, stream, traj, ctrl, est, n)
     meta = dict(trajectory=getattr(traj, "name", ""), controller=controller, estimator=estimator,
                 formulation=formulation, dt=dt, initial_trolley_error=initial_trolley_error)
-    res = _result(tab, traj.tf, meta, limits)
-    res.metrics = run_metrics(res.t, res.z_d, res.z, res.y[:, 2], res.u, res.y, tf=traj.tf, limits=limits)
-    res.metrics["phi_estimate_rms_deg"] = float(np.degrees(np.sqrt(np.mean((res.y_hat[:, 2] - res.y[:, 2]) ** 2))))
+    res = _result(tab, traj.tf, meta)
+    res.metrics = run_metrics(res.t, res.z_d, res.z, res.y[:, 2], res.u, res.y,
+                              tf=traj.tf if metrics_tf is None else metrics_tf, limits=limits)
+    res.metrics["phi_estimate_rms_deg"] = _phi_estimate_rms_deg(res)
     return res
 
 
@@ -185,7 +195,7 @@ def run_swing_damping(controller: str = "smc", estimator: str = "ukf", params: C
     limits = limits or Limits()
     plant_config = plant_config or lab_plant_config(params, limits, dt)
     plant = CranePlant(plant_config)
-    plant.last_measurement = plant.reset(FIG4_START)
+    meas = plant.reset(FIG4_START)
     est = None
     if estimator == "ukf":
         est = SwingEstimator(params, dt, measurement_noise=LAB_NOISE, accel_limits=limits.accel)
@@ -195,10 +205,9 @@ def run_swing_damping(controller: str = "smc", estimator: str = "ukf", params: C
     stream = FeedforwardStream(make_solver(formulation, params, dt))
     ctrl = None if free else make_controller(controller, params, limits, dt, l_f=FIG4_START[1])
     n = int(round((t_on + t_feedback) / dt))
-    tab = _loop(plant, stream, None, ctrl, est, 0.0, n, params, pre_inputs=disturbance_experiment_inputs,
+    tab = _loop(plant, meas, stream, None, ctrl, est, n, pre_inputs=disturbance_experiment_inputs,
                 t_on=math.inf if free else t_on)
-    res = _result(tab, t_on, dict(experiment="swing-damping", controller=controller, estimator=estimator, dt=dt),
-                  limits)
+    res = _result(tab, t_on, dict(experiment="swing-damping", controller=controller, estimator=estimator, dt=dt))
     on = res.t >= t_on - 1e-9
     phi_deg = np.degrees(np.abs(res.y[:, 2]))
     res.metrics = {
@@ -208,7 +217,7 @@ def run_swing_damping(controller: str = "smc", estimator: str = "ukf", params: C
         "time_to_0.1deg_s": _time_below(res.t[on], phi_deg[on], 0.1, t_on),
         "residual_swing_deg": float(phi_deg[res.t >= res.t[-1] - 2.0].max()),
         "peak_command_m_s": [float(np.abs(res.u[on, 0]).max()), float(np.abs(res.u[on, 1]).max())],
-        "phi_estimate_rms_deg": float(np.degrees(np.sqrt(np.mean((res.y_hat[:, 2] - res.y[:, 2]) ** 2)))),
+        "phi_estimate_rms_deg": _phi_estimate_rms_deg(res),
     }
     return res
 

@@ -50,7 +50,7 @@ from ..core.params import CraneParams, Limits
 from ..core.solvers import SolverError, make_solver
 from ..core.trajectory import PAPER_TRAJECTORIES, line, paper_trajectory
 from .closed_loop import lab_plant_config, run_closed_loop
-from .metrics import run_metrics, settling_time
+from .metrics import settling_time
 
 __all__ = ["METHODS", "FEEDBACK", "SCENARIOS", "CONDITIONS", "Case", "make_stream", "scenario_trajectory",
            "default_cases", "run_case", "METRIC_KEYS", "run_comparison", "path_deviation", "markdown_table", "TABLE_COLUMNS", "GOAL_TOL_M", "GOAL_TOL_DEG"]
@@ -151,9 +151,8 @@ def run_case(case: Case, dt: float = 0.01, settle: float = 5.0, keep_run: bool =
     params, limits = CraneParams(), Limits()
     traj, trolley_error = scenario_trajectory(case.scenario)
     factor, gust = CONDITIONS[case.condition]
-    true = params.with_(tau_s=factor * params.tau_s, tau_l=factor * params.tau_l)
     dist = Gust(0.5 * traj.tf, GUST_DURATION, GUST_AMPLITUDE) if gust else None
-    cfg = lab_plant_config(true, limits, dt, disturbance=dist)
+    cfg = lab_plant_config(params, limits, dt, tau_factor=factor, disturbance=dist)
     stream = make_stream(case.method, params, dt, traj)
     extension = 0.0
     if isinstance(stream, ShapedStream):
@@ -165,12 +164,12 @@ def run_case(case: Case, dt: float = 0.01, settle: float = 5.0, keep_run: bool =
     try:
         res = run_closed_loop(traj, FEEDBACK[case.feedback], estimator, params=params, limits=limits,
                               plant_config=cfg, dt=dt, initial_trolley_error=trolley_error,
-                              t_settle=extension + settle, stream=stream)
+                              t_settle=extension + settle, stream=stream, metrics_tf=motion_end)
     except (SolverError, ControllerError, PlantError) as exc:
         return dict(base, **{k: math.nan for k in METRIC_KEYS}, violated="", error=f"{type(exc).__name__}: {exc}",
                     wall_s=time.perf_counter() - t_wall)
     res.meta.update(formulation=case.method, scenario=case.scenario, condition=case.condition)
-    m = run_metrics(res.t, res.z_d, res.z, res.y[:, 2], res.u, res.y, tf=motion_end, limits=limits)
+    m = res.metrics   # taken over the method's own motion (metrics_tf)
     path = np.array([traj.sample(t)[0] for t in np.linspace(0.0, traj.tf, 4001)])
     goal_err = np.hypot(*(res.z - np.asarray(traj.goal)).T)
     row = dict(base, path_err_max=m["max_load_error_m"], path_err_rms=m["rms_load_error_m"],
@@ -225,8 +224,9 @@ def _describe(row: dict) -> str:
 
 
 def run_comparison(cases, jobs: int | None = None, dt: float = 0.01, settle: float = 5.0, quiet: bool = False,
-                   estimator: str = "ukf", stream=None) -> list:
-    """Run all cases (``jobs`` worker processes; default: up to 2) and return the rows in case order.
+                   estimator: str = "ukf", stream=None, keep=()) -> list:
+    """Run all cases (``jobs`` worker processes; default: up to 2) and return the rows in case order; the rows of
+    the cases in ``keep`` also hold their LoopResult under 'run' (run_case's ``keep_run``).
 
     One progress line per finished case goes to ``stream`` (default: standard error) unless ``quiet``.
     """
@@ -241,11 +241,11 @@ def run_comparison(cases, jobs: int | None = None, dt: float = 0.01, settle: flo
 
     if jobs <= 1:
         for i, c in enumerate(cases):
-            rows[i] = run_case(c, dt, settle, estimator=estimator)
+            rows[i] = run_case(c, dt, settle, c in keep, estimator)
             report(i, i + 1)
         return rows
     with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = {pool.submit(run_case, c, dt, settle, False, estimator): i for i, c in enumerate(cases)}
+        futures = {pool.submit(run_case, c, dt, settle, c in keep, estimator): i for i, c in enumerate(cases)}
         for done, fut in enumerate(as_completed(futures), 1):
             i = futures[fut]
             rows[i] = fut.result()

@@ -103,18 +103,20 @@ def _heatmaps(rows, panels, path: str, title: str) -> None:
     plt.close(fig)
 
 
-def _run_plot(rows, path: str, dt: float, settle: float, estimator: str) -> None:
+def plotted_cases(cases) -> list:
+    """The cases of compare_runs.png: the first scenario and condition without feedback (all of its cases if it
+    has none without)."""
+    first = (cases[0].scenario, cases[0].condition)
+    same = [c for c in cases if (c.scenario, c.condition) == first]
+    return [c for c in same if c.feedback == "none"] or same
+
+
+def _run_plot(rows, path: str) -> None:
+    """compare_runs.png from the rows that hold their run (run_comparison's ``keep``: the plotted_cases)."""
     from ..analysis.plots import plot_runs
 
     first = (rows[0]["scenario"], rows[0]["condition"])
-    picks = [r for r in rows if (r["scenario"], r["condition"]) == first and r["feedback"] == "none"] or \
-        [r for r in rows if (r["scenario"], r["condition"]) == first]
-    runs = {}
-    for r in picks:
-        case = compare.Case(r["scenario"], r["condition"], r["method"], r["feedback"])
-        out = compare.run_case(case, dt, settle, keep_run=True, estimator=estimator)
-        if "run" in out:
-            runs[f"{r['method']}+{r['feedback']}"] = out["run"]
+    runs = {f"{r['method']}+{r['feedback']}": r["run"] for r in rows if "run" in r}
     if runs:
         plot_runs(runs, path, f"{first[0]}, {first[1]}: servo-constraints vs flatness vs input shaping")
 
@@ -141,12 +143,14 @@ def run(args) -> int:
         raise CLIError("--jobs must be >= 0")
     out = ensure_dir(args.out_dir)
     print(f"crane-sc compare: {len(cases)} runs", file=sys.stderr)
-    rows = compare.run_comparison(cases, args.jobs or None, args.dt, args.settle, estimator=args.estimator)
+    keep = () if args.no_plots else set(plotted_cases(cases))
+    rows = compare.run_comparison(cases, args.jobs or None, args.dt, args.settle, estimator=args.estimator,
+                                  keep=keep)
     write_rows(rows, out)
     if not args.no_plots:
         _heatmaps(rows, TRACKING, os.path.join(out, "compare_tracking.png"), "tracking and swing")
         _heatmaps(rows, EFFORT, os.path.join(out, "compare_effort.png"), "command effort and limits")
-        _run_plot(rows, os.path.join(out, "compare_runs.png"), args.dt, args.settle, args.estimator)
+        _run_plot(rows, os.path.join(out, "compare_runs.png"))
     print(compare.markdown_table(rows))
     failed = [r for r in rows if r["error"]]
     for r in failed:

@@ -46,8 +46,7 @@ def write_run(res, out_dir: str, stem: str) -> None:
 
 
 def plant_for(args, params: CraneParams, limits: Limits):
-    true = params.with_(tau_s=params.tau_s * args.tau_factor, tau_l=params.tau_l * args.tau_factor)
-    return closed_loop.lab_plant_config(true, limits, args.dt, noise=not args.no_noise)
+    return closed_loop.lab_plant_config(params, limits, args.dt, noise=not args.no_noise, tau_factor=args.tau_factor)
 
 
 def run(args) -> int:
