@@ -20,24 +20,22 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from crane_estimator.node import SwingEstimatorNode
 from crane_sc.core.model import output
 from crane_sc.core.params import Limits
-from crane_sc.interfaces import ESTIMATE_JOINTS, MEASURED_JOINTS
+from crane_sc.interfaces import ESTIMATE_JOINTS, MEASURED_JOINTS, NODE_NAMES
 from crane_sc.nodes.conversions import (estimate_from_msg, feedforward_msg, joint_state_msg,
                                         point_msg, reference_msg, stamp_ns, wrench_msg)
-from crane_sc.nodes.feedback_controller import FeedbackController
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
-from crane_sc.nodes.sc_feedforward import ScFeedforward
-from crane_sc.nodes.trajectory_generator import TrajectoryGenerator
-from crane_sim.node import CraneSimNode
-from ros_harness import ros  # noqa: F401 - fixture
+from ros_harness import node_classes, ros  # noqa: F401 - fixture
 
 DT_NS = 10_000_000
 DT = DT_NS * 1e-9
 S_NS = 1_000_000_000
 LIM = Limits()   # the shipped operating limits (config/crane_sc.yaml): |u_s| <= 3, |u_l| <= 2 m/s, 3 m/s^2
-NODES = ("trajectory_generator", "sc_feedforward", "feedback_controller", "swing_estimator", "crane_sim")
+#: CraneGraph attribute -> node name, in the order the graph creates them (crane_sim first: the clock source)
+GRAPH = {"sim": "crane_sim", "gen": "trajectory_generator", "ff": "sc_feedforward", "ctl": "feedback_controller",
+         "est": "swing_estimator"}
+assert sorted(GRAPH.values()) == sorted(NODE_NAMES)
 RELIABLE = subscription_qos("commands")   # reliable, depth 10: the test's own recorders lose nothing
 
 
@@ -92,12 +90,13 @@ class CraneGraph:
 
     def __init__(self, ros, relay: str | None = None, seed: int = 0, **params):
         self.ros, self.relay = ros, None
-        p = {n: {"diagnostics.period": 0.2, **params.get(n, {})} for n in NODES}
+        p = {n: {"diagnostics.period": 0.2, **params.get(n, {})} for n in NODE_NAMES}
         p["crane_sim"].setdefault("sim_time.publish_clock", True)
         p["feedback_controller"].setdefault("autostart", True)
-        est_topics, cmd_topic = {}, "/velocity_controller/commands"
+        cmd_topic = "/velocity_controller/commands"
         if relay == "estimator":
-            est_topics = {"topics.joint_states": "/relay/joint_states", "topics.rope_force": "/relay/rope_force"}
+            p["swing_estimator"].update({"topics.joint_states": "/relay/joint_states",
+                                         "topics.rope_force": "/relay/rope_force"})
             self.relay_js = Relay(ros.context, {"/joint_states": "/relay/joint_states"}, JointState, seed,
                                   "relay_joint_states")
             self.relay_force = Relay(ros.context, {"/rope_force": "/relay/rope_force"}, WrenchStamped, seed + 1,
@@ -110,25 +109,18 @@ class CraneGraph:
             self.relays = (self.relay,)
         else:
             self.relays = ()
+        p["feedback_controller"]["topics.commands"] = cmd_topic
         for r in self.relays:
-            ros.executor.add_node(r)
-            ros._nodes.append(r)
-        self.params = p
-        self.est_params = {**p["swing_estimator"], **est_topics}
-        self.sim = ros.add(CraneSimNode, **p["crane_sim"])
-        self.gen = ros.add(TrajectoryGenerator, use_sim_time=True, **p["trajectory_generator"])
-        self.ff = ros.add(ScFeedforward, use_sim_time=True, **p["sc_feedforward"])
-        self.cmd_topic = cmd_topic
-        self.ctl = ros.add(FeedbackController, use_sim_time=True, **p["feedback_controller"],
-                           **{"topics.commands": cmd_topic})
-        self.est = ros.add(SwingEstimatorNode, use_sim_time=True, **self.est_params)
+            ros.adopt(r)
+        self.node_params = {attr: p[name] for attr, name in GRAPH.items()}   #: attribute -> parameters
         self.truth, self.ref, self.cmd_times, self.diag = {}, {}, [], {}
+        for attr in GRAPH:
+            self._create(attr)
         h = ros.helper
         self._subs = [
             h.create_subscription(JointState, "/crane_sim/true_state", self._on_truth, RELIABLE),
             h.create_subscription(Float64MultiArray, cmd_topic, self._on_cmd, RELIABLE),   # the controller's
             h.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, RELIABLE)]
-        self._tap(self.gen.pub_ref, self._on_ref)   # the generator's own references (tests inject others)
         self.status = ros.recorder(String, "/crane/plan_status", subscription_qos("plan_status"))
         self.pub_request = ros.publisher(String, "/crane/trajectory_request", publisher_qos("trajectory_request"))
         self.pub_goal = ros.publisher(PointStamped, "/crane/goal", publisher_qos("goal"))
@@ -214,32 +206,25 @@ class CraneGraph:
         return n0
 
     def call(self, name: str, request):
-        client = self.clients[name]
-        assert client.wait_for_service(timeout_sec=10.0)
-        fut = client.call_async(request)
-        assert self.ros.wait_for(fut.done, 10.0)
-        return fut.result()
+        return self.ros.call(self.clients[name], request)
 
     def kill(self, node) -> None:
         """Destroy ``node`` (a crash of its process, as far as the others can tell)."""
-        self.ros.executor.remove_node(node)
-        self.ros._nodes.remove(node)
-        node.destroy_node()
+        self.ros.remove(node)
 
-    def restart(self, attr: str, **overrides):
-        """Create node ``attr`` ('gen', 'ff', 'ctl', 'est' or 'sim') again with its parameters (a respawn)."""
-        cls, name = {"gen": (TrajectoryGenerator, "trajectory_generator"), "ff": (ScFeedforward, "sc_feedforward"),
-                     "ctl": (FeedbackController, "feedback_controller"),
-                     "est": (SwingEstimatorNode, "swing_estimator"), "sim": (CraneSimNode, "crane_sim")}[attr]
-        params = self.est_params if attr == "est" else self.params[name]
-        if attr == "ctl":
-            params = {**params, "topics.commands": self.cmd_topic}
-        clock = {} if attr == "sim" else {"use_sim_time": True}   # crane_sim is the clock source
-        node = self.ros.add(cls, **clock, **{**params, **overrides})
+    def _create(self, attr: str, **overrides):
+        """Node ``attr`` (GRAPH) with its parameters and ``overrides``; crane_sim is the clock source, the others
+        run on sim time. The generator's own references are recorded (tests inject others)."""
+        clock = {} if attr == "sim" else {"use_sim_time": True}
+        node = self.ros.add(node_classes()[GRAPH[attr]], **clock, **{**self.node_params[attr], **overrides})
         setattr(self, attr, node)
         if attr == "gen":
             self._tap(node.pub_ref, self._on_ref)
         return node
+
+    def restart(self, attr: str, **overrides):
+        """Create node ``attr`` ('gen', 'ff', 'ctl', 'est' or 'sim') again with its parameters (a respawn)."""
+        return self._create(attr, **overrides)
 
     # ------------------------------------------------------------------------------------------ evaluation
     def load_errors(self, t_from: int = 0, t_to: int | None = None) -> np.ndarray:
@@ -364,8 +349,6 @@ _TYPES = {"joint_states": JointState, "rope_force": WrenchStamped, "state_estima
 _TOPICS = {"joint_states": "/joint_states", "rope_force": "/rope_force", "state_estimate": "/crane/state_estimate",
            "feedforward": "/crane/feedforward", "reference": "/crane/reference", "goal": "/crane/goal",
            "trajectory_request": "/crane/trajectory_request"}
-_DIAG_NAME = {"est": "swing_estimator", "ctl": "feedback_controller", "gen": "trajectory_generator",
-              "ff": "sc_feedforward", "sim": "crane_sim"}
 
 
 def test_invalid_messages_on_every_input_are_dropped_counted_and_never_reach_the_command(ros):  # noqa: F811
@@ -414,7 +397,7 @@ def test_invalid_messages_on_every_input_are_dropped_counted_and_never_reach_the
     assert g.ff.diag.counters["restarts"] == 3 and g.ff.diag.counters["solver_errors"] == 0
     # every drop is on /diagnostics, under the counter of its kind
     for (attr, c), n in expected.items():
-        g.wait_diag(_DIAG_NAME[attr], lambda kv, c=c, n=n: int(kv.get(c, -1)) >= n)
+        g.wait_diag(GRAPH[attr], lambda kv, c=c, n=n: int(kv.get(c, -1)) >= n)
     assert len(g.events("refused")) == sum(1 for i in INJECTIONS if ("gen", "refused") in i[3])
 
 

@@ -26,7 +26,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from crane_sc.core.model import output
 from ros_harness import ros  # noqa: F401 - fixture
-from test_faults import DT_NS, LIM, S_NS, CraneGraph, assert_commands_safe, assert_state_within_limits, check_stop
+from test_faults import DT_NS, GRAPH, LIM, S_NS, CraneGraph, assert_commands_safe, assert_state_within_limits, check_stop
 
 #: lockstep timeout (wall s) while a node is dead: its missing answers cost this much each, 10x the answer time
 FAST_TIMEOUT = {"sim_time.command_timeout": 0.05}
@@ -357,8 +357,7 @@ def test_parameter_storm_during_motion_refuses_the_invalid_applies_the_valid_and
     assert all(c.wait_for_services(timeout_sec=10.0) for c in clients.values())
     t_start = g.start("paper1")
     g.run(0.5)
-    nodes = {"feedback_controller": g.ctl, "trajectory_generator": g.gen, "sc_feedforward": g.ff,
-             "swing_estimator": g.est, "crane_sim": g.sim}
+    nodes = {name: getattr(g, attr) for attr, name in GRAPH.items()}
     steps0, received0 = g.sim.diag.counters["steps"], g.sim.diag.counters["commands_received"]
     refused, applied, rounds = [], 0, 7
     for r in range(rounds):

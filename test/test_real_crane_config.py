@@ -2,19 +2,13 @@
 import importlib
 
 import pytest
-import rclpy
 import yaml
-from rclpy.context import Context
-from rclpy.signals import SignalHandlerOptions
 
 from crane_sc.bringup.processes import NODE_MODULES
 from crane_sc.interfaces import NODE_NAMES
-from ros_harness import REPO
+from ros_harness import REPO, node_classes, node_in_context
 
 REAL = REPO / "config" / "real_crane.yaml"
-CLASSES = {"trajectory_generator": "TrajectoryGenerator", "sc_feedforward": "ScFeedforward",
-           "feedback_controller": "FeedbackController", "swing_estimator": "SwingEstimatorNode",
-           "crane_sim": "CraneSimNode"}
 
 
 def _flatten(d: dict, prefix: str = "") -> dict:
@@ -38,20 +32,7 @@ def _declared(node: str) -> set:
 
 def _construct(node: str, ros_args):
     """The node object built in a fresh context whose global arguments are ``ros_args`` (as ros2 run gives)."""
-    ctx = Context()
-    rclpy.init(args=["crane_sc_test", "--ros-args", *ros_args], context=ctx,
-               signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        cls = getattr(importlib.import_module(NODE_MODULES[node]), CLASSES[node])
-        return cls(context=ctx), ctx
-    except BaseException:
-        ctx.try_shutdown()
-        raise
-
-
-def _close(n, ctx):
-    n.destroy_node()
-    ctx.try_shutdown()
+    return node_in_context(node_classes()[node], ros_args)
 
 
 @pytest.mark.parametrize("path", [REAL, REPO / "config" / "crane_sc.yaml"], ids=lambda p: p.name)
@@ -72,23 +53,17 @@ def test_real_crane_yaml_loads_into_the_node(node):
     the file's (node section over /**)."""
     secs = _sections(REAL)
     want = {k: v for k, v in {**secs["/**"], **secs.get(node, {})}.items() if k in _declared(node)}
-    n, ctx = _construct(node, ["--params-file", str(REAL)])
-    try:
+    with _construct(node, ["--params-file", str(REAL)]) as n:
         got = {k: n.get_parameter(k).value for k in want}
-    finally:
-        _close(n, ctx)
     got = {k: list(v) if not isinstance(v, (str, bool, int, float)) else v for k, v in got.items()}
     assert got == want
 
 
 def test_rope_force_remapping_of_the_guide_reaches_the_estimator():
     """docs/real_crane.md: with the default topic names, remap /rope_force to the broadcaster's ~/wrench."""
-    n, ctx = _construct("swing_estimator", ["--params-file", str(REPO / "config" / "crane_sc.yaml"),
-                                            "-r", "/rope_force:=/force_torque_sensor_broadcaster/wrench"])
-    try:
+    with _construct("swing_estimator", ["--params-file", str(REPO / "config" / "crane_sc.yaml"),
+                                        "-r", "/rope_force:=/force_torque_sensor_broadcaster/wrench"]) as n:
         topics = {s.topic_name for s in n.subscriptions}
-    finally:
-        _close(n, ctx)
     assert "/force_torque_sensor_broadcaster/wrench" in topics and "/rope_force" not in topics
 
 
