@@ -12,7 +12,7 @@ from dataclasses import dataclass, field, fields, replace
 
 __all__ = [
     "STATE_NAMES", "JOINT_NAMES", "SWING_JOINT", "INPUT_NAMES", "G_STANDARD",
-    "CraneParams", "Limits", "SensorNoise", "ParameterError",
+    "CraneParams", "Limits", "SensorNoise", "ParameterError", "check_vector", "check_dt",
 ]
 
 #: Order of the generalized coordinates y = [s, l, phi] (Eq. 1); v = y' uses the same order.
@@ -29,6 +29,32 @@ G_STANDARD = 9.80665
 
 class ParameterError(ValueError):
     """A physical parameter, limit or tuning value that makes no physical or numerical sense."""
+
+
+def check_vector(x, n: int, name: str, error: type = ParameterError) -> tuple:
+    """Return ``x`` as a tuple of ``n`` finite Python floats, or raise ``error`` (an exception class).
+
+    Accepts any sequence (tuple, list, 1-D numpy array). Plain Python on purpose: it runs on every command and
+    measurement, and for a few floats it costs a tenth of numpy's asarray-and-check.
+    """
+    try:
+        size = len(x)
+        out = tuple(float(c) for c in x) if size == n else None
+    except (TypeError, ValueError) as exc:
+        raise error(f"{name} must be a sequence of {n} numbers, got {x!r}") from exc
+    if out is None:
+        raise error(f"{name} must have {n} entries, got {size}")
+    for c in out:
+        if not math.isfinite(c):
+            raise error(f"{name} contains a non-finite value: {out!r}")
+    return out
+
+
+def check_dt(dt, error: type = ParameterError) -> float:
+    """Control period in s: finite and in (0, 1] s, else raise ``error`` (an exception class)."""
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not math.isfinite(dt) or not 0.0 < dt <= 1.0:
+        raise error(f"control period dt must be in (0, 1] s, got {dt!r}")
+    return float(dt)
 
 
 def _check_finite(obj) -> None:
