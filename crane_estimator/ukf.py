@@ -31,7 +31,7 @@ from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from crane_sc.core import model
-from crane_sc.core.params import STATE_NAMES, CraneParams, Limits, SensorNoise
+from crane_sc.core.params import STATE_NAMES, CraneParams, Limits, SensorNoise, check_vector
 
 __all__ = ["EstimatorError", "EstimatorDivergedError", "MeasurementNoise", "SwingEstimator",
            "STATE", "MEASUREMENT_NAMES"]
@@ -61,13 +61,11 @@ def _pos(x, what: str) -> float:
     return float(x)
 
 
-def _vec(x, n: int, what: str, positive: bool = False) -> np.ndarray:
-    try:
-        a = np.asarray(x, dtype=float).reshape(-1)
-    except (TypeError, ValueError) as exc:
-        raise EstimatorError(f"{what} must be {n} numbers, got {x!r}") from exc
-    if a.shape != (n,) or not np.all(np.isfinite(a)) or (positive and not np.all(a > 0.0)):
-        raise EstimatorError(f"{what} must be {n} finite{' positive' if positive else ''} numbers, got {x!r}")
+def _vec(x, n: int, what: str, positive: bool = False) -> tuple:
+    """``x`` as ``n`` finite (optionally positive) floats, else EstimatorError."""
+    a = check_vector(x, n, what, error=EstimatorError)
+    if positive and not min(a) > 0.0:
+        raise EstimatorError(f"{what} must be {n} positive numbers, got {x!r}")
     return a
 
 
@@ -156,8 +154,8 @@ class SwingEstimator:
             substeps = max(1, math.ceil(self.dt / min(params.tau_s, params.tau_l) - 1e-9))
         if isinstance(substeps, bool) or not isinstance(substeps, int) or not 1 <= substeps <= 100:
             raise EstimatorError(f"substeps must be an integer in [1, 100], got {substeps!r}")
-        self._initial_std = _vec(initial_std, 6, "initial_std", positive=True)
-        self._alim = None if accel_limits is None else tuple(_vec(accel_limits, 2, "accel_limits", True))
+        self._initial_std = np.array(_vec(initial_std, 6, "initial_std", positive=True))
+        self._alim = None if accel_limits is None else _vec(accel_limits, 2, "accel_limits", True)
         self._substeps = substeps
         self.use_velocity = bool(use_velocity)
         self._channels = MEASUREMENT_NAMES if self.use_velocity else MEASUREMENT_NAMES[:3]
@@ -230,13 +228,13 @@ class SwingEstimator:
     def reset(self, y, v=None, std=None) -> None:
         """Start from y = (s, l, phi), v = y' (default: at rest) with initial standard deviations ``std``."""
         y = _vec(y, 3, "y = (s, l, phi)")
-        v = np.zeros(3) if v is None else _vec(v, 3, "v")
+        v = (0.0, 0.0, 0.0) if v is None else _vec(v, 3, "v")
         if not y[1] > 0.0:
             raise EstimatorError(f"rope length must be > 0 m, got {y[1]!r}")
         if not abs(y[2]) < _MAX_SWING:
             raise EstimatorError(f"swing angle must be within +-pi/2 rad (load below the trolley), got {y[2]!r}")
-        std = self._initial_std if std is None else _vec(std, 6, "std", positive=True)
-        self._ukf.x = np.r_[y, v]
+        std = self._initial_std if std is None else np.array(_vec(std, 6, "std", positive=True))
+        self._ukf.x = np.array(y + v)
         self._ukf.P = np.diag(std ** 2)
         self._u, self._predicted, self._nis, self._ready = None, False, None, True
 
@@ -244,7 +242,7 @@ class SwingEstimator:
         """Propagate over dt with the command u = (u_s, u_l) in m/s that is held over this period."""
         if not self._ready:
             raise EstimatorError("call reset() first")
-        u = tuple(_vec(u, 2, "command u = (u_s, u_l) in m/s").tolist())
+        u = _vec(u, 2, "command u = (u_s, u_l) in m/s")
         x0, p0 = self._ukf.x.copy(), self._ukf.P.copy()
         self._predicted = False  # a failed predict leaves no valid sigma points for update()
         self._guarded(x0, p0, lambda: self._ukf.predict(u=u))

@@ -34,7 +34,7 @@ from typing import Callable, Optional, Union
 import numpy as np
 
 from crane_sc.core import model
-from crane_sc.core.params import CraneParams, Limits, SensorNoise
+from crane_sc.core.params import CraneParams, Limits, SensorNoise, check_vector
 
 __all__ = ["PlantError", "SensorChannel", "Gust", "PlantConfig", "Measurement", "CranePlant"]
 
@@ -53,13 +53,8 @@ def _num(x, what: str, lo: float = -math.inf, strict: bool = False) -> float:
 
 
 def _vec(x, n: int, what: str) -> tuple:
-    try:
-        a = np.asarray(x, dtype=float).reshape(-1)
-    except (TypeError, ValueError) as exc:
-        raise PlantError(f"{what} must be {n} numbers, got {x!r}") from exc
-    if a.shape != (n,) or not np.all(np.isfinite(a)):
-        raise PlantError(f"{what} must be {n} finite numbers, got {x!r}")
-    return tuple(a.tolist())
+    """``x`` as ``n`` finite floats, else PlantError."""
+    return check_vector(x, n, what, error=PlantError)
 
 
 def _range(r, what: str) -> tuple:
