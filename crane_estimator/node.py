@@ -37,7 +37,7 @@ from crane_sc.interfaces import MEASURED_JOINTS
 from crane_sc.nodes.base import CraneNode
 from crane_sc.nodes.conversions import (MessageError, command_from_msg, estimate_msg, joint_state_from_msg,
                                         point_msg, rope_force_from_msg, seconds_ns)
-from crane_sc.nodes.diagnostics import ERROR, OK, NodeDiagnostics
+from crane_sc.nodes.diagnostics import ERROR, OK, NodeDiagnostics, rejection_counters
 from crane_sc.nodes.parameters import (CRANE_SPECS, LIMIT_SPECS, NodeParameters, ParamSpec, crane_params, dt_ns,
                                        limits, topic_spec)
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
@@ -106,7 +106,7 @@ SPECS = (
 _DROP_KINDS = ("names", "size", "nonfinite", "no_clock", "stamp_future", "stamp_duplicate", "stamp_backwards",
                "stamp_off_grid")
 _COUNTERS = ("received", "published", "predicts", "bridged_predicts", "updates_without_force", "resets",
-             "reinit_gap", "resyncs", "dropped", *("dropped_" + k for k in _DROP_KINDS), "rope_forces",
+             "reinit_gap", "resyncs", *rejection_counters("dropped", _DROP_KINDS), "rope_forces",
              "rope_force_invalid", "commands", "commands_invalid", "commands_clipped", "command_timeouts")
 
 
@@ -234,15 +234,13 @@ class SwingEstimatorNode(CraneNode):
             self._handle(msg, now)
 
     def _drop(self, kind: str, reason: str) -> None:
-        self.diag.count("dropped")
-        self.diag.count("dropped_" + kind)
         if kind in ("stamp_backwards", "stamp_off_grid"):
             self._bad_in_row += 1
             if self.ready and self._bad_in_row >= self.resync_after:
                 self.ready = False
                 self.diag.count("resyncs")
                 reason += f"; {self._bad_in_row} in a row: re-initialising from the next measurement"
-        self.get_logger().warn(f"joint_states dropped ({kind}): {reason}", throttle_duration_sec=1.0)
+        self.diag.reject("dropped", kind, f"joint_states dropped ({kind}): {reason}")
 
     def _handle(self, msg: JointState, now: int) -> None:
         if now == 0:

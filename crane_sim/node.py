@@ -42,7 +42,7 @@ from crane_sc.interfaces import MEASURED_JOINTS
 from crane_sc.nodes.base import CraneNode
 from crane_sc.nodes.conversions import (MessageError, clock_msg, command_from_msg, estimate_msg, joint_state_msg,
                                         seconds_ns, wrench_msg)
-from crane_sc.nodes.diagnostics import ERROR, OK, WARN, NodeDiagnostics
+from crane_sc.nodes.diagnostics import ERROR, OK, WARN, NodeDiagnostics, rejection_counters
 from crane_sc.nodes.parameters import (CRANE_SPECS, LIMIT_SPECS, ConfigurationError, NodeParameters, ParamSpec,
                                        crane_params, dt_ns, limits, topic_spec)
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
@@ -104,9 +104,10 @@ SPECS = (
     topic_spec("clock"), topic_spec("diagnostics"),
 )
 
-_COUNTERS = ("steps", "published", "commands_received", "invalid_commands", "invalid_commands_size",
-             "invalid_commands_nonfinite", "watchdog_stops", "missed_steps", "catch_up_steps", "skipped_periods",
-             "duplicate_ticks", "clock_backwards", "gusts", "foreign_commands", "stale_commands", "extra_commands")
+_COUNTERS = ("steps", "published", "commands_received",
+             *rejection_counters("invalid_commands", ("size", "nonfinite")),   # command_from_msg's kinds
+             "watchdog_stops", "missed_steps", "catch_up_steps", "skipped_periods", "duplicate_ticks",
+             "clock_backwards", "gusts", "foreign_commands", "stale_commands", "extra_commands")
 _WAIT_GRAPH, _LOCKSTEP, _FAULT = "waiting for graph", "lockstep", "fault"
 #: rmw_message_info_t's "sequence numbers unsupported" (UINT64_MAX); any value this large means the same
 _SEQ_UNSUPPORTED = 2 ** 63
@@ -216,9 +217,7 @@ class CraneSimNode(CraneNode):
         try:
             u = command_from_msg(msg)
         except MessageError as exc:
-            self.diag.count("invalid_commands")
-            self.diag.count("invalid_commands_" + exc.kind)
-            self.get_logger().warn(f"command ignored: {exc}", throttle_duration_sec=1.0)
+            self.diag.reject("invalid_commands", exc.kind, f"command ignored: {exc}")
         else:
             if answers or not self.sim_mode:   # in lockstep the plant holds the answer, nothing else
                 self._cmd, self._cmd_ns = tuple(u.tolist()), self._now_ns()

@@ -8,7 +8,8 @@ RingStats    - fixed-size ring buffer of samples: window min / mean / max / p99 
 LoopMonitor  - callback duration (wall, perf_counter) and period (node clock) of a periodic callback:
                jitter, overruns (duration > deadline) and late starts (period > 1.5 nominal)
 InputWatch   - an input expected every ``timeout`` s: age, stale flag and stale events
-NodeDiagnostics - owns the above, the counters and the node's status level; builds and publishes the message
+NodeDiagnostics - owns the above, the counters and the node's status level; builds and publishes the message;
+               ``reject`` counts and logs a dropped input under the counters of ``rejection_counters``
 """
 from __future__ import annotations
 
@@ -22,7 +23,8 @@ from ..interfaces import DIAGNOSTIC_HARDWARE_ID
 from .conversions import seconds_ns
 from .qos import publisher_qos
 
-__all__ = ["RingStats", "LoopMonitor", "InputWatch", "NodeDiagnostics", "OK", "WARN", "ERROR", "STALE"]
+__all__ = ["RingStats", "LoopMonitor", "InputWatch", "NodeDiagnostics", "rejection_counters", "OK", "WARN", "ERROR",
+           "STALE"]
 
 OK, WARN, ERROR, STALE = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR, DiagnosticStatus.STALE
 _LEVEL_ORDER = {OK: 0, WARN: 1, ERROR: 2, STALE: 3}
@@ -166,6 +168,11 @@ class InputWatch:
         return None if self.last_ns is None else (now_ns - self.last_ns) * 1e-9
 
 
+def rejection_counters(prefix: str, kinds) -> tuple:
+    """Counter names of ``NodeDiagnostics.reject``: ``prefix`` (all) and ``prefix_<kind>`` for each kind."""
+    return (prefix, *(f"{prefix}_{k}" for k in kinds))
+
+
 class NodeDiagnostics:
     """Diagnostics of one node, published every ``period_s`` on a steady-clock timer (also under sim time).
 
@@ -203,6 +210,13 @@ class NodeDiagnostics:
 
     def count(self, key: str, n: int = 1) -> None:
         self.counters[key] += n   # KeyError on a typo: counters are declared up front
+
+    def reject(self, prefix: str, kind: str, message: str) -> None:
+        """A dropped input: count it under ``prefix`` and ``prefix_<kind>`` (rejection_counters) and warn with
+        ``message``, at most once a second (one call site per node: all its drops share the throttle)."""
+        self.counters[prefix] += 1
+        self.counters[f"{prefix}_{kind}"] += 1
+        self._node.get_logger().warn(message, throttle_duration_sec=1.0)
 
     def status(self, level: bytes, message: str) -> None:
         self._level, self._message = level, message

@@ -31,7 +31,7 @@ from trajectory_msgs.msg import JointTrajectory
 from ..core.control import MODES, FeedbackLaw, LQRController, SlidingModeController
 from .base import CraneNode
 from .conversions import MessageError, command_msg, estimate_from_msg, feedforward_from_msg, seconds_ns
-from .diagnostics import ERROR, OK, WARN, NodeDiagnostics
+from .diagnostics import ERROR, OK, WARN, NodeDiagnostics, rejection_counters
 from .feedback_supervisor import TRACKING, EnableTolerances, FeedbackSupervisor, InputRejected
 from .parameters import (CRANE_SPECS, LIMIT_SPECS, NodeParameters, ParamSpec, crane_params, dt_ns, limits,
                          topic_spec)
@@ -95,7 +95,7 @@ _LAW_KEYS = tuple(s.name for s in SPECS if s.name == "mode" or s.name.split(".")
                                                                                          "crane"))
 _DROP_KINDS = ("names", "size", "nonfinite", "timing", "stamp_future", "stamp_duplicate", "stamp_backwards",
                "stamp_stale")
-_COUNTERS = ("estimates", "feedforwards", "dropped") + tuple("dropped_" + k for k in _DROP_KINDS)
+_COUNTERS = ("estimates", "feedforwards", *rejection_counters("dropped", _DROP_KINDS))
 
 
 def _floats(values, n: int, name: str) -> list:
@@ -197,11 +197,6 @@ class FeedbackController(CraneNode):
         self.watch_est.timeout_ns = self.watch_ff.timeout_ns = sup.timeout_ns
 
     # ------------------------------------------------------------------------------------- callbacks
-    def _drop(self, kind: str, what: str, reason: str) -> None:
-        self.diag.count("dropped")
-        self.diag.count("dropped_" + kind)
-        self.get_logger().warn(f"{what} dropped ({kind}): {reason}", throttle_duration_sec=1.0)
-
     def _on_estimate(self, msg: JointState) -> None:
         now = self.get_clock().now().nanoseconds
         with self.monitor.at(now):
@@ -212,7 +207,7 @@ class FeedbackController(CraneNode):
                 self.watch_est.touch(now)
                 self._publish(cmd, now)
             except (MessageError, InputRejected) as exc:
-                self._drop(exc.kind, "state estimate", str(exc))
+                self.diag.reject("dropped", exc.kind, f"state estimate dropped ({exc.kind}): {exc}")
 
     def _on_feedforward(self, msg: JointTrajectory) -> None:
         now = self.get_clock().now().nanoseconds
@@ -222,7 +217,7 @@ class FeedbackController(CraneNode):
             self.watch_ff.touch(now)
             self._publish(cmd, now)
         except (MessageError, InputRejected) as exc:
-            self._drop(exc.kind, "feedforward", str(exc))
+            self.diag.reject("dropped", exc.kind, f"feedforward dropped ({exc.kind}): {exc}")
 
     def _tick(self) -> None:
         now = self.get_clock().now().nanoseconds

@@ -17,7 +17,7 @@ from trajectory_msgs.msg import JointTrajectory
 from ..core.solvers import SolverError, make_solver
 from .base import CraneNode
 from .conversions import MessageError, feedforward_msg, reference_from_msg, seconds_ns
-from .diagnostics import ERROR, OK, NodeDiagnostics
+from .diagnostics import ERROR, OK, NodeDiagnostics, rejection_counters
 from .feedforward_stream import FAULT, ReferenceFollower, ReferenceRejected
 from .parameters import CRANE_SPECS, NodeParameters, ParamSpec, crane_params, dt_ns, topic_spec
 from .qos import publisher_qos, subscription_qos
@@ -45,8 +45,8 @@ SPECS = (
 
 _DROP_KINDS = ("names", "size", "nonfinite", "timing", "stamp_duplicate", "stamp_backwards", "stamp_jump",
                "stamp_off_grid", "waiting_for_rest", "infeasible")
-_COUNTERS = ("received", "published", "restarts", "discontinuities", "bridged", "solver_errors", "dropped") + tuple(
-    "dropped_" + k for k in _DROP_KINDS)
+_COUNTERS = ("received", "published", "restarts", "discontinuities", "bridged", "solver_errors",
+             *rejection_counters("dropped", _DROP_KINDS))
 
 
 def _validate(v: dict) -> None:
@@ -94,11 +94,6 @@ class ScFeedforward(CraneNode):
         if "reference_timeout" in changed:
             self.reference_watch.timeout_ns = seconds_ns(changed["reference_timeout"])
 
-    def _drop(self, kind: str, reason: str) -> None:
-        self.diag.count("dropped")
-        self.diag.count("dropped_" + kind)
-        self.get_logger().warn(f"reference dropped ({kind}): {reason}", throttle_duration_sec=1.0)
-
     def _on_reference(self, msg: JointTrajectory) -> None:
         now = self.get_clock().now().nanoseconds
         with self.monitor.at(now):
@@ -114,7 +109,7 @@ class ScFeedforward(CraneNode):
             out = self.stream.process(t_ns, points)
             self.solve_time.add((time.perf_counter_ns() - ts) * 1e-6)
         except (MessageError, ReferenceRejected) as exc:
-            self._drop(exc.kind, str(exc))
+            self.diag.reject("dropped", exc.kind, f"reference dropped ({exc.kind}): {exc}")
             return
         except SolverError as exc:
             self.diag.count("solver_errors")
