@@ -100,12 +100,6 @@ class ReferenceFollower:
         self.last_ns = None
         self.fault_reason = ""
         self._ahead = None   # the previous message's points 1 and 2: z_d(t_k+1), z_d(t_k+2)
-        self.discontinuities = 0
-
-    def restart(self) -> None:
-        """Force a restart from the next message (e.g. after a parameter change)."""
-        if self.state != FAULT:
-            self.state = START
 
     def process(self, t_ns: int, points) -> FeedforwardOutput:
         """Handle reference message t_k (ns) with ``points`` (3, 3, 2); raises ReferenceRejected or SolverError."""
@@ -122,7 +116,6 @@ class ReferenceFollower:
             if n > 2:
                 return self._anomaly("stamp_jump", f"reference stamp jumped by {n} steps ({n - 1} lost)")
             if np.max(np.abs(np.asarray(points[0]) - self._ahead[n - 1])) > JUMP_TOL:
-                self.discontinuities += 1
                 out = self._start(t_ns, points)   # restart from the new reference (at rest after a resync)
                 out.discontinuity = True
                 return out
