@@ -26,7 +26,7 @@ from crane_sc.nodes.parameters import ConfigurationError
 from crane_sc.nodes.qos import publisher_qos, qos_profile, subscription_qos
 from crane_sim.node import SPECS, CraneSimNode, initial_state, plant_config_from_params
 from crane_sim.plant import CranePlant, Gust
-from ros_harness import shipped_config_diff, SimClock, ros  # noqa: F401 - fixture
+from ros_harness import last_status, shipped_config_diff, SimClock, ros  # noqa: F401 - fixture
 
 DT_NS = 10_000_000
 DT = DT_NS * 1e-9
@@ -74,8 +74,7 @@ class Rig:
         assert np.array_equal(meas, [m.s, m.l, m.ds, m.dl])
 
     def status(self):
-        st = [s for a in self.diag.msgs for s in a.status if s.name == "crane_sc/crane_sim"]
-        return st[-1] if st else None
+        return last_status(self.diag, "crane_sim")
 
 
 @pytest.fixture(scope="module")
@@ -210,9 +209,7 @@ def test_gust_service_changes_the_swing(ros):  # noqa: F811
     assert ros.wait_for(cli.service_is_ready, 10.0)
 
     def call():
-        fut = cli.call_async(Trigger.Request())
-        assert ros.wait_for(fut.done, 5.0)
-        return fut.result()
+        return ros.call(cli, Trigger.Request(), 5.0)
 
     phis = []
     for k in range(200):

@@ -22,7 +22,7 @@ from crane_sc.nodes.conversions import feedforward_from_msg, feedforward_msg, jo
 from crane_sc.nodes.feedback_controller import FeedbackController
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
 from crane_sim.plant import CranePlant
-from ros_harness import SimClock, ros  # noqa: F401 - fixture
+from ros_harness import SimClock, last_status, ros  # noqa: F401 - fixture
 
 DT_NS = 10_000_000
 DT = DT_NS * 1e-9
@@ -110,14 +110,10 @@ class Rig:
         return np.array(self.cmd.last.data)
 
     def call(self, client, request):
-        assert client.wait_for_service(timeout_sec=10.0)
-        fut = client.call_async(request)
-        assert self.ros.wait_for(fut.done, 10.0)
-        return fut.result()
+        return self.ros.call(client, request)
 
     def status(self):
-        sts = [s for a in self.diag.msgs for s in a.status if s.name == "crane_sc/feedback_controller"]
-        return sts[-1] if sts else None
+        return last_status(self.diag, "feedback_controller")
 
 
 def within_limits(u):

@@ -13,7 +13,7 @@ from crane_sc.core.trajectory import paper_trajectory
 from crane_sc.nodes.conversions import duration_msg, feedforward_from_msg, reference_msg
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
 from crane_sc.nodes.sc_feedforward import ScFeedforward
-from ros_harness import ros  # noqa: F401 - fixture
+from ros_harness import last_status, ros  # noqa: F401 - fixture
 
 DT_NS = 10_000_000
 DT = DT_NS * 1e-9
@@ -42,8 +42,7 @@ class Rig:
         return None
 
     def latest_status(self):
-        arrs = [st for a in self.diag.msgs for st in a.status if st.name == "crane_sc/sc_feedforward"]
-        return arrs[-1] if arrs else None
+        return last_status(self.diag, "sc_feedforward")
 
 
 def times(n):

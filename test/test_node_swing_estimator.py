@@ -26,7 +26,7 @@ from crane_sc.nodes.conversions import (command_msg, estimate_from_msg, joint_st
 from crane_sc.nodes.qos import publisher_qos, qos_profile, subscription_qos
 from crane_sim.node import CraneSimNode
 from crane_sim.plant import CranePlant
-from ros_harness import shipped_config_diff, SimClock, ros  # noqa: F401 - fixture
+from ros_harness import diag_statuses, shipped_config_diff, SimClock, ros  # noqa: F401 - fixture
 
 P, L = CraneParams(), Limits()
 DT_NS = 10_000_000
@@ -78,7 +78,7 @@ class Rig:
         return y, v
 
     def statuses(self):
-        return [s for a in self.diag.msgs for s in a.status if s.name == "crane_sc/swing_estimator"]
+        return diag_statuses(self.diag, "swing_estimator")
 
 
 def core_estimator():

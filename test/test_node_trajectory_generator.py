@@ -13,7 +13,7 @@ from crane_sc.core.trajectory import paper_trajectory
 from crane_sc.nodes.conversions import point_msg, reference_from_msg, stamp_ns
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
 from crane_sc.nodes.trajectory_generator import TrajectoryGenerator
-from ros_harness import SimClock, ros  # noqa: F401 - fixture
+from ros_harness import SimClock, diag_statuses, ros  # noqa: F401 - fixture
 
 DT = 10_000_000          # ns, 100 Hz
 T0 = 100 * 1_000_000_000  # ns, sim start time (on the dt grid)
@@ -218,12 +218,8 @@ def test_nan_goal_is_dropped_and_counted(rig):
     assert_at_rest(rig.refs.last, 15.0, 4.0)
 
     def counted():
-        for arr in rig.diag.msgs:
-            for st in arr.status:
-                kv = {v.key: v.value for v in st.values}
-                if st.name == "crane_sc/trajectory_generator" and kv.get("invalid_messages") == "1":
-                    return True
-        return False
+        return any({v.key: v.value for v in st.values}.get("invalid_messages") == "1"
+                   for st in diag_statuses(rig.diag, "trajectory_generator"))
     assert rig.ros.wait_for(counted, 5.0)
 
 
@@ -269,9 +265,7 @@ def test_resync_holds_where_the_crane_stopped_and_refuses_when_unsafe(rig):
     assert client.wait_for_service(timeout_sec=5.0)
 
     def call():
-        fut = client.call_async(Trigger.Request())
-        assert rig.ros.wait_for(fut.done, 5.0)
-        return fut.result()
+        return rig.ros.call(client, Trigger.Request(), 5.0)
 
     assert not call().success                                  # no estimate yet
     rig.request("paper1")
