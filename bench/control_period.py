@@ -8,7 +8,7 @@ import time
 import numpy as np
 
 from crane_estimator.ukf import MeasurementNoise, SwingEstimator
-from crane_sc.core.control import FeedbackLaw
+from crane_sc.core.control import MODES, FeedbackLaw
 from crane_sc.core.feedforward import FeedforwardStream
 from crane_sc.core.params import CraneParams, Limits, SensorNoise
 from crane_sc.core.solvers import make_solver
@@ -16,7 +16,6 @@ from crane_sc.core.trajectory import paper_trajectory
 from crane_sim.plant import CranePlant, PlantConfig
 
 DT = 0.01
-MODES = ("sc", "lqr", "smc")
 
 
 def _recording(p, lim, traj, n):

@@ -19,10 +19,12 @@ import sys
 import tempfile
 from pathlib import Path
 
+from crane_sc.bringup.processes import NODE_MODULES
+
 REPO = Path(__file__).resolve().parents[1]
 RATES = (100.0, 500.0)
-NODES = ("trajectory_generator", "sc_feedforward", "feedback_controller", "swing_estimator", "crane_sim",
-         "crane_bringup (recorder)")
+#: the columns of the CPU table: the node processes, then the bringup's own (its recorder)
+NODES = (*NODE_MODULES, "crane_bringup (recorder)")
 
 
 def _bringup(rate: float, duration: float, out: Path, rt_priority=None) -> dict:

@@ -3,10 +3,11 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["plot_runs", "plot_swing_damping"]
+__all__ = ["plot_runs", "plot_swing_damping", "pyplot"]
 
 
-def _plt():
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (files only, no display needed)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -15,7 +16,7 @@ def _plt():
 
 def plot_runs(runs: dict, path: str, title: str) -> str:
     """Compare runs (label -> LoopResult-like with t, z_d, z, y, y_hat, u) in four panels; writes ``path``."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(2, 2, figsize=(11, 7.5))
     first = next(iter(runs.values()))
     ax[0, 0].plot(first.z_d[:, 0], first.z_d[:, 1], "k--", lw=1.5, label="desired $z_d$")
@@ -45,7 +46,7 @@ def plot_runs(runs: dict, path: str, title: str) -> str:
 
 def plot_swing_damping(runs: dict, path: str, title: str, t_on: float) -> str:
     """Fig. 4 style: swing angle and trolley command of several runs; feedback switched on at ``t_on``."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for label, r in runs.items():
         line, = ax[0].plot(r.t, np.degrees(r.y[:, 2]), lw=1, label=f"{label}")

@@ -8,7 +8,8 @@ import os
 from ..core.params import CraneParams, Limits
 from ..core.trajectory import PAPER_TRAJECTORIES, line, paper_trajectory, semicircle
 
-__all__ = ["CLIError", "point", "positive", "add_trajectory_args", "trajectory_from_args", "ensure_dir"]
+__all__ = ["CLIError", "point", "positive", "add_trajectory_args", "trajectory_from_args", "ensure_dir",
+           "json_clean"]
 
 TRAJECTORY_CHOICES = ("line", "semicircle", *sorted(PAPER_TRAJECTORIES))
 
@@ -87,3 +88,8 @@ def trajectory_from_args(args, params: CraneParams, limits: Limits, dt: float):
 def ensure_dir(path: str) -> str:
     os.makedirs(path, exist_ok=True)
     return path
+
+
+def json_clean(d: dict) -> dict:
+    """``d`` with NaN floats as None (JSON has no NaN; ``null`` = not reached / not available)."""
+    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in d.items()}

@@ -14,7 +14,8 @@ import sys
 import numpy as np
 
 from ..analysis import compare
-from .common import CLIError, ensure_dir, positive
+from ..analysis.plots import plot_runs, pyplot
+from .common import CLIError, ensure_dir, json_clean, positive
 
 #: (row key, scale, title, log colour scale) of the heatmap panels
 TRACKING = (("path_err_rms", 1e3, "RMS path error |z - z_d(t)| in mm", True),
@@ -69,10 +70,9 @@ def select_cases(args) -> list:
 
 
 def _heatmaps(rows, panels, path: str, title: str) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
     import matplotlib.colors as mcolors
-    import matplotlib.pyplot as plt
+
+    plt = pyplot()
 
     cols = list(dict.fromkeys((r["scenario"], r["condition"]) for r in rows))
     lines = list(dict.fromkeys((r["method"], r["feedback"]) for r in rows))
@@ -113,8 +113,6 @@ def plotted_cases(cases) -> list:
 
 def _run_plot(rows, path: str) -> None:
     """compare_runs.png from the rows that hold their run (run_comparison's ``keep``: the plotted_cases)."""
-    from ..analysis.plots import plot_runs
-
     first = (rows[0]["scenario"], rows[0]["condition"])
     runs = {f"{r['method']}+{r['feedback']}": r["run"] for r in rows if "run" in r}
     if runs:
@@ -127,8 +125,7 @@ def write_rows(rows, out: str) -> None:
         w = csv.DictWriter(fh, keys, extrasaction="ignore")
         w.writeheader()
         w.writerows(rows)
-    clean = [{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items() if k != "run"}
-             for r in rows]
+    clean = [json_clean({k: v for k, v in r.items() if k != "run"}) for r in rows]
     with open(os.path.join(out, "compare.json"), "w") as fh:
         json.dump({"scenarios": compare.SCENARIOS, "conditions": {k: dict(tau_factor=f, gust=g) for k, (f, g) in
                                                                   compare.CONDITIONS.items()},

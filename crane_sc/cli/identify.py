@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 
 from ..analysis import identify
+from ..analysis.plots import pyplot
 from ..interfaces import COMMAND_JOINTS
-from .common import CLIError, positive
+from .common import CLIError, json_clean, positive
 
 
 def add_parser(sub) -> None:
@@ -33,9 +33,7 @@ def add_parser(sub) -> None:
 
 
 def _plot(path, t, u, v, fit) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     model = identify.simulate_drive(fit.dt, u, fit.tau, fit.dead_time, fit.v0)
     fig, ax = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
@@ -67,7 +65,7 @@ def run(args) -> int:
     except identify.IdentificationError as exc:
         raise CLIError(str(exc)) from None
     if args.json:
-        d = {k: (None if isinstance(x, float) and math.isnan(x) else x) for k, x in fit.__dict__.items()}
+        d = json_clean(fit.__dict__)
         d["warnings"] = list(fit.warnings)
         print(json.dumps(d, indent=1))
     else:

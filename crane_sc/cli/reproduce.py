@@ -6,7 +6,9 @@ import os
 import sys
 
 from ..analysis import accuracy
+from ..analysis.plots import pyplot
 from ..core.params import CraneParams
+from ..core.trajectory import PAPER_TRAJECTORIES
 from .common import ensure_dir
 
 FIGURES = {}
@@ -38,9 +40,7 @@ def progress_printer(quiet: bool):
 
 @figure("fig2")
 def fig2(args) -> int:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     rows = accuracy.emax_sweep(progress=progress_printer(args.quiet))
     dts = accuracy.FIG2_DTS
@@ -73,9 +73,7 @@ def fig2(args) -> int:
 
 @figure("fig3")
 def fig3(args) -> int:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     res = accuracy.drift_study(CraneParams())
     out = ensure_dir(args.out_dir)
@@ -137,7 +135,7 @@ def fig5(args) -> int:
 @figure("fig7")
 def fig7(args) -> int:
     return _closed_loop_figure(args, "fig7", "paper2", "SC alone keeps the 0.5 m initial error; LQR removes it "
-                               "fast with some swing, SMC more slowly with less swing", error=0.5)
+                               "fast with some swing, SMC more slowly with less swing", error=PAPER_TRAJECTORIES["paper2"]["trolley_error"])
 
 
 @figure("fig8")
