@@ -194,7 +194,7 @@ class CranePlant:
         self._fd = c.disturbance if c.disturbance is not None else (lambda t: 0.0)
         self._x = None        # [s, l, phi, s', l', phi']
         self._t0, self._n = 0.0, 0  # time = t0 + n dt, without round-off accumulating over hours
-        self._t = 0.0
+        self._force = None    # true rope force at the current state, N (computed once per period by _measure)
         self._u = (0.0, 0.0)  # command actually applied by the drives (after saturation), m/s
         self._blocked = [False, False]
 
@@ -211,7 +211,7 @@ class CranePlant:
             if r is not None and not r[0] <= y0[i] <= r[1]:
                 raise PlantError(f"{name} {y0[i]!r} m is outside the end stops {r!r}")
         self._x = list(y0 + v0)
-        self._t0, self._n, self._t = t0, 0, t0
+        self._t0, self._n = t0, 0
         self._u = (v0[0], v0[1])
         self._blocked = [False, False]
         return self._measure()
@@ -228,7 +228,8 @@ class CranePlant:
         u = tuple(u)
         c = self.config
         h = c.dt / c.substeps
-        x, t = list(self._x), self._t
+        x = list(self._x)
+        t = t_k = self.t
         for k in range(c.substeps):
             self._apply_stops(x, u)
             k1 = self._rhs(t, x, u)
@@ -236,12 +237,12 @@ class CranePlant:
             k3 = self._rhs(t + 0.5 * h, [a + 0.5 * h * b for a, b in zip(x, k2)], u)
             k4 = self._rhs(t + h, [a + h * b for a, b in zip(x, k3)], u)
             x = [a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
-            t = self._t + (k + 1) * h
+            t = t_k + (k + 1) * h
         self._apply_stops(x, u)
-        t = self._t0 + (self._n + 1) * c.dt
         if not all(math.isfinite(a) for a in x) or not x[1] > 0.0:
+            t = self._t0 + (self._n + 1) * c.dt
             raise PlantError(f"simulation produced an invalid state at t = {t:.4f} s: {x!r}")
-        self._x, self._t, self._u = x, t, u
+        self._x, self._u = x, u
         self._n += 1
         return self._measure()
 
@@ -279,13 +280,13 @@ class CranePlant:
     @property
     def t(self) -> float:
         """Simulation time in s."""
-        return self._t
+        return self._t0 + self._n * self.config.dt
 
     @property
     def true_state(self):
         """(t, y, v): time in s, y = (s, l, phi) in m, m, rad, v = y'. For evaluation only."""
         self._check_ready()
-        return self._t, tuple(self._x[0:3]), tuple(self._x[3:6])
+        return self.t, tuple(self._x[0:3]), tuple(self._x[3:6])
 
     @property
     def applied_command(self) -> tuple:
@@ -296,10 +297,7 @@ class CranePlant:
     def true_rope_force(self) -> float:
         """Rope force F_S in N at the current state (disturbance included)."""
         self._check_ready()
-        x = self._x
-        dds, ddl = self._drive_accel(x, self._u)
-        return (model.rope_force_from_accelerations(x[0:3], x[3:6], dds, ddl, self.config.params)
-                + self._fd(self._t) * math.sin(x[2]))
+        return self._force
 
     def load_position(self) -> tuple:
         """True load position (x2, z2) in m, z down (Eq. 8)."""
@@ -311,7 +309,11 @@ class CranePlant:
             raise PlantError("plant not initialised: call reset() first")
 
     def _measure(self) -> Measurement:
-        c, x, rng = self.config, self._x, self._rng
-        return Measurement(self._t, c.s_sensor.measure(x[0], rng), c.l_sensor.measure(x[1], rng),
+        """Sample the sensors at the current state; also stores the true rope force of that state."""
+        c, x, rng, t = self.config, self._x, self._rng, self.t
+        dds, ddl = self._drive_accel(x, self._u)
+        self._force = (model.rope_force_from_accelerations(x[0:3], x[3:6], dds, ddl, c.params)
+                       + self._fd(t) * math.sin(x[2]))
+        return Measurement(t, c.s_sensor.measure(x[0], rng), c.l_sensor.measure(x[1], rng),
                            c.ds_sensor.measure(x[3], rng), c.dl_sensor.measure(x[4], rng),
-                           c.force_sensor.measure(self.true_rope_force, rng))
+                           c.force_sensor.measure(self._force, rng))
