@@ -38,8 +38,8 @@ from crane_sc.nodes.base import CraneNode
 from crane_sc.nodes.conversions import (MessageError, command_from_msg, estimate_msg, joint_state_from_msg,
                                         point_msg, rope_force_from_msg, seconds_ns)
 from crane_sc.nodes.diagnostics import ERROR, OK, NodeDiagnostics, rejection_counters
-from crane_sc.nodes.parameters import (CRANE_SPECS, LIMIT_SPECS, NodeParameters, ParamSpec, crane_params, dt_ns,
-                                       limits, topic_spec)
+from crane_sc.nodes.parameters import (CRANE_SPECS, DIAGNOSTICS_SPEC, LIMIT_SPECS, NodeParameters, ParamSpec,
+                                       crane_params, dt_ns, limits, read_only, topic_spec)
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
 from crane_sc.nodes.runner import run_node
 
@@ -52,8 +52,6 @@ __all__ = ["SwingEstimatorNode", "SPECS", "main", "estimator_from_params"]
 
 _UKF_DEFAULTS = {k: p.default for k, p in inspect.signature(SwingEstimator).parameters.items()}
 _ACC = _UKF_DEFAULTS["accel_std"]
-_RO = lambda spec: dataclasses.replace(spec, read_only=True)  # noqa: E731 - the filter is built once
-
 SPECS = (
     ParamSpec("rate_hz", 100.0, "rate of /joint_states in Hz; dt = 1/rate_hz is the filter period (one predict "
               "per period)", (1.0, 1000.0), read_only=True),
@@ -96,9 +94,8 @@ SPECS = (
               (1e-3, 60.0)),
     ParamSpec("rope_force_timeout", 0.05, "s without /rope_force before /diagnostics reports it stale",
               (1e-3, 60.0)),
-    ParamSpec("diagnostics.period", 1.0, "period of /diagnostics in s (steady clock)", (0.05, 60.0),
-              read_only=True),
-    *CRANE_SPECS, *(_RO(s) for s in LIMIT_SPECS),
+    DIAGNOSTICS_SPEC,
+    *CRANE_SPECS, *read_only(LIMIT_SPECS),   # the filter is built once
     topic_spec("joint_states"), topic_spec("rope_force"), topic_spec("commands"), topic_spec("state_estimate"),
     topic_spec("load_estimate"), topic_spec("diagnostics"),
 )

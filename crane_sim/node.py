@@ -25,7 +25,6 @@ horizontal force on the load) scheduled by ``gust.*`` or started at once by the 
 """
 from __future__ import annotations
 
-import dataclasses
 import sys
 import time
 
@@ -43,16 +42,14 @@ from crane_sc.nodes.base import CraneNode
 from crane_sc.nodes.conversions import (MessageError, clock_msg, command_from_msg, estimate_msg, joint_state_msg,
                                         seconds_ns, wrench_msg)
 from crane_sc.nodes.diagnostics import ERROR, OK, WARN, NodeDiagnostics, rejection_counters
-from crane_sc.nodes.parameters import (CRANE_SPECS, LIMIT_SPECS, ConfigurationError, NodeParameters, ParamSpec,
-                                       crane_params, dt_ns, limits, topic_spec)
+from crane_sc.nodes.parameters import (CRANE_SPECS, DIAGNOSTICS_SPEC, LIMIT_SPECS, ConfigurationError, NodeParameters,
+                                       ParamSpec, crane_params, dt_ns, limits, read_only, topic_spec)
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
 from crane_sc.nodes.runner import run_node
 
 from .plant import CranePlant, Gust, PlantConfig, PlantError
 
 __all__ = ["CraneSimNode", "SPECS", "main", "plant_params", "plant_config_from_params", "initial_state"]
-
-_RO = lambda spec: dataclasses.replace(spec, read_only=True)  # noqa: E731 - the plant is built once
 
 SPECS = (
     ParamSpec("rate_hz", 100.0, "driver rate in Hz: the command is held over dt = 1/rate_hz and the sensors are "
@@ -97,9 +94,8 @@ SPECS = (
               "simulated seconds per wall second", (0.0, 1000.0), read_only=True),
     ParamSpec("sim_time.wait_for_graph", True, "before the first step wait for a /joint_states subscriber and a "
               "command publisher (publishing /clock t_0 meanwhile)", read_only=True),
-    ParamSpec("diagnostics.period", 1.0, "period of /diagnostics in s (steady clock)", (0.05, 60.0),
-              read_only=True),
-    *CRANE_SPECS, *(_RO(s) for s in LIMIT_SPECS),
+    DIAGNOSTICS_SPEC,
+    *CRANE_SPECS, *read_only(LIMIT_SPECS),   # the plant is built once
     topic_spec("commands"), topic_spec("joint_states"), topic_spec("rope_force"), topic_spec("true_state"),
     topic_spec("clock"), topic_spec("diagnostics"),
 )

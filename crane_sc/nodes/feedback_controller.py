@@ -33,8 +33,8 @@ from .base import CraneNode
 from .conversions import MessageError, command_msg, estimate_from_msg, feedforward_from_msg, seconds_ns
 from .diagnostics import ERROR, OK, WARN, NodeDiagnostics, rejection_counters
 from .feedback_supervisor import TRACKING, EnableTolerances, FeedbackSupervisor, InputRejected
-from .parameters import (CRANE_SPECS, LIMIT_SPECS, NodeParameters, ParamSpec, crane_params, dt_ns, limits,
-                         topic_spec)
+from .parameters import (CRANE_SPECS, DIAGNOSTICS_SPEC, LIMIT_SPECS, NodeParameters, ParamSpec, crane_params,
+                         dt_ns, limits, topic_spec)
 from .qos import publisher_qos, subscription_qos
 from .runner import run_node
 
@@ -84,8 +84,7 @@ SPECS = (
     ParamSpec("smc.kappa", [1.0, 1.0], "SMC reaching gains kappa (Eq. 42) in m/s^2, > 0 (Table 3: [1, 1])"),
     ParamSpec("smc.phi", [1.0, 0.0, 0.0, 1.0], "SMC boundary layer Phi (Eq. 42), 2x2 row-major in m/s, symmetric "
               "positive definite (Table 3: I2)"),
-    ParamSpec("diagnostics.period", 1.0, "period of /diagnostics in s (steady clock)", (0.05, 60.0),
-              read_only=True),
+    DIAGNOSTICS_SPEC,
     *CRANE_SPECS, *LIMIT_SPECS,
     topic_spec("feedforward"), topic_spec("state_estimate"), topic_spec("commands"), topic_spec("diagnostics"),
 )

@@ -7,7 +7,8 @@ rule (one ``validate(values)`` function) at start-up and on every run-time chang
 ``SetParametersResult(successful=False, reason=...)`` to the caller. Accepted changes reach the node through
 ``on_change(changed)``.
 
-Shared rows: CRANE_SPECS (Table 1), LIMIT_SPECS (Table 2) and ``topic_spec(key)`` for topic names;
+Shared rows: CRANE_SPECS (Table 1), LIMIT_SPECS (Table 2), DIAGNOSTICS_SPEC and ``topic_spec(key)`` for topic
+names; ``read_only(specs)`` makes shared rows read-only for a node that builds its model from them once;
 ``crane_params(values)`` and ``limits(values)`` build the core dataclasses (their checks are the cross-field rules);
 ``dt_ns(values)`` is the node period 1/rate_hz in integer ns.
 YAML note: a float parameter needs a float literal (``100.0``, not ``100``), else rclpy refuses the type.
@@ -15,15 +16,15 @@ YAML note: a float parameter needs a float literal (``100.0``, not ``100``), els
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 
 from ..core.params import CraneParams, Limits, ParameterError
 from ..interfaces import topic
 
-__all__ = ["ParamSpec", "NodeParameters", "ConfigurationError", "topic_spec", "CRANE_SPECS", "LIMIT_SPECS",
-           "crane_params", "limits", "dt_ns"]
+__all__ = ["ParamSpec", "NodeParameters", "ConfigurationError", "topic_spec", "read_only", "CRANE_SPECS",
+           "LIMIT_SPECS", "DIAGNOSTICS_SPEC", "crane_params", "limits", "dt_ns"]
 
 
 class ConfigurationError(ValueError):
@@ -67,6 +68,15 @@ def topic_spec(key: str) -> ParamSpec:
     t = topic(key)
     return ParamSpec(f"topics.{key}", t.name, f"topic name of {t.msg_type}: {t.contents}", read_only=True)
 
+
+def read_only(specs) -> tuple:
+    """``specs`` with every row read-only (a node that builds its model from them once)."""
+    return tuple(replace(s, read_only=True) for s in specs)
+
+
+#: Period of every node's /diagnostics (crane_sc.nodes.diagnostics.NodeDiagnostics).
+DIAGNOSTICS_SPEC = ParamSpec("diagnostics.period", 1.0, "period of /diagnostics in s (steady clock)", (0.05, 60.0),
+                             read_only=True)
 
 #: Physical parameters (Table 1); read-only at run time (the solver and models are built from them once).
 CRANE_SPECS = (

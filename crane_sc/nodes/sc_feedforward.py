@@ -19,7 +19,8 @@ from .base import CraneNode
 from .conversions import MessageError, feedforward_msg, reference_from_msg, seconds_ns
 from .diagnostics import ERROR, OK, NodeDiagnostics, rejection_counters
 from .feedforward_stream import FAULT, ReferenceFollower, ReferenceRejected
-from .parameters import CRANE_SPECS, NodeParameters, ParamSpec, crane_params, dt_ns, topic_spec
+from .parameters import (CRANE_SPECS, DIAGNOSTICS_SPEC, NodeParameters, ParamSpec, crane_params, dt_ns,
+                         topic_spec)
 from .qos import publisher_qos, subscription_qos
 from .runner import run_node
 
@@ -37,8 +38,7 @@ SPECS = (
               (0.0, 0.1), read_only=True),
     ParamSpec("reference_timeout", 0.05, "s without a reference before /diagnostics reports it stale",
               (0.001, 60.0)),
-    ParamSpec("diagnostics.period", 1.0, "period of /diagnostics in s (steady clock)", (0.05, 60.0),
-              read_only=True),
+    DIAGNOSTICS_SPEC,
     *CRANE_SPECS,
     topic_spec("reference"), topic_spec("feedforward"), topic_spec("diagnostics"),
 )

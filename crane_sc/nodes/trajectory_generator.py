@@ -35,8 +35,8 @@ from ..core.model import load_state
 from .base import CraneNode
 from .conversions import MessageError, estimate_from_msg, point_from_msg, reference_msg
 from .diagnostics import NodeDiagnostics
-from .parameters import (CRANE_SPECS, LIMIT_SPECS, NodeParameters, ParamSpec, crane_params, dt_ns, limits,
-                         topic_spec)
+from .parameters import (CRANE_SPECS, DIAGNOSTICS_SPEC, LIMIT_SPECS, NodeParameters, ParamSpec, crane_params,
+                         dt_ns, limits, topic_spec)
 from .qos import publisher_qos, subscription_qos
 from .reference_planner import (PlanningOptions, PlanRefused, ReferencePlanner, goal_range_reason, is_at_rest,
                                 plan_goal, plan_request)
@@ -68,8 +68,7 @@ SPECS = (
               "swing are below this, m/s", (1e-4, 1.0)),
     ParamSpec("resync.estimate_timeout", 0.5, "~/resync needs a state estimate younger than this, s",
               (0.01, 60.0)),
-    ParamSpec("diagnostics.period", 1.0, "period of /diagnostics in s (steady clock)", (0.05, 60.0),
-              read_only=True),
+    DIAGNOSTICS_SPEC,
     *CRANE_SPECS, *LIMIT_SPECS,
     topic_spec("reference"), topic_spec("goal"), topic_spec("trajectory_request"), topic_spec("plan_status"),
     topic_spec("state_estimate"), topic_spec("diagnostics"),
