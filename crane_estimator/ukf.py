@@ -160,6 +160,7 @@ class SwingEstimator:
         self.use_velocity = bool(use_velocity)
         self._channels = MEASUREMENT_NAMES if self.use_velocity else MEASUREMENT_NAMES[:3]
         self._r = np.array([getattr(measurement_noise, n) for n in self._channels]) ** 2
+        self._r_cache = {}
         sa = _vec(accel_std, 3, "accel_std", positive=True)
         q = np.zeros((6, 6))
         for i in range(3):  # blocks (position, rate) of each coordinate, variance sigma_a^2
@@ -266,10 +267,18 @@ class SwingEstimator:
         # filterpy calls hx once per sigma point, in the order of sigmas_f: hand it the rows of one batch call
         def step():
             rows = iter(self._hx(self._ukf.sigmas_f, self._u, idx))   # inside the guard: it may overflow too
-            self._ukf.update(vals, R=np.diag(self._r[list(idx)]), hx=lambda _s: next(rows))
+            self._ukf.update(vals, R=self._noise(idx), hx=lambda _s: next(rows))
         self._guarded(x0, p0, step)
         res = self._ukf.y
         self._nis = float(res @ self._ukf.SI @ res)
+
+    def _noise(self, idx):
+        """Measurement covariance R of the channels ``idx`` (a few channel subsets occur: cached)."""
+        R = self._r_cache.get(idx)
+        if R is None:
+            R = self._r_cache[idx] = np.diag(self._r[list(idx)])
+            R.flags.writeable = False
+        return R
 
     def _select(self, m):
         if m is None:
@@ -308,16 +317,17 @@ class SwingEstimator:
         self._check(x0, p0)
 
     def _check(self, x0, p0) -> None:
+        """Finite state and covariance, l > 0, |phi| < pi/2 after a step, else restore (x0, p0) and raise.
+
+        P is kept exactly symmetric (filterpy's sums leave rounding asymmetry). Its definiteness is _sqrt's
+        business: filterpy factorises every covariance it draws sigma points from (the predicted one at the
+        end of predict, the corrected one at the next predict), and _sqrt repairs it there."""
         f = self._ukf
         P = 0.5 * (f.P + f.P.T)
         if not (np.all(np.isfinite(f.x)) and np.all(np.isfinite(P))) or not f.x[1] > 0.0 \
                 or not abs(f.x[_PHI]) < _MAX_SWING:
             bad, f.x, f.P = f.x, x0, p0
             raise EstimatorDivergedError(f"UKF diverged (state {bad!r}; the last valid estimate is kept)")
-        try:
-            np.linalg.cholesky(P)
-        except np.linalg.LinAlgError:
-            P = self._repair(P)
         f.P = P
 
     @property
