@@ -185,8 +185,10 @@ class ServoConstraintSolver:
     # -------------------------------------------------------------------------------- shared rows
     def _kinematic_rows(self, x, m: int) -> list:
         """(y - y_k)/dt - v for the velocities x[0:m] and their coordinates x[m:2m] (Eq. 17, 23, 28)."""
-        dt, xk = self.dt, self._xk
-        return [(x[m + i] - xk[m + i]) / dt - x[i] for i in range(m)]
+        dt, xk, rows = self.dt, self._xk, []
+        for i in range(m):   # a plain loop: cheaper than a comprehension's frame at these sizes
+            rows.append((x[m + i] - xk[m + i]) / dt - x[i])
+        return rows
 
     def _init_kinematics(self, J, m: int) -> None:
         """Constant Jacobian of ``_kinematic_rows`` (rows 0 .. m-1)."""
