@@ -189,8 +189,9 @@ class ShapedStream(_Stream):
         sol = solve_ivp(self._rhs, (0.0, self._dt), x0, method="DOP853", rtol=self.rtol, atol=1e-12, args=(u,))
         x1 = sol.y[:, -1]
         if not sol.success or not np.all(np.isfinite(x1)) or x1[1] <= 0.0:
+            t = self._t
             self.stop()
-            raise SolverError(f"shaped stream: nominal model integration failed at t = {self._t:.3f} s")
+            raise SolverError(f"shaped stream: nominal model integration failed at t = {t:.3f} s")
         dv = tuple(((x1[3:] - x0[3:]) / self._dt).tolist())
         y0, v0 = tuple(x0[:3].tolist()), tuple(x0[3:].tolist())
         rope = model.rope_force(x1[:3], x1[3:], u, self.params)
