@@ -8,11 +8,11 @@ crane_sc.core.feedforward.FeedforwardSample or anything with y, v, dv, u) into t
 - ``smc``: the sliding-mode law Eq. 42 on the surface Eq. 40 with v_d' of Eq. 49 (it contains the feedforward).
 
 LQR operating point: the paper linearises at the final state of the trajectory and keeps K for the whole motion.
-K depends only on the rope length, so the law precomputes K on a grid over the admissible rope lengths (allocation
-free at run time) and either holds the gain of a given final rope length (``set_operating_point``, the paper's
-choice, used offline where the plan is known) or, with ``schedule=True``, takes the gain of the current desired
-rope length each period (the node's choice: the feedforward stream does not carry the plan's end; at the end of a
-motion both coincide).
+K depends only on the rope length, so the law has its LQRController precompute K on a grid over the admissible
+rope lengths (``use_gain_grid``; ``select`` is allocation free at run time) and either holds the gain of a given
+final rope length (``set_operating_point``, the paper's choice, used offline where the plan is known) or, with
+``schedule=True``, takes the gain of the current desired rope length each period (the node's choice: the
+feedforward stream does not carry the plan's end; at the end of a motion both coincide).
 """
 from __future__ import annotations
 

@@ -15,8 +15,9 @@ with the state x = [s, l, phi, s', l', phi'] and the input u = [u_s, u_l]:
          [0, 0, -g/l_f,  1/(tau_s l_f),        0, 0]]           [-1/(tau_s l_f),    0        ]]
 
 A and B depend on l_f, tau_s, tau_l and g only (not on s_f), so :meth:`LQRController.set_operating_point`
-takes the final rope length alone. The gain K minimises Eq. 37 (``control.lqr``; Table 3: Q = 1000 I6,
-R = 100 I2) and is used for the whole trajectory, as in the paper.
+takes the final rope length alone (and :meth:`LQRController.use_gain_grid` precomputes K over a range of rope
+lengths for a schedule). The gain K minimises Eq. 37 (``control.lqr``; Table 3: Q = 1000 I6, R = 100 I2) and
+is used for the whole trajectory, as in the paper.
 
 Sign convention (ours; the paper's Eq. 38 writes u_LQR = K [y~; v~] with its own sign): with the errors of
 Eq. 39, y~ = y - y_d and v~ = v - v_d,
