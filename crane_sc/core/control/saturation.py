@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 
+from .. import params
 from ..params import Limits
 
 __all__ = ["ControllerError", "ControllerConfigError", "ControllerInputError", "ControllerSingularError",
@@ -35,28 +36,13 @@ class ControllerSingularError(ControllerError):
 
 
 def check_vector(x, n: int, name: str, error: type = ControllerInputError) -> tuple:
-    """Return ``x`` as a tuple of ``n`` finite Python floats, or raise ``error`` (:class:`ControllerInputError`).
-
-    Accepts any sequence (tuple, list, 1-D numpy array); cheap enough for 100 Hz use.
-    """
-    try:
-        size = len(x)
-        out = tuple(float(c) for c in x) if size == n else None
-    except (TypeError, ValueError) as exc:
-        raise error(f"{name} must be a sequence of {n} numbers, got {x!r}") from exc
-    if out is None:
-        raise error(f"{name} must have {n} entries, got {size}")
-    for c in out:
-        if not math.isfinite(c):
-            raise error(f"{name} contains a non-finite value: {out!r}")
-    return out
+    """crane_sc.core.params.check_vector raising :class:`ControllerInputError` by default."""
+    return params.check_vector(x, n, name, error)
 
 
 def check_dt(dt, error: type = ControllerConfigError) -> float:
-    """Control period in s: finite and in (0, 1] s, else ``error`` (:class:`ControllerConfigError`)."""
-    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not math.isfinite(dt) or not 0.0 < dt <= 1.0:
-        raise error(f"control period dt must be in (0, 1] s, got {dt!r}")
-    return float(dt)
+    """crane_sc.core.params.check_dt raising :class:`ControllerConfigError` by default."""
+    return params.check_dt(dt, error)
 
 
 class CommandLimiter:
