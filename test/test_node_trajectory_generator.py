@@ -285,3 +285,9 @@ def test_resync_holds_where_the_crane_stopped_and_refuses_when_unsafe(rig):
     x, z = 14.2 + 4.3 * math.sin(0.001), 4.3 * math.cos(0.001)    # Eq. 50
     assert_at_rest(rig.refs.last, x, z)
     assert rig.gen.diag.counters["resyncs"] == 1
+    # an estimate without a rope (l <= 0) is dropped and counted; the resync keeps the last valid one
+    invalid = rig.gen.diag.counters["invalid_messages"]
+    for bad_l in (0.0, -1.0):
+        est_pub.publish(estimate_msg(rig.clock.now_ns, (14.2, bad_l, 0.0), (0.0, 0.0, 0.0)))
+    assert rig.ros.wait_for(lambda: rig.gen.diag.counters["invalid_messages"] == invalid + 2, 5.0)
+    assert rig.gen._estimate[1] == pytest.approx((x, z)) and call().success

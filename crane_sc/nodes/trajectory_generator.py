@@ -200,6 +200,8 @@ class TrajectoryGenerator(CraneNode):
             t, y, v = estimate_from_msg(msg)
             if abs(now - t) > self.params["resync.estimate_timeout"] * 1e9:
                 raise MessageError("timing", "stamp too far from the clock")
+            if not y[1] > 0.0:   # the resync's load position and swing need a rope
+                raise MessageError("range", f"rope length {y[1]!r} m is not positive")
         except MessageError:   # a stale or future estimate must not decide where to resync
             self.diag.count("invalid_messages")
             return
