@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import least_squares
+from scipy.stats import f as f_dist
 from scipy.signal import lfilter
 
 __all__ = ["IdentificationError", "DriveFit", "load_step_csv", "simulate_drive", "fit_time_constant"]
@@ -158,5 +159,14 @@ def fit_time_constant(t, u, v, dead_time: bool = True, accel_limit: float | None
                         "a drive that saturates is not first order, the fit is biased; use smaller steps")
     if tau < h:
         warnings.append(f"tau = {1e3 * tau:.3g} ms is below the sample period {1e3 * h:.3g} ms: poorly resolved")
-    return DriveFit(tau, float(std[0]), float(p[1]) if dead_time else 0.0, float(std[1]) if dead_time else math.nan,
-                    float(p[-1]), float(np.sqrt(np.mean(sol.fun ** 2))), int(t.size), h, peak, tuple(warnings))
+    fit = DriveFit(tau, float(std[0]), float(p[1]) if dead_time else 0.0, float(std[1]) if dead_time else math.nan,
+                   float(p[-1]), float(np.sqrt(np.mean(sol.fun ** 2))), int(t.size), h, peak, tuple(warnings))
+    if dead_time and fit.dead_time > 0.0:
+        # keep T_d only if it explains the data significantly better than T_d = 0 (F test, 99 %): with smooth
+        # excitation a lag and a delay look alike, only tau + T_d is identified, and noise alone was seen to move
+        # tau by 15 % into an insignificant T_d of half a period
+        plain = fit_time_constant(t, u, v, dead_time=False, accel_limit=accel_limit)
+        rss, rss0 = 2.0 * sol.cost, plain.rms_residual ** 2 * t.size
+        if (rss0 - rss) / max(rss / dof, 1e-300) < f_dist.ppf(0.99, 1, dof):
+            return plain
+    return fit
