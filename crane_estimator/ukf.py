@@ -25,13 +25,22 @@ Process noise (``ProcessNoise``): piecewise-constant white accelerations of s, l
   acceleration, meant for drives off their data sheet, made both worse and is not offered;
 - the swing: a horizontal disturbance acceleration load_accel of the load (wind, an unmodelled push), in m/s^2,
   which swings the pendulum by phi'' = load_accel / l: the same intent for a 3 m and a 20 m rope;
-- the mass ratio mu: a random walk of mass_rate per sqrt(s) (a fraction), from mass_std at a start.
+- the mass ratio mu: a random walk of mass_rate per sqrt(s) (a fraction), from mass_std at a start;
+- optionally the disturbance a_d = F_d / m (``disturbance_std`` > 0): the horizontal force on the load (wind) over
+  its mass, m/s^2, as a first-order Gauss-Markov state (correlation time ``disturbance_time``, stationary std
+  ``disturbance_std``) - a constant wind is followed, and without evidence the state returns to zero instead of
+  wandering off as a random walk would. It enters as the plant has it (crane_sim.plant): phi'' += a_d cos(phi) / l,
+  F_S += m a_d sin(phi). A steady force only leans the load by atan(a_d / g): the rope force changes by the second
+  order (m g / cos), so from s, l and F_S alone a_d is not observable (it stays at its prior). With a swing sensor
+  it is: the lean is measured.
 
 Measurement noise of the rope force: ``MeasurementNoise.rope_force`` in N; the nodes and the offline loop set it
 as a fraction of the load's weight m g (``MeasurementNoise.from_sensors`` / ``with_rope_force_relative``), so the
 filter weighs the load cell the same for 13 kg and 40 t.
 
-Measurement model: z = [s, l, F_S] and optionally [s', l'] (joint_state_broadcaster velocities). The rope force
+Measurement model: z = [s, l, F_S], optionally [s', l'] (joint_state_broadcaster velocities) and the rope angle phi
+of a swing sensor (``swing_sensor``: an encoder on the rope's suspension, joint ``swing``), which removes the
+sign ambiguity below. The rope force
 F_S = m (g cos(phi) - s'' sin(phi) - l'' + l phi'^2) (model.rope_force) depends on u through s'', l''.
 
 Observability trap: near rest F_S is even in phi, so the rope force alone gives |phi| but not its sign; the
@@ -60,21 +69,24 @@ from crane_sc.core.params import STATE_NAMES, CraneParams, Limits, SensorNoise, 
 __all__ = ["EstimatorError", "EstimatorDivergedError", "MeasurementNoise", "ProcessNoise", "SwingEstimator",
            "ROPE_FORCE_RELATIVE", "STATE", "MEASUREMENT_NAMES"]
 
-#: names of the filter state, in order (mu: the load's mass over the model's)
+#: names of the filter state, in order (mu: the load's mass over the model's); with a disturbance state
+#: (ProcessNoise.disturbance_std > 0) DISTURBANCE_STATE follows
 STATE = tuple(STATE_NAMES) + tuple("d" + n for n in STATE_NAMES) + ("mu",)
-_N = len(STATE)
+#: the horizontal disturbance acceleration of the load, F_d / m in m/s^2 (+x), when estimated
+DISTURBANCE_STATE = "a_d"
 _PHI = STATE_NAMES.index("phi")
+_AD = len(STATE)   # index of a_d
 #: |phi| in rad beyond which the estimate is taken as diverged: the model (taut rope, load below the trolley)
 #: holds for |phi| < pi/2, so phi is a plain real number and needs no wrap-around
 _MAX_SWING = 0.5 * math.pi
 #: state sign flips of the mirrored swing hypothesis (phi, phi' negated): the same rope force and joint readings
 #: while the trolley does not accelerate (module docstring)
-_MIRROR = np.array([1.0, 1.0, -1.0, 1.0, 1.0, -1.0, 1.0])
+_MIRROR = np.array([1.0, 1.0, -1.0, 1.0, 1.0, -1.0, 1.0, -1.0])   # (a_d too: the mirrored swing leans the other way)
 #: default std of the rope force as a fraction of the load's weight m g: the simulated laboratory crane's load cell
 #: (1 N at 12.9 kg)
 ROPE_FORCE_RELATIVE = 0.008
-#: measurement channels in order; ds, dl only with ``use_velocity=True``
-MEASUREMENT_NAMES = ("s", "l", "rope_force", "ds", "dl")
+#: measurement channels in order; ds, dl only with ``use_velocity=True``, swing only with ``swing_sensor=True``
+MEASUREMENT_NAMES = ("s", "l", "rope_force", "ds", "dl", "swing")
 
 
 class EstimatorError(ValueError):
@@ -109,6 +121,7 @@ class MeasurementNoise:
     rope_force: float = 1.0  #: rope force, N
     ds: float = 1e-2         #: trolley velocity, m/s
     dl: float = 1e-2         #: rope velocity, m/s
+    swing: float = 2e-3      #: rope angle of a swing sensor (joint ``swing``), rad
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -125,7 +138,7 @@ class MeasurementNoise:
         q = lambda std, res: max(std, res / math.sqrt(12.0), 1e-9)  # noqa: E731
         return cls(s=q(sensors.s, sensors.s_resolution), l=q(sensors.l, sensors.l_resolution),
                    rope_force=q(sensors.rope_force, sensors.rope_force_resolution), ds=q(sensors.ds, 0.0),
-                   dl=q(sensors.dl, 0.0))
+                   dl=q(sensors.dl, 0.0), swing=q(sensors.swing, 0.0))
 
 
 @dataclass(frozen=True)
@@ -136,8 +149,15 @@ class ProcessNoise:
     load_accel: float = 0.01             #: m/s^2, horizontal acceleration of the load; phi'' = load_accel / l
     mass_rate: float = 0.002             #: 1/sqrt(s), random walk of the mass ratio mu
     mass_std: float = 0.05               #: initial std of mu (the model's mass within about 5 %)
+    #: m/s^2, stationary std of the estimated disturbance acceleration a_d (a Gauss-Markov state); 0: no a_d state
+    disturbance_std: float = 0.0
+    disturbance_time: float = 20.0       #: s, correlation time of a_d (the wind's mean changes over minutes)
 
     def __post_init__(self) -> None:
+        if isinstance(self.disturbance_std, bool) or not isinstance(self.disturbance_std, (int, float)) \
+                or not (math.isfinite(self.disturbance_std) and self.disturbance_std >= 0.0):
+            raise EstimatorError(f"ProcessNoise.disturbance_std must be >= 0 m/s^2, got {self.disturbance_std!r}")
+        _pos(self.disturbance_time, "ProcessNoise.disturbance_time")
         _vec(self.drive_accel, 2, "ProcessNoise.drive_accel", positive=True)
         _pos(self.load_accel, "ProcessNoise.load_accel")
         _pos(self.mass_rate, "ProcessNoise.mass_rate")
@@ -189,13 +209,15 @@ class SwingEstimator:
         step follows the plant to 1e-7 rad over 10 s of trajectory 1 without measurements (test_ukf).
     alpha, beta, kappa : float
         Merwe scaled sigma-point parameters.
+    swing_sensor : bool
+        Also fuse the rope angle phi of a swing sensor when the measurement carries one (``swing``).
     """
 
     def __init__(self, params: CraneParams, dt: float, process_noise: ProcessNoise = ProcessNoise(),
                  measurement_noise: MeasurementNoise = MeasurementNoise(),
                  initial_std=(2e-3, 2e-3, 2e-3, 1e-3, 1e-3, 2e-3), use_velocity: bool = False,
                  accel_limits: Optional[tuple] = Limits().accel, substeps: Optional[int] = None,
-                 alpha: float = 0.5, beta: float = 2.0, kappa: float = 0.0):
+                 alpha: float = 0.5, beta: float = 2.0, kappa: float = 0.0, swing_sensor: bool = False):
         if not isinstance(params, CraneParams):
             raise EstimatorError("params must be a CraneParams")
         if not isinstance(measurement_noise, MeasurementNoise):
@@ -208,13 +230,19 @@ class SwingEstimator:
         self._initial_std = np.array(_vec(initial_std, 6, "initial_std", positive=True))
         self._alim = None if accel_limits is None else _vec(accel_limits, 2, "accel_limits", True)
         self._substeps = substeps
-        self.use_velocity = bool(use_velocity)
-        self._channels = MEASUREMENT_NAMES if self.use_velocity else MEASUREMENT_NAMES[:3]
+        self.use_velocity, self.swing_sensor = bool(use_velocity), bool(swing_sensor)
+        self._channels = MEASUREMENT_NAMES[:3] + (MEASUREMENT_NAMES[3:5] if self.use_velocity else ()) \
+            + (("swing",) if self.swing_sensor else ())
+        self._model_row = tuple(MEASUREMENT_NAMES.index(c) for c in self._channels)   # channel -> row of _hx
         self._r = np.array([getattr(measurement_noise, n) for n in self._channels]) ** 2
         self._r_cache = {}
         if not isinstance(process_noise, ProcessNoise):
             raise EstimatorError("process_noise must be a ProcessNoise")
         self.process_noise = process_noise
+        self.disturbance = process_noise.disturbance_std > 0.0
+        self.state_names = STATE + ((DISTURBANCE_STATE,) if self.disturbance else ())
+        _N = self._n = len(self.state_names)
+        self._mirror_signs = _MIRROR[:_N]
         # Q = sum_i sigma_i^2 G_i with the unit blocks G_i (position, rate) of each coordinate; sigma_i per period
         self._q_unit = np.zeros((3, _N, _N))
         for i in range(3):
@@ -223,6 +251,9 @@ class SwingEstimator:
         self._q_fixed = (self._q_unit[0] * process_noise.drive_accel[0] ** 2
                          + self._q_unit[1] * process_noise.drive_accel[1] ** 2)
         self._q_fixed[6, 6] = process_noise.mass_rate ** 2 * self.dt
+        if self.disturbance:   # the exact discretisation of the Gauss-Markov state over dt
+            sd, tc = process_noise.disturbance_std, process_noise.disturbance_time
+            self._q_fixed[_AD, _AD] = sd * sd * -math.expm1(-2.0 * self.dt / tc)
         self.recoveries = 0  #: how often a non-positive-definite covariance had to be repaired
         points = MerweScaledSigmaPoints(_N, alpha=_pos(alpha, "alpha"), beta=float(beta), kappa=float(kappa),
                                         sqrt_method=self._sqrt)
@@ -251,12 +282,17 @@ class SwingEstimator:
         p, alim = self.p, self._alim
         h = dt / self._substeps
 
+        dist, rate = self.disturbance, 1.0 / self.process_noise.disturbance_time
+
         def f(x):
             d = np.empty_like(x)
             d[0:3] = x[3:6]
             dds, ddl = model.drive_accelerations(x[3:5], u, p, alim)
             d[3], d[4], d[5] = dds, ddl, model.swing_rhs(x[0:3], x[3:6], dds, p)
             d[6] = 0.0   # mu: a random walk (process noise only)
+            if dist:     # the horizontal force on the load (crane_sim.plant) and its Gauss-Markov decay
+                d[5] += x[_AD] * np.cos(x[2]) / x[1]
+                d[_AD] = -rate * x[_AD]
             return d
 
         x = sigmas.T.copy()
@@ -269,13 +305,16 @@ class SwingEstimator:
         return x.T
 
     def _hx(self, sigmas, u, idx=(0, 1, 2)):
-        """Measurements [s, l, F_S, s', l'][idx] of all sigma points (rows of ``sigmas``) at once; the drive
-        accelerations in F_S are clipped as in the process model."""
+        """Measurements of the channels ``idx`` (positions in the filter's channels) of all sigma points (rows of
+        ``sigmas``) at once; the drive accelerations in F_S are clipped as in the process model."""
         x = sigmas.T
         dds, ddl = model.drive_accelerations(x[3:5], u, self.p, self._alim)
-        force = x[6] * model.rope_force_from_accelerations(x[0:3], x[3:6], dds, ddl, self.p)
-        full = (x[0], x[1], force, x[3], x[4])
-        return np.stack([full[i] for i in idx], axis=1)
+        force = model.rope_force_from_accelerations(x[0:3], x[3:6], dds, ddl, self.p)
+        if self.disturbance:
+            force = force + self.p.load_mass * x[_AD] * np.sin(x[2])
+        full = (x[0], x[1], x[6] * force, x[3], x[4], x[2])   # in the order of MEASUREMENT_NAMES
+        rows = self._model_row
+        return np.stack([full[rows[i]] for i in idx], axis=1)
 
     def _sqrt(self, a):
         """Matrix square root for the sigma points; a non-PD covariance is repaired, never propagated."""
@@ -308,8 +347,10 @@ class SwingEstimator:
             raise EstimatorError(f"swing angle must be within +-pi/2 rad (load below the trolley), got {y[2]!r}")
         std = self._initial_std if std is None else np.array(_vec(std, 6, "std", positive=True))
         mu, mu_std = (1.0, self.process_noise.mass_std) if mass is None else mass
-        self._ukf.x = np.array(y + v + (float(mu),))
-        self._ukf.P = np.diag(np.append(std, mu_std) ** 2)
+        extra = (float(mu),) + ((0.0,) if self.disturbance else ())
+        self._ukf.x = np.array(y + v + extra)
+        stds = (mu_std, self.process_noise.disturbance_std)[:len(extra)]
+        self._ukf.P = np.diag(np.append(std, stds) ** 2)
         self._u, self._predicted, self._nis, self._ll, self._ready = None, False, None, None, True
         self._corrected = False
 
@@ -330,7 +371,8 @@ class SwingEstimator:
 
         ``measurement``: None (missing: keep the prediction), an object with attributes s, l, rope_force
         (and ds, dl) such as crane_sim.Measurement, a mapping name -> value, or a sequence in the order of
-        MEASUREMENT_NAMES (3 values, or 5 with use_velocity). Entries that are None are missing.
+        the filter's channels (MEASUREMENT_NAMES without ds, dl unless use_velocity, without swing unless
+        swing_sensor). Entries that are None are missing.
 
         ``gate``: outlier gate on the normalised innovation |z_i - z^_i| / sqrt(S_ii) of the channels ``gated``:
         a channel beyond it and also more than ``gate_floor`` (its unit) from the prediction (a forged or glitched
@@ -379,6 +421,8 @@ class SwingEstimator:
 
     def innovation(self, name: str) -> float | None:
         """Measurement minus prediction of channel ``name`` in the last update (None if it was not fused)."""
+        if name not in self._channels:
+            raise EstimatorError(f"this filter has no measurement channel {name!r} (channels {self._channels})")
         if self._nis is None or self._channels.index(name) not in self._last_idx:
             return None
         return float(self._ukf.y[self._last_idx.index(self._channels.index(name))])
@@ -433,7 +477,7 @@ class SwingEstimator:
         update; a further update of the same period is allowed)."""
         x, P = other._ukf.x.copy(), other._ukf.P.copy()
         if mirrored:
-            t = _MIRROR
+            t = self._mirror_signs
             x, P = t * x, (t[:, None] * P) * t[None, :]
         self._ukf.x, self._ukf.P = x, P
         self._u, self._predicted, self._nis, self._ll, self._ready = other._u, other._predicted, None, None, \
@@ -511,13 +555,27 @@ class SwingEstimator:
 
     @property
     def covariance(self) -> np.ndarray:
-        """7 x 7 state covariance (a copy), SI units squared (mu: dimensionless)."""
+        """State covariance (a copy, n x n in the order of ``state_names``), SI units squared (mu: dimensionless)."""
         return self._ukf.P.copy()
 
     @property
     def std(self) -> np.ndarray:
-        """Standard deviations of the state estimate (m, m, rad, m/s, m/s, rad/s, and mu's)."""
+        """Standard deviations of the state estimate (m, m, rad, m/s, m/s, rad/s, mu's, and a_d's in m/s^2)."""
         return np.sqrt(np.diag(self._ukf.P))
+
+    @property
+    def disturbance_force(self) -> tuple:
+        """(F_d, its std) in N (+x): the estimated horizontal force on the load, the estimated mass times a_d;
+        (0, 0) without a disturbance state."""
+        if not self.disturbance:
+            return 0.0, 0.0
+        m = self.load_mass
+        return m * float(self._ukf.x[_AD]), m * float(math.sqrt(self._ukf.P[_AD, _AD]))
+
+    @property
+    def disturbance_accel(self) -> float:
+        """The estimated a_d = F_d / m in m/s^2 (+x), 0 without a disturbance state."""
+        return float(self._ukf.x[_AD]) if self.disturbance else 0.0
 
     @property
     def nis(self) -> Optional[float]:

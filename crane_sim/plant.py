@@ -118,6 +118,8 @@ class PlantConfig:
     ds_sensor: SensorChannel = SensorChannel()     #: trolley velocity s', m/s
     dl_sensor: SensorChannel = SensorChannel()     #: rope velocity l', m/s
     force_sensor: SensorChannel = SensorChannel()  #: rope force F_S, N
+    #: rope angle phi of a swing sensor (an encoder at the rope's suspension), rad; None: the crane has none
+    swing_sensor: Optional[SensorChannel] = None
     #: command saturation ((u_s min, max), (u_l min, max)) in m/s; None: off
     velocity_limits: Optional[tuple] = _LIM.velocity
     #: drive acceleration limits (|s''| max, |l''| max) in m/s^2; None: off
@@ -139,6 +141,8 @@ class PlantConfig:
         for name in ("s_sensor", "l_sensor", "ds_sensor", "dl_sensor", "force_sensor"):
             if not isinstance(getattr(self, name), SensorChannel):
                 raise PlantError(f"PlantConfig.{name} must be a SensorChannel")
+        if self.swing_sensor is not None and not isinstance(self.swing_sensor, SensorChannel):
+            raise PlantError("PlantConfig.swing_sensor must be None or a SensorChannel")
         if self.velocity_limits is not None:
             if not isinstance(self.velocity_limits, (tuple, list)) or len(self.velocity_limits) != 2:
                 raise PlantError("PlantConfig.velocity_limits must be ((lo, hi) of u_s, (lo, hi) of u_l) in m/s")
@@ -159,9 +163,11 @@ class PlantConfig:
 
     @classmethod
     def for_crane(cls, params: Optional[CraneParams] = None, limits: Optional[Limits] = None, dt: float = 0.01,
-                  sensors: Optional[SensorNoise] = SensorNoise(), seed: Optional[int] = 0, **kw) -> "PlantConfig":
+                  sensors: Optional[SensorNoise] = SensorNoise(), seed: Optional[int] = 0, swing_sensor: bool = False,
+                  **kw) -> "PlantConfig":
         """A crane with true ``params``, drive limits and end stops from ``limits`` and ``sensors`` noise
-        (None: ideal sensors); the default is the simulated laboratory crane."""
+        (None: ideal sensors), with a swing sensor if ``swing_sensor``; the default is the simulated laboratory
+        crane."""
         limits = limits or Limits()
         ch = {}
         if sensors is not None:
@@ -169,6 +175,8 @@ class PlantConfig:
                       l_sensor=SensorChannel(sensors.l, sensors.l_resolution),
                       ds_sensor=SensorChannel(sensors.ds), dl_sensor=SensorChannel(sensors.dl),
                       force_sensor=SensorChannel(sensors.rope_force, sensors.rope_force_resolution))
+        if swing_sensor:
+            ch["swing_sensor"] = SensorChannel(0.0 if sensors is None else sensors.swing)
         return cls(params=params or CraneParams(), dt=dt, velocity_limits=limits.velocity, accel_limits=limits.accel,
                    rail=limits.s, rope=limits.l, seed=seed, **ch, **kw)
 
@@ -183,6 +191,7 @@ class Measurement:
     ds: float          #: trolley velocity, m/s
     dl: float          #: rope velocity, m/s
     rope_force: float  #: rope force F_S, N
+    swing: Optional[float] = None  #: rope angle phi of the swing sensor, rad (None: no swing sensor)
 
 
 class CranePlant:
@@ -350,4 +359,5 @@ class CranePlant:
                        + self._fd_now * math.sin(x[2]))
         return Measurement(t, c.s_sensor.measure(x[0], rng), c.l_sensor.measure(x[1], rng),
                            c.ds_sensor.measure(x[3], rng), c.dl_sensor.measure(x[4], rng),
-                           c.force_sensor.measure(self._force, rng))
+                           c.force_sensor.measure(self._force, rng),
+                           None if c.swing_sensor is None else c.swing_sensor.measure(x[2], rng))

@@ -2,12 +2,15 @@
 
 One control period k (time t_k, period dt):
 
-1. the plant's measurement at t_k (s, l, s', l', F_S) updates the UKF, which was predicted with the command
-   held over [t_{k-1}, t_k) (or the true state is used, ``estimator='truth'``);
+1. the plant's measurement at t_k (s, l, s', l', F_S, and the rope angle where the plant has a swing sensor)
+   updates the UKF, which was predicted with the command held over [t_{k-1}, t_k) (or the true state is used,
+   ``estimator='truth'``);
 2. the feedforward stream steps the solver to t_{k+1} (crane_sc.core.feedforward) and returns u_d for
    [t_k, t_{k+1}) with the desired state y_d(t_k), v_d(t_k) and v_d' (Eq. 49);
 3. the controller forms the command: ``sc`` u = u_d; ``sc+lqr`` u = u_d - K [y^ - y_d; v^ - v_d] (Eq. 38, 39);
-   ``smc`` Eq. 42 on the sliding surface Eq. 40 (the SMC contains the feedforward itself);
+   ``smc`` Eq. 42 on the sliding surface Eq. 40 (the SMC contains the feedforward itself); with a disturbance
+   estimate (ProcessNoise.disturbance_std > 0) the feedback holds the leaned load on the path (FeedbackLaw: the
+   estimated a_d, or the true one with ``estimator='truth'``);
 4. the plant holds the command over [t_k, t_{k+1}).
 
 The ROS nodes run exactly these objects, one per node; this module wires them in one process.
@@ -68,12 +71,12 @@ _MODE = {"sc": "sc", "sc+lqr": "lqr", "lqr": "lqr", "smc": "smc"}
 
 
 def make_controller(name: str, params: CraneParams, limits: Limits, dt: float, l_f: float,
-                    schedule: bool = False, lqr: dict | None = None) -> FeedbackLaw:
+                    schedule: bool = False, lqr: dict | None = None, integral_gain: float = 0.0) -> FeedbackLaw:
     """FeedbackLaw for ``name`` in CONTROLLERS; LQR at the final rope length l_f (m) unless ``schedule``; ``lqr``:
-    LQRController keywords (Q, R or deviations; default Table 3)."""
+    LQRController keywords (Q, R or deviations; default Table 3); ``integral_gain`` (1/s) of the load position."""
     if name not in _MODE:
         raise ValueError(f"unknown controller {name!r}; choose from {CONTROLLERS}")
-    law = FeedbackLaw(_MODE[name], params, limits, dt, lqr=lqr, schedule=schedule)
+    law = FeedbackLaw(_MODE[name], params, limits, dt, lqr=lqr, schedule=schedule, integral_gain=integral_gain)
     law.set_operating_point(l_f)
     return law
 
@@ -94,23 +97,26 @@ class LoopResult:
     u_d: np.ndarray        #: feedforward (N, 2)
     rope_force: np.ndarray  #: true rope force (N,)
     disturbance: np.ndarray  #: true horizontal force on the load, N (gusts, wind) (N,)
+    disturbance_hat: np.ndarray  #: estimated horizontal force on the load, N (0 without a disturbance state) (N,)
     tf: float              #: end of the planned motion (s)
     meta: dict = field(default_factory=dict)
     metrics: dict = field(default_factory=dict)
 
     COLUMNS = ("t", "zd_x", "zd_z", "z_x", "z_z", "zhat_x", "zhat_z", "s", "l", "phi", "ds", "dl", "dphi",
                "s_hat", "l_hat", "phi_hat", "s_d", "l_d", "phi_d", "u_s", "u_l", "ud_s", "ud_l", "rope_force",
-               "disturbance")
+               "disturbance", "disturbance_hat")
 
     def table(self) -> np.ndarray:
         return np.column_stack([self.t, self.z_d, self.z, self.z_hat, self.y, self.v, self.y_hat, self.y_d,
-                                self.u, self.u_d, self.rope_force, self.disturbance])
+                                self.u, self.u_d, self.rope_force, self.disturbance, self.disturbance_hat])
 
 
-def _loop(plant, meas, stream, traj, ctrl, est, n_steps, pre_inputs=None, t_on=None):
+def _loop(plant, meas, stream, traj, ctrl, est, n_steps, pre_inputs=None, t_on=None, lean=False):
     """Run n_steps periods from t = 0, where the plant was reset and measured ``meas``; before t_on (if given)
-    the open-loop ``pre_inputs(t)`` drive the crane."""
+    the open-loop ``pre_inputs(t)`` drive the crane. ``lean``: the feedback compensates the disturbance (the
+    estimated one, or the true one without an estimator)."""
     dt = plant.config.dt
+    mass = plant.config.params.load_mass
     rows = []
     u_prev = (0.0, 0.0)
     for k in range(n_steps + 1):
@@ -121,8 +127,12 @@ def _loop(plant, meas, stream, traj, ctrl, est, n_steps, pre_inputs=None, t_on=N
                 est.predict(u_prev)
                 est.update(meas)
             yh, vh = est.y, est.v
+            f_hat = est.disturbance_force[0]
+            a_d = est.disturbance_accel if lean else 0.0
         else:
             yh, vh = y, v
+            f_hat = plant.true_disturbance if lean else 0.0
+            a_d = f_hat / mass
         feedback = t_on is None or t >= t_on - 1e-9
         if feedback and not stream.running:
             # switch-on: the reference is rest where the crane is now (Fig. 4), feedback from the estimate
@@ -131,14 +141,14 @@ def _loop(plant, meas, stream, traj, ctrl, est, n_steps, pre_inputs=None, t_on=N
             ctrl.reset(u_prev)
         if feedback:
             ff = stream.advance(traj.sample(t + dt))
-            u = ctrl.command(yh, vh, ff)
+            u = ctrl.command(yh, vh, ff, a_d)
             yd, ud, zd = ff.y, ff.u, traj.sample(t)[0]
         else:
             u = pre_inputs(t)
             yd, ud, zd = (math.nan,) * 3, (math.nan,) * 2, (math.nan, math.nan)
         zh = model.output(yh)
         rows.append((t, *zd, *model.output(y), *zh, *y, *v, *yh, *yd, *u, *ud, plant.true_rope_force,
-                     plant.true_disturbance))
+                     plant.true_disturbance, f_hat))
         if k == n_steps:
             break
         meas = plant.step(u)
@@ -152,7 +162,8 @@ def _result(tab, tf, meta):
     res = LoopResult(t=tab[:, 0], z_d=g("zd_x", "zd_z"), z=g("z_x", "z_z"), z_hat=g("zhat_x", "zhat_z"),
                      y=g("s", "l", "phi"), v=g("ds", "dl", "dphi"), y_hat=g("s_hat", "l_hat", "phi_hat"),
                      y_d=g("s_d", "l_d", "phi_d"), u=g("u_s", "u_l"), u_d=g("ud_s", "ud_l"),
-                     rope_force=tab[:, c["rope_force"]], disturbance=tab[:, c["disturbance"]], tf=tf, meta=meta)
+                     rope_force=tab[:, c["rope_force"]], disturbance=tab[:, c["disturbance"]],
+                     disturbance_hat=tab[:, c["disturbance_hat"]], tf=tf, meta=meta)
     return res
 
 
@@ -167,7 +178,8 @@ def run_closed_loop(traj, controller: str = "sc+lqr", estimator: str = "ukf", fo
                     t_settle: float = 5.0, newton_max: int = 1, stream=None,
                     schedule: bool = False, metrics_tf: float | None = None,
                     measurement_noise: MeasurementNoise | None = None,
-                    process_noise: ProcessNoise = ProcessNoise(), lqr: dict | None = None) -> LoopResult:
+                    process_noise: ProcessNoise = ProcessNoise(), lqr: dict | None = None,
+                    integral_gain: float = 0.0) -> LoopResult:
     """Track ``traj`` from rest at its start (trolley offset by ``initial_trolley_error`` m) for tf + t_settle s.
 
     ``params`` is the controller's model; ``plant_config.params`` the true crane (model mismatch when they
@@ -175,7 +187,10 @@ def run_closed_loop(traj, controller: str = "sc+lqr", estimator: str = "ukf", fo
     FeedforwardStream interface (e.g. crane_sc.core.baselines) used instead of ``make_solver(formulation)``.
     ``metrics_tf``: end of the motion in s for the metrics (default traj.tf; a shaper's motion ends later).
     ``measurement_noise``, ``process_noise``: the UKF's (default: the laboratory sensors', estimator_noise);
-    ``lqr``: the LQR weights (make_controller).
+    ``lqr``: the LQR weights (make_controller). A plant with a swing sensor (PlantConfig.swing_sensor) gives the UKF
+    the rope angle; ``process_noise.disturbance_std`` > 0 estimates the disturbance, and the feedback holds the
+    leaned load on the path (with the true disturbance for ``estimator='truth'``); ``integral_gain`` (1/s):
+    integral action on the load position (FeedbackLaw).
     """
     params = params or CraneParams()
     limits = limits or Limits()
@@ -189,14 +204,15 @@ def run_closed_loop(traj, controller: str = "sc+lqr", estimator: str = "ukf", fo
     est = None
     if estimator == "ukf":
         est = SwingEstimator(params, dt, process_noise, measurement_noise or estimator_noise(params),
-                             accel_limits=limits.accel)
+                             accel_limits=limits.accel, swing_sensor=plant_config.swing_sensor is not None)
         est.reset((meas.s, meas.l, 0.0))
     if stream is None:
         stream = FeedforwardStream(make_solver(formulation, params, dt, newton_max))
     stream.start(0.0, traj.sample(0.0))
-    ctrl = make_controller(controller, params, limits, dt, l_f=fsf.y[1], schedule=schedule, lqr=lqr)
+    ctrl = make_controller(controller, params, limits, dt, l_f=fsf.y[1], schedule=schedule, lqr=lqr,
+                           integral_gain=integral_gain)
     n = int(round((traj.tf + t_settle) / dt))
-    tab = _loop(plant, meas, stream, traj, ctrl, est, n)
+    tab = _loop(plant, meas, stream, traj, ctrl, est, n, lean=process_noise.disturbance_std > 0.0)
     meta = dict(trajectory=getattr(traj, "name", ""), controller=controller, estimator=estimator,
                 formulation=formulation, dt=dt, initial_trolley_error=initial_trolley_error)
     res = _result(tab, traj.tf, meta)
@@ -205,6 +221,12 @@ def run_closed_loop(traj, controller: str = "sc+lqr", estimator: str = "ukf", fo
     res.metrics["phi_estimate_rms_deg"] = _phi_estimate_rms_deg(res)
     res.metrics["disturbance_mean_n"] = float(np.mean(res.disturbance))
     res.metrics["disturbance_max_n"] = float(np.max(np.abs(res.disturbance)))
+    if process_noise.disturbance_std > 0.0:
+        after = res.t >= traj.tf   # after the motion: the steady wind the estimate should have found
+        res.metrics["disturbance_estimate_mean_n"] = float(np.mean(res.disturbance_hat[after]))
+        res.metrics["disturbance_true_mean_after_n"] = float(np.mean(res.disturbance[after]))
+        res.metrics["disturbance_estimate_rms_error_n"] = float(np.sqrt(np.mean(
+            (res.disturbance_hat - res.disturbance)[after] ** 2)))
     return res
 
 
@@ -223,7 +245,7 @@ def run_swing_damping(controller: str = "smc", estimator: str = "ukf", params: C
     est = None
     if estimator == "ukf":
         est = SwingEstimator(params, dt, process_noise, measurement_noise or estimator_noise(params),
-                             accel_limits=limits.accel)
+                             accel_limits=limits.accel, swing_sensor=plant_config.swing_sensor is not None)
         est.reset((FIG4_START[0], FIG4_START[1], 0.0))
     t_on = FIG4_DRIVE_TIME + FIG4_WAIT_TIME
     free = controller == "free"

@@ -2,7 +2,9 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
+import math
 import os
 
 from crane_sim.wind import WindSettings
@@ -45,6 +47,15 @@ def add_parser(sub) -> None:
                    help="a 1-cos gust of V m/s peak, 3 s long, from the middle of the motion")
     w.add_argument("--drag-area", type=positive, default=None, metavar="A",
                    help="c_d A of the load in m^2 (default: the crane file's crane_sim wind.drag_area)")
+    d = ap.add_argument_group("the load on its path under disturbances")
+    d.add_argument("--swing-sensor", action="store_true",
+                   help="the crane has a swing sensor (rope angle, sensors.swing noise) and the estimator fuses it")
+    d.add_argument("--disturbance-lean", type=float, default=None, metavar="RAD",
+                   help="estimate the horizontal force on the load (a Gauss-Markov state of stationary std "
+                        "g x RAD, the lean it causes) and hold the leaned load on the path (default: the crane "
+                        "file's disturbance.* of the swing_estimator; 0: off)")
+    d.add_argument("--integral-gain", type=float, default=0.0, metavar="K",
+                   help="integral action on the load position in 1/s (0: off)")
     ap.add_argument("--no-noise", action="store_true", help="ideal sensors")
     ap.add_argument("--settle", type=positive, default=5.0, help="time simulated after the motion in s")
     ap.add_argument("--out-dir", default="results/simulate", help="CSV, metrics JSON and PNG go here")
@@ -72,12 +83,19 @@ def plant_for(args, crane, params: CraneParams, limits: Limits, t_gust: float = 
             raise CLIError(str(exc)) from exc
     return closed_loop.lab_plant_config(params, limits, args.dt, noise=not args.no_noise, seed=args.seed,
                                         tau_factor=args.tau_factor, mass_factor=args.mass_factor,
-                                        sensors=crane.sensors, wind=wind)
+                                        sensors=crane.sensors, wind=wind, swing_sensor=args.swing_sensor)
 
 
 def run(args) -> int:
     crane, params, limits = crane_from_args(args)
-    noise = dict(measurement_noise=crane.measurement_noise, process_noise=crane.process_noise)
+    process = crane.process_noise
+    if args.disturbance_lean is not None:
+        if not (math.isfinite(args.disturbance_lean) and 0.0 <= args.disturbance_lean < 0.5):
+            raise CLIError(f"--disturbance-lean must be in [0, 0.5) rad, got {args.disturbance_lean!r}")
+        process = dataclasses.replace(process, disturbance_std=params.g * args.disturbance_lean)
+    if not (math.isfinite(args.integral_gain) and 0.0 <= args.integral_gain <= 10.0):
+        raise CLIError(f"--integral-gain must be in [0, 10] 1/s, got {args.integral_gain!r}")
+    noise = dict(measurement_noise=crane.measurement_noise, process_noise=process)
     out = ensure_dir(args.out_dir)
     if args.experiment == "swing-damping":
         res = closed_loop.run_swing_damping(args.controller if args.controller != "sc" else "free",
@@ -99,10 +117,12 @@ def run(args) -> int:
         err = PAPER_TRAJECTORIES.get(args.trajectory, {}).get("trolley_error", 0.0)
     res = closed_loop.run_closed_loop(traj, args.controller, args.estimator, args.formulation, params, limits,
                                       plant_for(args, crane, params, limits, 0.5 * traj.tf), args.dt, err,
-                                      args.settle, **noise, lqr=crane.lqr)
+                                      args.settle, **noise, lqr=crane.lqr, integral_gain=args.integral_gain)
     res.meta.update(crane=crane.name, tau_factor=args.tau_factor, mass_factor=args.mass_factor, seed=args.seed,
                     wind_mean=args.wind_mean, wind_turbulence=args.wind_turbulence, gust=args.gust,
-                    drag_area=crane.drag_area if args.drag_area is None else args.drag_area)
+                    drag_area=crane.drag_area if args.drag_area is None else args.drag_area,
+                    swing_sensor=args.swing_sensor, disturbance_std=process.disturbance_std,
+                    integral_gain=args.integral_gain)
     stem = f"{args.trajectory}_{args.controller.replace('+', '-')}"
     write_run(res, out, stem)
     plot_runs({args.controller.upper(): res}, os.path.join(out, stem + ".png"),
@@ -112,5 +132,9 @@ def run(args) -> int:
     if res.metrics["disturbance_max_n"] > 0.0:
         print(f"disturbance force on the load (true): mean {res.metrics['disturbance_mean_n']:.2f} N, largest "
               f"{res.metrics['disturbance_max_n']:.2f} N")
+    if "disturbance_estimate_mean_n" in res.metrics:
+        print(f"disturbance after the motion: estimated mean {res.metrics['disturbance_estimate_mean_n']:.2f} N, true "
+              f"{res.metrics['disturbance_true_mean_after_n']:.2f} N, RMS error "
+              f"{res.metrics['disturbance_estimate_rms_error_n']:.2f} N")
     print(f"wrote {os.path.join(out, stem)}.csv/.metrics.json/.png")
     return 0

@@ -149,6 +149,7 @@ class SensorNoise:
     s_resolution: float = 1e-4           #: encoder resolution, m
     l_resolution: float = 1e-4           #: encoder resolution, m
     rope_force_resolution: float = 0.1   #: load cell resolution, N
+    swing: float = 1e-3        #: rope-angle (swing sensor) noise, rad, where the crane has one
 
     def __post_init__(self) -> None:
         _check_finite(self)

@@ -136,6 +136,8 @@ SENSOR_SPECS = (
               (0.0, 1.0), read_only=True),
     ParamSpec("sensors.rope_force_resolution", _SENSORS.rope_force_resolution, "load cell resolution in N "
               "(0: none)", (0.0, 1e6), read_only=True),
+    ParamSpec("sensors.swing", _SENSORS.swing, "std of the noise of the swing sensor (rope angle, joint swing) in "
+              "rad, where the crane has one", (0.0, 1.0), read_only=True),
 )
 
 #: The feedback controller's LQR weights (feedback_controller; crane_sc.cranes reads them from crane files).

@@ -185,11 +185,14 @@ class SlidingModeController:
         self.last_surface = (0.0, 0.0)
 
     # ------------------------------------------------------------------------------------ control
-    def command(self, y, v, y_d, v_d, u_d=None, dv_d=None) -> tuple:
+    def command(self, y, v, y_d, v_d, u_d=None, dv_d=None, a_d: float = 0.0) -> tuple:
         """Command (u_s, u_l) in m/s (Eq. 42) from the estimate (y, v) and desired state (y_d, v_d).
 
         ``u_d`` is ignored (see module docstring). ``dv_d`` (m/s^2, rad/s^2) overrides the finite difference
-        of Eq. 49. Raises ControllerInputError on bad inputs, ControllerSingularError near det M_s = 0.
+        of Eq. 49. ``a_d`` (m/s^2, +x): an estimated horizontal disturbance acceleration of the load, which adds
+        a_d cos(phi) to f_u (the force on the load, as crane_sim.plant has it): the law then holds a leaned swing
+        without accelerating the trolley. Raises ControllerInputError on bad inputs, ControllerSingularError near
+        det M_s = 0.
         """
         y = check_vector(y, 3, "y")
         v = check_vector(v, 3, "v")
@@ -227,7 +230,7 @@ class SlidingModeController:
         r0, r1 = pi00 * s0 + pi01 * s1, pi10 * s0 + pi11 * s1
         r0 = -1.0 if r0 < -1.0 else (1.0 if r0 > 1.0 else r0)
         r1 = -1.0 if r1 < -1.0 else (1.0 if r1 > 1.0 else r1)
-        f_u_l = (-self.p.g * math.sin(phi) - 2.0 * v[2] * v[1]) / l
+        f_u_l = (-self.p.g * math.sin(phi) + a_d * c - 2.0 * v[2] * v[1]) / l
         b0 = tu0 * f_u_l + dsp0 + self._ka[0] * r0
         b1 = tu1 * f_u_l + dsp1 + self._ka[1] * r1
         # G = Theta_a - Theta_u [cos(phi), 0] / l; a* = -G^-1 b (2 x 2 inverse by hand).
