@@ -18,6 +18,11 @@ messages and publishes what the runtime returns.
   (a second command publisher, a load-cell fault). The feedback controller tracks and damps only on a known swing.
 - The load is weighed at rest (``load.*``; crane_estimator.weighing): the weighed mass replaces crane.load_mass in
   the swing model, an overload of load.rated_mass makes the swing unverified; both on /diagnostics.
+- A swing sensor (``swing_sensor``): the rope angle of joint ``swing`` in /joint_states is fused when present (a
+  sample without it, or with a non-finite one, is fused without it and counted); everything works without it.
+- The horizontal force on the load (``disturbance.lean_std`` > 0; crane_estimator.ukf): a state of the filter,
+  observable only with the swing sensor, published on /crane/disturbance_estimate with the estimate and on
+  /diagnostics; the feedback controller holds the leaned load on the path with it.
 - Every event (fault, re-initialisation, resolved swing) is logged once; a fault publishes /diagnostics at once.
 """
 from __future__ import annotations
@@ -30,11 +35,12 @@ from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from crane_sc.core.params import SensorNoise
+from crane_sc.core.params import SWING_JOINT, SensorNoise
 from crane_sc.interfaces import MEASURED_JOINTS
 from crane_sc.nodes.base import CraneNode
-from crane_sc.nodes.conversions import (MessageError, command_from_msg, estimate_msg, joint_state_from_msg,
-                                        point_msg, rope_force_from_msg, seconds_ns)
+from crane_sc.nodes.conversions import (MessageError, command_from_msg, disturbance_msg, estimate_msg,
+                                        joint_position, joint_state_from_msg, point_msg, rope_force_from_msg,
+                                        seconds_ns)
 from crane_sc.nodes.diagnostics import ERROR, OK, WARN, NodeDiagnostics, rejection_counters
 from crane_sc.nodes.limits_sync import LimitsBoard, limit_values
 from crane_sc.nodes.parameters import (CRANE_SPECS, DIAGNOSTICS_SPEC, DRIVER_SPECS, LIMIT_SPECS, REALTIME_SPECS,
@@ -65,6 +71,15 @@ SPECS = (
               "per period)", (1.0, 1000.0), read_only=True),
     ParamSpec("use_velocity", False, "also fuse the joint velocities s', l' in m/s of /joint_states",
               read_only=True),
+    ParamSpec("swing_sensor", False, "the crane has a swing sensor: fuse the rope angle phi (rad) of joint swing in "
+              "/joint_states when a sample carries it (it removes the rope force's sign ambiguity and makes the "
+              "disturbance force observable)", read_only=True),
+    ParamSpec("disturbance.lean_std", 0.0, "rad: estimate the horizontal force on the load (wind) as a "
+              "Gauss-Markov state whose stationary std is the lean it causes, a_d = g x this (crane_estimator.ukf; "
+              "observable only with swing_sensor); published on topics.disturbance_estimate. 0: not estimated",
+              (0.0, 0.5), read_only=True),
+    ParamSpec("disturbance.time_constant", _PN.disturbance_time, "s: correlation time of the estimated disturbance "
+              "(a steady wind is followed; without evidence it returns to zero)", (0.1, 3600.0), read_only=True),
     ParamSpec("process_noise.drive_accel_s", _PN.drive_accel[0], "m/s^2: std of the white trolley acceleration "
               "besides the drive model (UKF process noise); small: a velocity drive follows its command, and a "
               "large value turns encoder noise into a phantom swing (see crane_estimator.ukf)", (1e-9, 100.0),
@@ -88,6 +103,8 @@ SPECS = (
               read_only=True),
     ParamSpec("measurement_noise.dl", LAB_NOISE.dl, "std of the rope velocity l' in m/s", (1e-9, 10.0),
               read_only=True),
+    ParamSpec("measurement_noise.swing", LAB_NOISE.swing, "std of the swing sensor's rope angle in rad "
+              "(swing_sensor)", (1e-9, 1.0), read_only=True),
     ParamSpec("load.weigh", True, "weigh the load at rest from the rope force and use the weighed mass in the swing "
               "model (crane_estimator.weighing; a load picked up or crane.load_mass not exact)", read_only=True),
     ParamSpec("load.rated_mass", 0.0, "kg: the crane's rated load; a weighed load above load.overload times it is an "
@@ -138,12 +155,13 @@ SPECS = (
     DIAGNOSTICS_SPEC, *REALTIME_SPECS,
     *CRANE_SPECS, *read_only(LIMIT_SPECS), *DRIVER_SPECS,   # the filter is built once
     topic_spec("joint_states"), topic_spec("rope_force"), topic_spec("commands"), topic_spec("state_estimate"),
-    topic_spec("load_estimate"), topic_spec("limits"), topic_spec("diagnostics"),
+    topic_spec("load_estimate"), topic_spec("disturbance_estimate"), topic_spec("limits"), topic_spec("diagnostics"),
 )
 
 _DROP_KINDS = ("names", "size", "nonfinite", "no_clock", "stamp_future", "stamp_duplicate", "stamp_backwards",
                "stamp_off_grid")
-_COUNTERS = (*COUNTERS, *rejection_counters("dropped", _DROP_KINDS), "rope_force_invalid", "commands_invalid")
+_COUNTERS = (*COUNTERS, *rejection_counters("dropped", _DROP_KINDS), "rope_force_invalid", "commands_invalid",
+             "swing_readings", "swing_missing", "swing_invalid")
 
 
 def _validate(v: dict) -> None:
@@ -159,17 +177,20 @@ def measurement_noise(v: dict) -> MeasurementNoise:
     """The UKF's measurement noise of parameter values ``v`` (the rope force's in N from its fraction of m g)."""
     p = crane_params(v)
     return MeasurementNoise(s=v["measurement_noise.s"], l=v["measurement_noise.l"], ds=v["measurement_noise.ds"],
-                            dl=v["measurement_noise.dl"], rope_force=1.0).with_rope_force_relative(
+                            dl=v["measurement_noise.dl"], swing=v["measurement_noise.swing"],
+                            rope_force=1.0).with_rope_force_relative(
         v["measurement_noise.rope_force_relative"], p.load_mass * p.g)
 
 
 def estimator_from_params(v: dict) -> SwingEstimator:
     """The SwingEstimator the node runs for parameter values ``v`` (also what tests compare with)."""
+    p = crane_params(v)
     pn = ProcessNoise(drive_accel=(v["process_noise.drive_accel_s"], v["process_noise.drive_accel_l"]),
                       load_accel=v["process_noise.load_accel"], mass_rate=v["process_noise.mass_rate"],
-                      mass_std=v["process_noise.mass_std"])
-    return SwingEstimator(crane_params(v), dt_ns(v) * 1e-9, process_noise=pn, measurement_noise=measurement_noise(v),
-                          use_velocity=v["use_velocity"], accel_limits=limits(v).accel)
+                      mass_std=v["process_noise.mass_std"], disturbance_std=p.g * v["disturbance.lean_std"],
+                      disturbance_time=v["disturbance.time_constant"])
+    return SwingEstimator(p, dt_ns(v) * 1e-9, process_noise=pn, measurement_noise=measurement_noise(v),
+                          use_velocity=v["use_velocity"], accel_limits=limits(v).accel, swing_sensor=v["swing_sensor"])
 
 
 def settings_from_params(v: dict) -> EstimatorSettings:
@@ -224,6 +245,8 @@ class SwingEstimatorNode(CraneNode):
         self.board = LimitsBoard(self, v["topics.limits"], limit_values(v), listen=False)   # the drive model's
         self.pub_state = self.create_publisher(JointState, v["topics.state_estimate"], publisher_qos("state_estimate"))
         self.pub_load = self.create_publisher(PointStamped, v["topics.load_estimate"], publisher_qos("load_estimate"))
+        self.pub_dist = None if not self.estimator.disturbance else self.create_publisher(
+            WrenchStamped, v["topics.disturbance_estimate"], publisher_qos("disturbance_estimate"))
         # rope force before joint states: messages of one stamp ready together are taken in creation order
         self.create_subscription(WrenchStamped, v["topics.rope_force"], self._on_rope_force,
                                  subscription_qos("rope_force"))
@@ -290,7 +313,8 @@ class SwingEstimatorNode(CraneNode):
                 return
             try:
                 t, pos, vel = joint_state_from_msg(msg, MEASURED_JOINTS, need_velocity=self.estimator.use_velocity)
-                est = self.runtime.on_joint_states(now, t, pos, vel)
+                swing = self._swing_reading(msg) if self.estimator.swing_sensor else None
+                est = self.runtime.on_joint_states(now, t, pos, vel, swing)
             except (MessageError, MeasurementRejected) as exc:
                 if isinstance(exc, MessageError):   # (the runtime counts what reaches it)
                     self.diag.count("received")
@@ -302,6 +326,17 @@ class SwingEstimatorNode(CraneNode):
             if est is not None:
                 self._publish(est)
             self._events()
+
+    def _swing_reading(self, msg: JointState) -> float | None:
+        """The swing sensor's angle of a sample, or None (missing or invalid: fused without it, counted)."""
+        try:
+            swing = joint_position(msg, SWING_JOINT)
+        except MessageError as exc:
+            self.diag.count("swing_invalid")
+            self.get_logger().warn(f"swing sensor reading ignored: {exc}", throttle_duration_sec=1.0)
+            return None
+        self.diag.count("swing_missing" if swing is None else "swing_readings")
+        return swing
 
     def _on_deadline(self) -> None:
         """The next /joint_states is late: publish the predicted estimate of its period (runtime.on_deadline)."""
@@ -316,6 +351,9 @@ class SwingEstimatorNode(CraneNode):
         self.pub_state.publish(estimate_msg(est.t_ns, est.y, est.v, est.std))
         x2, z2 = self.estimator.load_position()
         self.pub_load.publish(point_msg(est.t_ns, x2, z2))
+        if self.pub_dist is not None:
+            f, f_std = self.estimator.disturbance_force
+            self.pub_dist.publish(disturbance_msg(est.t_ns, f, self.estimator.load_mass * self.estimator.p.g, f_std))
         if self.estimator.nis is not None:
             self.nis.add(self.estimator.nis)
 
@@ -359,7 +397,7 @@ class SwingEstimatorNode(CraneNode):
         js_writers = self.sub_js.get_publisher_count()
         if js_writers > 1 and self.diag.level == OK:
             self.diag.status(WARN, f"{js_writers} publishers on {self.sub_js.topic_name}")
-        out = [("NIS expected mean", str(3 + 2 * int(self.estimator.use_velocity))),
+        out = [("NIS expected mean", str(3 + 2 * int(self.estimator.use_velocity) + int(self.estimator.swing_sensor))),
                ("initialisations", str(rt.initialised)), ("covariance repairs", str(self.estimator.recoveries)),
                ("command publishers", str(self.sub_cmd.get_publisher_count())),
                ("joint_states publishers", str(js_writers)),
@@ -367,7 +405,11 @@ class SwingEstimatorNode(CraneNode):
                ("load mass model [kg]", f"{self.estimator.p.load_mass:.5g}"),
                ("load mass estimate [kg]", f"{self.estimator.load_mass:.5g}"),
                ("load weighed [kg]", "-" if rt.weigher is None or rt.weigher.weighed is None
-                else f"{rt.weigher.weighed:.5g}")]
+                else f"{rt.weigher.weighed:.5g}"),
+               ("swing sensor", "fused" if self.estimator.swing_sensor else "none")]
+        if self.estimator.disturbance:
+            f, f_std = self.estimator.disturbance_force
+            out += [("disturbance force [N]", f"{f:.4g}"), ("disturbance force std [N]", f"{f_std:.3g}")]
         if rt.ready:
             e = rt.estimate()
             out += [("phi [rad]", f"{e.y[2]:.5f}"), ("phi std [rad]", f"{e.std[2]:.2e}"),

@@ -25,6 +25,9 @@ physical values SI. Inputs, each validated by the caller's message conversion fi
     otherwise a repeated stamp is a duplicate. Off-grid and backward stamps are dropped; only when nothing fitted the grid for ``resync_time``
     while measurements kept arriving (a restarted driver on a new time base) does the filter re-initialise, so a
     flood of off-grid messages is dropped without restarting the filter. A gap above ``max_gap`` re-initialises.
+    ``swing`` (rad, optional): the rope angle of a swing sensor (joint ``swing``), fused when the filter has the
+    channel (SwingEstimator swing_sensor); an initialisation with it starts from the measured swing, which is then
+    known (no side to resolve).
 ``on_deadline(now_ns)``
     The next measurement is late (the caller's timer, dt + a grace after the last one): predict that period and
     publish the prediction, at most ``max_predictions`` periods in a row, so that one late or lost sample never
@@ -208,8 +211,9 @@ class EstimatorRuntime:
         self.events = []                  # (level, text) for the node to log once; drained by the node
         self.diverged = 0
         self._rest_check = None           # RestCheck of an initialisation 'at rest', while it runs
+        self._swing = None                # the swing sensor's reading of the sample being handled (rad)
         self.weigher = None if settings.weighing is None else LoadWeigher(
-            settings.weighing, estimator.p.g, estimator.p.load_mass, float(np.sqrt(estimator._r[2])))
+            settings.weighing, estimator.p.g, estimator.p.load_mass, estimator.measurement_std("rope_force"))
 
     # ------------------------------------------------------------------------------------------ state
     @property
@@ -330,11 +334,12 @@ class EstimatorRuntime:
             self._event("error", f"load cell fault: {self.force_fault}; swing estimate unverified")
 
     # ------------------------------------------------------------------------------------------ measurements
-    def on_joint_states(self, now_ns: int, t: int, pos, vel) -> Estimate | None:
-        """A /joint_states sample; returns the estimate to publish (None: nothing new to publish). Raises
-        MeasurementRejected for a dropped sample."""
+    def on_joint_states(self, now_ns: int, t: int, pos, vel, swing: float | None = None) -> Estimate | None:
+        """A /joint_states sample (``swing``: the swing sensor's angle in rad, if any); returns the estimate to
+        publish (None: nothing new to publish). Raises MeasurementRejected for a dropped sample."""
         cfg = self.cfg
         self.counts["received"] += 1
+        self._swing = swing if self.ukf.swing_sensor else None
         if t - now_ns > cfg.future_ns:
             raise MeasurementRejected("stamp_future", f"stamp {t * 1e-9:.6f} s is {(t - now_ns) * 1e-9:.3f} s ahead "
                                                       "of the clock")
@@ -405,6 +410,8 @@ class EstimatorRuntime:
         z = {"s": float(pos[0]), "l": float(pos[1])}
         if vel is not None and self.ukf.use_velocity:
             z["ds"], z["dl"] = float(vel[0]), float(vel[1])
+        if self._swing is not None:
+            z["swing"] = float(self._swing)
         f = self._force_for(t) if "rope_force" not in self._fused else None
         if f is not None:
             z["rope_force"] = f
@@ -532,15 +539,20 @@ class EstimatorRuntime:
         v0 = None if vel is None else (float(vel[0]), float(vel[1]), 0.0)
         # a re-initialisation keeps what the filter learnt of the load's mass (a gap does not change it)
         mass = None if self.initialised == 0 else self.ukf.mass_ratio
-        self.ukf.reset((float(pos[0]), float(pos[1]), 0.0), v0, None if first_at_rest else self.cfg.unknown_std,
-                       mass)
-        self.ready, self.t_ns, self._fused = True, t, {"s", "l", "rope_force"}   # nothing left to fuse
+        measured = self._swing is not None   # a swing sensor: the swing is measured, its side known
+        std = None if first_at_rest else self.cfg.unknown_std
+        if measured:
+            std = list(self.cfg.unknown_std)
+            std[2] = self.ukf.measurement_std("swing")
+        self.ukf.reset((float(pos[0]), float(pos[1]), float(self._swing) if measured else 0.0), v0, std, mass)
+        self.ready, self.t_ns, self._fused = True, t, {"s", "l", "rope_force", "swing"}   # nothing left to fuse
         self._predicted_run = self._gated_run = 0
         self.initialised += 1
-        self.ambiguous, self._mirror, self._llr = not first_at_rest, None, 0.0
-        self._rest_check = RestCheck(t) if first_at_rest else None
+        self.ambiguous, self._mirror, self._llr = not (first_at_rest or measured), None, 0.0
+        self._rest_check = RestCheck(t) if first_at_rest and not measured else None
         self._event("info", f"filter initialised at t = {t * 1e-9:.3f} s, s = {pos[0]:.4f} m, l = {pos[1]:.4f} m"
-                    + ("" if first_at_rest else " (swing unknown)"))
+                    + (f", phi = {self._swing:.4f} rad (swing sensor)" if measured else
+                       "" if first_at_rest else " (swing unknown)"))
         return self._publish() if publish else None
 
     def _unknown_swing(self) -> None:

@@ -427,6 +427,12 @@ class SwingEstimator:
             return None
         return float(self._ukf.y[self._last_idx.index(self._channels.index(name))])
 
+    def measurement_std(self, name: str) -> float:
+        """The standard deviation the filter assumes for channel ``name`` (its unit)."""
+        if name not in self._channels:
+            raise EstimatorError(f"this filter has no measurement channel {name!r} (channels {self._channels})")
+        return float(math.sqrt(self._r[self._channels.index(name)]))
+
     def log_likelihood(self) -> float | None:
         """log N(r; 0, S) of the innovation r of the last update (None if it had no measurement): the evidence of
         the measurement for this filter's hypothesis (crane_estimator.runtime compares mirrored swings with it)."""

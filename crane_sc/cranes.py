@@ -36,7 +36,8 @@ _ESTIMATOR_DEFAULTS = {"measurement_noise.s": None, "measurement_noise.l": None,
                        "process_noise.drive_accel_l": ProcessNoise().drive_accel[1],
                        "process_noise.load_accel": ProcessNoise().load_accel,
                        "process_noise.mass_rate": ProcessNoise().mass_rate,
-                       "process_noise.mass_std": ProcessNoise().mass_std}
+                       "process_noise.mass_std": ProcessNoise().mass_std, "measurement_noise.swing": None,
+                       "disturbance.lean_std": 0.0, "disturbance.time_constant": ProcessNoise().disturbance_time}
 
 
 @dataclass(frozen=True)
@@ -53,6 +54,8 @@ class Crane:
     start: tuple          #: initial load position (x, z) in m
     lqr: dict             #: the feedback controller's LQR weights (LQRController keywords: Q, R or deviations)
     drag_area: float      #: c_d A of the load in m^2 (crane_sim's wind.drag_area)
+    swing_sensor: bool = False   #: the crane has a swing sensor (crane_sim's and swing_estimator's swing_sensor)
+    integral_gain: float = 0.0   #: 1/s, the feedback controller's integral.gain
 
 
 def crane_file(name_or_path: str) -> Path:
@@ -86,18 +89,23 @@ def load_crane(name_or_path: str) -> Crane:
         base = MeasurementNoise.from_sensors(sensors)
         noise = MeasurementNoise(
             **{k: float(est[f"measurement_noise.{k}"] if est[f"measurement_noise.{k}"] is not None else
-                        getattr(base, k)) for k in ("s", "l", "ds", "dl")},
+                        getattr(base, k)) for k in ("s", "l", "ds", "dl", "swing")},
             rope_force=1.0).with_rope_force_relative(est["measurement_noise.rope_force_relative"],
                                                      params.load_mass * params.g)
         pn = ProcessNoise(drive_accel=(float(est["process_noise.drive_accel_s"]),
                                        float(est["process_noise.drive_accel_l"])),
                           load_accel=float(est["process_noise.load_accel"]),
                           mass_rate=float(est["process_noise.mass_rate"]),
-                          mass_std=float(est["process_noise.mass_std"]))
+                          mass_std=float(est["process_noise.mass_std"]),
+                          disturbance_std=params.g * float(est["disturbance.lean_std"]),
+                          disturbance_time=float(est["disturbance.time_constant"]))
         start = (float(sim.get("initial_load.x", 15.0)), float(sim.get("initial_load.z", 4.0)))
-        lqr = lqr_tuning({**{s.name: s.default for s in LQR_SPECS}, **file_values(doc, "feedback_controller")})
+        ctrl = file_values(doc, "feedback_controller")
+        lqr = lqr_tuning({**{s.name: s.default for s in LQR_SPECS}, **ctrl})
         drag_area = float(sim.get("wind.drag_area", LAB_DRAG_AREA))
+        swing_sensor = bool(sim.get("swing_sensor", False)) and bool(est.get("swing_sensor", False))
+        integral_gain = float(ctrl.get("integral.gain", 0.0))
     except (TypeError, ValueError) as exc:
         raise ParameterError(f"{path}: {exc}") from exc
     name = next((n for n, f in SHIPPED.items() if f == path.name), path.stem)
-    return Crane(name, path, params, lim, sensors, noise, pn, start, lqr, drag_area)
+    return Crane(name, path, params, lim, sensors, noise, pn, start, lqr, drag_area, swing_sensor, integral_gain)

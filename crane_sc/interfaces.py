@@ -163,7 +163,8 @@ _TOPIC_LIST = (
               ("trajectory_generator",), ("operator",), "'<event> <plan id>: <details>', events STATUS_EVENTS"),
     TopicSpec("joint_states", "/joint_states", "sensor_msgs/msg/JointState", QOS_SENSOR_PUB, QOS_SENSOR_SUB,
               ("driver", "crane_sim"), ("swing_estimator",),
-              "trolley s (m, m/s), hoist = rope length l (m, m/s); matched by name, any order"),
+              "trolley s (m, m/s), hoist = rope length l (m, m/s), optionally swing = rope angle phi of a swing "
+              "sensor (rad, rad/s); matched by name, any order"),
     TopicSpec("rope_force", "/rope_force", "geometry_msgs/msg/WrenchStamped", QOS_SENSOR_PUB, QOS_SENSOR_SUB,
               ("driver", "crane_sim"), ("swing_estimator",), "wrench.force.z = rope tension F_S in N (> 0)"),
     TopicSpec("commands", "/velocity_controller/commands", "std_msgs/msg/Float64MultiArray", QOS_COMMAND_PUB,
@@ -175,6 +176,12 @@ _TOPIC_LIST = (
               QOS_SENSOR_SUB, ("swing_estimator",), ("feedback_controller", "trajectory_generator"),
               "trolley, hoist, swing: estimated y (m, m, rad), v (m/s, m/s, rad/s); effort = their standard "
               "deviations (m, m, rad), the swing's including an unresolved side (crane_estimator.runtime)"),
+    TopicSpec("disturbance_estimate", "/crane/disturbance_estimate", "geometry_msgs/msg/WrenchStamped",
+              QOS_SENSOR_PUB, QOS_SENSOR_SUB, ("swing_estimator",), ("feedback_controller", "operator"),
+              "the estimated external force on the load besides the rope, crane frame (x along the rail, z down), "
+              "N: force.x = horizontal disturbance F_d (wind), force.z = the load's weight m g of the model in use "
+              "(so atan2(x, z) is the lean); torque.x = the std of F_d; stamp = the estimate's (with "
+              "swing_estimator disturbance.lean_std > 0 only)"),
     TopicSpec("load_estimate", "/crane/load_estimate", "geometry_msgs/msg/PointStamped", QOS_SENSOR_PUB,
               QOS_SENSOR_SUB, ("swing_estimator",), ("operator",),
               "estimated load position z_hat = (s + l sin phi, l cos phi) (Eq. 50) as x, z in m; y = 0"),

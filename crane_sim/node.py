@@ -38,6 +38,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from crane_sc.core.params import CraneParams, SensorNoise
+from crane_sc.core.params import SWING_JOINT
 from crane_sc.interfaces import MEASURED_JOINTS
 from crane_sc.nodes.base import CraneNode
 from crane_sc.nodes.conversions import (MessageError, clock_msg, command_from_msg, estimate_msg, joint_state_msg,
@@ -78,6 +79,9 @@ SPECS = (
     ParamSpec("sensor_noise", True, "add the sensors' noise and quantisation (sensors.*) to /joint_states and "
               "/rope_force; false: ideal sensors", read_only=True),
     *SENSOR_SPECS,
+    ParamSpec("swing_sensor", False, "the crane has a swing sensor: /joint_states also carries joint swing, the "
+              "rope angle phi in rad (noise sensors.swing) and its rate by finite difference in rad/s",
+              read_only=True),
     ParamSpec("noise_seed", 0, "seed of the sensor noise (same seed, same noise)", (0, 2 ** 31 - 1),
               read_only=True),
     ParamSpec("wind.enabled", False, "wind on the load (crane_sim.wind: mean, Dryden turbulence, drag against the "
@@ -134,11 +138,15 @@ def plant_params(v: dict) -> CraneParams:
     return CraneParams(**{k: (v["plant." + k] or v["crane." + k]) for k in ("tau_s", "tau_l", "g", "load_mass")})
 
 
+#: /joint_states of a crane with a swing sensor
+_WITH_SWING = tuple(MEASURED_JOINTS) + (SWING_JOINT,)
+
 def plant_config_from_params(v: dict, disturbance=None) -> PlantConfig:
     """The PlantConfig the node simulates for parameter values ``v`` (sensors.*, limits.* end stops)."""
     return PlantConfig.for_crane(plant_params(v), limits(v), dt_ns(v) * 1e-9,
                                  sensors(v) if v["sensor_noise"] else None, seed=v["noise_seed"],
-                                 substeps=v["plant.substeps"], disturbance=disturbance, wind=wind_settings(v))
+                                 substeps=v["plant.substeps"], disturbance=disturbance, wind=wind_settings(v),
+                                 swing_sensor=v["swing_sensor"])
 
 
 def initial_state(v: dict) -> tuple:
@@ -183,6 +191,7 @@ class CraneSimNode(CraneNode):
         a, g0 = v["gust.amplitude"], v["gust.start"]
         self.gust = Gust(g0, v["gust.duration"], a) if g0 >= 0.0 and a != 0.0 else None
         self.plant = CranePlant(plant_config_from_params(v, self._disturbance))
+        self._swing_prev = None   # (stamp, angle) of the swing sensor's last reading (its rate by difference)
         self._m = self.plant.reset(*initial_state(v))
         self.k = 0
         self.t_ns = None                       # stamp of the state the plant is in
@@ -333,7 +342,12 @@ class CraneSimNode(CraneNode):
         _, y, vel = self.plant.true_state
         self.pub_truth.publish(estimate_msg(t, y, vel))
         # joint states last: they trigger the estimator and the feedback, which answer with the next command
-        self.pub_js.publish(joint_state_msg(t, MEASURED_JOINTS, (m.s, m.l), (m.ds, m.dl)))
+        if m.swing is None:
+            self.pub_js.publish(joint_state_msg(t, MEASURED_JOINTS, (m.s, m.l), (m.ds, m.dl)))
+        else:
+            prev, self._swing_prev = self._swing_prev, (t, m.swing)
+            rate = 0.0 if prev is None or t <= prev[0] else (m.swing - prev[1]) / ((t - prev[0]) * 1e-9)
+            self.pub_js.publish(joint_state_msg(t, _WITH_SWING, (m.s, m.l, m.swing), (m.ds, m.dl, rate)))
         self.diag.count("published")
 
     # ------------------------------------------------------------------------------------ sim time

@@ -8,6 +8,7 @@ import time
 import numpy as np
 import pytest
 
+from crane_sc.bringup.recorder import CSV_COLUMNS
 from ros_harness import bringup_cmd, launcher  # noqa: F401 - fixture
 
 
@@ -157,3 +158,56 @@ def test_the_industrial_crane_runs_as_the_graph(bringup, tmp_path):
     assert m["max_load_error_m"] < 0.015 and m["residual_swing_deg"] < 0.1 and not m["limit_violations"], m
     est = m["node_counters"]["swing_estimator"]
     assert est["weighings"] == 0 and est["overloads"] == 0 and est["rope_force_implausible"] == 0, est
+
+
+def _merge(doc: dict, node: str, values: dict) -> None:
+    """Set the dotted parameter names ``values`` in ``node``'s section of the parameters file ``doc``."""
+    section = doc.setdefault(node, {}).setdefault("ros__parameters", {})
+    for name, value in values.items():
+        *path, key = name.split(".")
+        d = section
+        for p in path:
+            d = d.setdefault(p, {})
+        d[key] = value
+
+
+def test_under_wind_the_graph_holds_the_load_on_the_path_with_a_swing_sensor(bringup, tmp_path):
+    """Issue 11: trajectory 1 as the node graph under 10 m/s of wind with 15 % turbulence (3 N on the lab load, a
+    lean of 1.4 deg): crane_sim publishes the swing sensor's joint, the estimator fuses it and estimates the force
+    (/crane/disturbance_estimate), the controller (LQR weights from deviations, as outdoors) holds the leaned load
+    on the path with integral action. The turbulence swings the 12.9 kg load about that point (offline, seeds 1-3:
+    50-110 mm at the end of the motion), so the plan's outcome is judged with a goal tolerance of 0.25 m and the
+    test takes the load's mean horizontal error over the last 9 s of the settle, which the turbulence still moves by
+    some centimetres: offline (seeds 1-3) 9-22 mm, 140-450 mm without the disturbance estimate; the graph (wind
+    seed 1) 20-27 mm in 5 runs; bound 40 mm. Every estimate of the run reached the controller with its
+    disturbance estimate."""
+    import yaml
+
+    from crane_sc.bringup.processes import params_file
+    doc = yaml.safe_load(params_file().read_text())
+    _merge(doc, "crane_sim", {"swing_sensor": True, "wind.enabled": True, "wind.mean": 10.0,
+                              "wind.turbulence": 0.15, "wind.seed": 1})
+    _merge(doc, "swing_estimator", {"swing_sensor": True, "disturbance.lean_std": 0.02})
+    _merge(doc, "feedback_controller", {"integral.gain": 0.1, "lqr.weights": "deviations"})
+    _merge(doc, "trajectory_generator", {"planning.goal_tolerance": 0.25})
+    path = tmp_path / "windy.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    b = bringup(["--params-file", str(path), "--sim-time", "--trajectory", "paper1", "--controller", "sc+lqr",
+                 "--settle", "10", "--out-dir", str(tmp_path), "--no-plot", "--deadline", "150"], deadline_s=170.0)
+    assert b.wait(170.0) == 0, b.output
+    res = json.loads((tmp_path / "graph_paper1_sc-lqr.json").read_text())
+    m = res["metrics"]
+    ctl = m["node_counters"]["feedback_controller"]
+    est = m["node_counters"]["swing_estimator"]
+    print(f"\nwindy graph: final {1e3 * m['final_load_error_m']:.2f} mm, max {1e3 * m['max_load_error_m']:.1f} mm, "
+          f"residual swing {m['residual_swing_deg']:.2f} deg; {ctl['disturbance_estimates']} disturbance estimates")
+    rows = np.loadtxt(tmp_path / "graph_paper1_sc-lqr.csv", delimiter=",", skiprows=1)
+    col = {n: i for i, n in enumerate(CSV_COLUMNS)}
+    last = rows[:, 0] >= rows[-1, 0] - 9.0   # the settle after the motion (10 s): about two swing periods
+    err = rows[last, col["z_x"]] - rows[last, col["zd_x"]]
+    print(f"horizontal load error over the last 9 s: mean {1e3 * err.mean():+.1f} mm, RMS "
+          f"{1e3 * np.sqrt(np.mean(err ** 2)):.1f} mm")
+    assert abs(err.mean()) < 0.04 and not m["limit_violations"], m
+    assert est["swing_readings"] >= 2000 and est["swing_missing"] == 0 and est["swing_invalid"] == 0, est
+    assert ctl["disturbance_estimates"] >= 2000 and ctl["disturbance_stale"] == 0, ctl
+    assert ctl["watchdog_trips"] == 0 and ctl["ramp_commands"] == 0, ctl

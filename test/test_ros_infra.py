@@ -229,3 +229,18 @@ def test_an_lqr_gain_grid_too_fine_to_build_quickly_is_refused(ros):  # noqa: F8
     assert not res.successful and "9002 LQR gains" in res.reason and time.perf_counter() - t0 < 1.0, res.reason
     (res,) = ctl.set_parameters([Parameter("lqr.grid_step", value=0.05)])
     assert res.successful, res.reason
+
+
+def test_swing_sensor_and_disturbance_messages_convert_and_refuse_garbage():
+    """The optional swing joint of /joint_states and /crane/disturbance_estimate (crane_sc.interfaces): read
+    when there, None when absent, a clear MessageError for NaN or a non-positive weight."""
+    js = cv.joint_state_msg(5, ("trolley", "hoist", "swing"), (1.0, 4.0, 0.02), (0.0, 0.0, 0.1))
+    assert cv.joint_position(js, "swing") == 0.02
+    assert cv.joint_position(cv.joint_state_msg(5, ("trolley", "hoist"), (1.0, 4.0)), "swing") is None
+    with pytest.raises(cv.MessageError, match="not finite"):
+        cv.joint_position(cv.joint_state_msg(5, ("trolley", "hoist", "swing"), (1.0, 4.0, math.nan)), "swing")
+    t, a_d = cv.disturbance_from_msg(cv.disturbance_msg(7, 3.0, 126.5, 0.4), 9.81)
+    assert t == 7 and math.isclose(a_d, 9.81 * 3.0 / 126.5)
+    for force, weight in ((math.nan, 126.5), (3.0, 0.0), (3.0, -1.0)):
+        with pytest.raises(cv.MessageError):
+            cv.disturbance_from_msg(cv.disturbance_msg(7, force, weight, 0.4), 9.81)

@@ -148,15 +148,46 @@ def _windy(estimator, swing_sensor, dist, ki=0.0, seed=1):
 
 
 def test_under_wind_the_disturbance_estimate_and_integral_action_bring_the_load_to_its_goal():
-    """Trajectory 1 under 10 m/s of wind with 15 % turbulence (seeded): the final load error of SC+LQR falls from
-    about 0.1 m (nothing estimated) to a few centimetres with the swing sensor and the disturbance estimate, and
-    further with integral action; the estimated force after the motion lies within 20 % of the true mean."""
+    """Trajectory 1 under 10 m/s of wind with 15 % turbulence (seeded): where SC+LQR holds the load after the
+    motion (its mean position over the last 5 s; the turbulence swings it about that point by up to 0.15 m at the
+    lab load's 12.9 kg, with Table 3's light pendulum damping) moves from 0.1-0.3 m off the goal (nothing
+    estimated; measured for seeds 1-3, the gain held or scheduled: 104-283 mm) to 11-21 mm with the swing sensor and the disturbance estimate,
+    and 1-16 mm with integral action (0.1 /s); the estimated force after the motion lies within 20 % of the true
+    mean."""
     plain = _windy("ukf", False, ProcessNoise())
     lean = _windy("ukf", True, DIST)
     full = _windy("ukf", True, DIST, ki=0.1)
-    assert plain["final_load_error_m"] > 0.08
-    assert lean["final_load_error_m"] < 0.6 * plain["final_load_error_m"]
-    assert full["final_load_error_m"] < 0.03
+    assert plain["final_mean_load_error_m"] > 0.08
+    assert lean["final_mean_load_error_m"] < 0.03
+    assert full["final_mean_load_error_m"] < 0.02
     truth = full["disturbance_true_mean_after_n"]
     assert abs(full["disturbance_estimate_mean_n"] - truth) < 0.2 * abs(truth)
     assert full["phi_estimate_rms_deg"] < 0.05
+
+
+def test_the_estimator_runtime_starts_from_a_measured_swing_and_fuses_the_sensor_when_it_reads():
+    """EstimatorRuntime with the swing sensor: a restart (no 'at rest' claim) takes the measured angle, so the
+    swing is known at once (without the sensor it is ambiguous until the trolley moves); a sample without a
+    reading is fused without it."""
+    from crane_estimator.runtime import EstimatorRuntime, EstimatorSettings, rope_force_range
+    noise = estimator_noise(P)
+    plant = CranePlant(lab_plant_config(P, LIM, DT, seed=2, swing_sensor=True))
+    m = plant.reset((10.0, 5.0, 0.04))
+    dt_ns = 10_000_000
+    rts = {}
+    for sensor in (True, False):
+        cfg = EstimatorSettings(dt_ns=dt_ns, force_range=rope_force_range(P, LIM, noise.rope_force),
+                                at_rest_first=False)
+        rts[sensor] = EstimatorRuntime(SwingEstimator(P, DT, measurement_noise=noise, swing_sensor=sensor), cfg)
+        est = rts[sensor].on_joint_states(0, 0, (m.s, m.l), (m.ds, m.dl), m.swing)
+        assert rts[sensor].ambiguous != sensor
+        if sensor:
+            assert abs(est.y[2] - 0.04) < 0.005 and est.std[2] < 0.005
+    t = 0
+    for k in range(100):
+        m = plant.step((0.0, 0.0))
+        t += dt_ns
+        rt = rts[True]
+        rt.on_rope_force(t, t, m.rope_force)
+        est = rt.on_joint_states(t, t, (m.s, m.l), (m.ds, m.dl), None if k % 2 else m.swing)
+    assert abs(est.y[2] - plant.true_state[1][2]) < 0.003 and not rt.ambiguous

@@ -33,6 +33,10 @@ def settling_time(t, err, phi, t_from: float, pos_tol: float = 0.01, swing_tol_d
     return float(t[last_bad + 1] - t_from)
 
 
+#: s at the end of a run over which final_mean_load_error_m averages (a few swing periods of turbulence)
+FINAL_WINDOW_S = 5.0
+
+
 def run_metrics(t, z_d, z, phi, u, y=None, tf: float | None = None, limits: Limits | None = None) -> dict:
     """Metrics of one run.
 
@@ -41,6 +45,10 @@ def run_metrics(t, z_d, z, phi, u, y=None, tf: float | None = None, limits: Limi
     t : (N,) s;  z_d, z : (N, 2) desired and actual load position (x, z) in m;  phi : (N,) true swing in rad;
     u : (N, 2) applied command in m/s;  y : (N, 3) true (s, l, phi) for limit checks;  tf : end of the motion in s
     (default: end of the run).
+
+    ``final_load_error_m`` is the error at the last sample; ``final_mean_load_error_m`` the distance of the load's
+    mean position from the desired one over the last FINAL_WINDOW_S after the motion: under turbulence the load
+    swings about where the controller holds it, and this is the offset of that point (a steady wind's lean).
     """
     t, z_d, z, phi, u = (np.asarray(a, dtype=float) for a in (t, z_d, z, phi, u))
     tf = float(t[-1]) if tf is None else float(tf)
@@ -51,6 +59,7 @@ def run_metrics(t, z_d, z, phi, u, y=None, tf: float | None = None, limits: Limi
         "max_load_error_m": float(err[moving].max()),
         "rms_load_error_m": float(np.sqrt(np.mean(err[moving] ** 2))),
         "final_load_error_m": float(err[-1]),
+        "final_mean_load_error_m": _final_mean_error(t, z_d, z, tf),
         "peak_swing_deg": float(np.degrees(np.abs(phi)).max()),
         "residual_swing_deg": float(np.degrees(np.abs(phi[after])).max()) if np.any(after) else math.nan,
         "settling_time_s": settling_time(t, err, phi, tf),
@@ -71,11 +80,17 @@ def run_metrics(t, z_d, z, phi, u, y=None, tf: float | None = None, limits: Limi
     return out
 
 
+def _final_mean_error(t, z_d, z, tf: float) -> float:
+    last = t >= max(tf, t[-1] - FINAL_WINDOW_S) - 1e-9
+    return float(np.hypot(*(z[last] - z_d[last]).mean(axis=0)))
+
+
 def format_metrics(m: dict) -> str:
     """Human-readable multi-line summary of ``run_metrics``."""
     lines = [
         f"load error along the path: max {1e3 * m['max_load_error_m']:.2f} mm, "
-        f"RMS {1e3 * m['rms_load_error_m']:.2f} mm; final {1e3 * m['final_load_error_m']:.2f} mm",
+        f"RMS {1e3 * m['rms_load_error_m']:.2f} mm; final {1e3 * m['final_load_error_m']:.2f} mm (mean over the "
+        f"last {FINAL_WINDOW_S:g} s {1e3 * m['final_mean_load_error_m']:.2f} mm)",
         f"swing: peak {m['peak_swing_deg']:.2f} deg, residual after the motion {m['residual_swing_deg']:.3f} deg",
         "settling time after the motion (1 cm, 0.5 deg): " + ("not settled by the end of the run"
                                                               if math.isnan(m["settling_time_s"])

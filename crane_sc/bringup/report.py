@@ -31,9 +31,10 @@ def controller_fault(rec) -> str | None:
 COUNTERS = {"crane_sim": ("steps", "missed_steps", "commands_received", "invalid_commands", "watchdog_stops",
                           "skipped_periods", "catch_up_steps"),
             "swing_estimator": ("received", "published", "dropped", "resets", "rope_force_implausible", "weighings",
-                                "overloads"),
+                                "overloads", "swing_readings", "swing_missing", "swing_invalid"),
             "feedback_controller": ("estimates", "commands", "tracking_commands", "ramp_commands", "unanswered",
-                                    "dropped", "watchdog_trips", "saturated", "advanced", "waited")}
+                                    "dropped", "watchdog_trips", "saturated", "advanced", "waited",
+                                    "disturbance_estimates", "disturbance_stale")}
 
 
 def node_counters(rec) -> dict:

@@ -48,14 +48,16 @@ def add_parser(sub) -> None:
     w.add_argument("--drag-area", type=positive, default=None, metavar="A",
                    help="c_d A of the load in m^2 (default: the crane file's crane_sim wind.drag_area)")
     d = ap.add_argument_group("the load on its path under disturbances")
-    d.add_argument("--swing-sensor", action="store_true",
-                   help="the crane has a swing sensor (rope angle, sensors.swing noise) and the estimator fuses it")
+    d.add_argument("--swing-sensor", choices=("on", "off"), default=None,
+                   help="the crane has a swing sensor (rope angle, sensors.swing noise) and the estimator fuses it "
+                        "(default: as the crane file says)")
     d.add_argument("--disturbance-lean", type=float, default=None, metavar="RAD",
                    help="estimate the horizontal force on the load (a Gauss-Markov state of stationary std "
                         "g x RAD, the lean it causes) and hold the leaned load on the path (default: the crane "
                         "file's disturbance.* of the swing_estimator; 0: off)")
-    d.add_argument("--integral-gain", type=float, default=0.0, metavar="K",
-                   help="integral action on the load position in 1/s (0: off)")
+    d.add_argument("--integral-gain", type=float, default=None, metavar="K",
+                   help="integral action on the load position in 1/s (0: off; default: the crane file's "
+                        "feedback_controller integral.gain)")
     ap.add_argument("--no-noise", action="store_true", help="ideal sensors")
     ap.add_argument("--settle", type=positive, default=5.0, help="time simulated after the motion in s")
     ap.add_argument("--out-dir", default="results/simulate", help="CSV, metrics JSON and PNG go here")
@@ -83,7 +85,11 @@ def plant_for(args, crane, params: CraneParams, limits: Limits, t_gust: float = 
             raise CLIError(str(exc)) from exc
     return closed_loop.lab_plant_config(params, limits, args.dt, noise=not args.no_noise, seed=args.seed,
                                         tau_factor=args.tau_factor, mass_factor=args.mass_factor,
-                                        sensors=crane.sensors, wind=wind, swing_sensor=args.swing_sensor)
+                                        sensors=crane.sensors, wind=wind, swing_sensor=_swing_sensor(args, crane))
+
+
+def _swing_sensor(args, crane) -> bool:
+    return crane.swing_sensor if args.swing_sensor is None else args.swing_sensor == "on"
 
 
 def run(args) -> int:
@@ -93,6 +99,8 @@ def run(args) -> int:
         if not (math.isfinite(args.disturbance_lean) and 0.0 <= args.disturbance_lean < 0.5):
             raise CLIError(f"--disturbance-lean must be in [0, 0.5) rad, got {args.disturbance_lean!r}")
         process = dataclasses.replace(process, disturbance_std=params.g * args.disturbance_lean)
+    if args.integral_gain is None:
+        args.integral_gain = crane.integral_gain
     if not (math.isfinite(args.integral_gain) and 0.0 <= args.integral_gain <= 10.0):
         raise CLIError(f"--integral-gain must be in [0, 10] 1/s, got {args.integral_gain!r}")
     noise = dict(measurement_noise=crane.measurement_noise, process_noise=process)
@@ -121,7 +129,7 @@ def run(args) -> int:
     res.meta.update(crane=crane.name, tau_factor=args.tau_factor, mass_factor=args.mass_factor, seed=args.seed,
                     wind_mean=args.wind_mean, wind_turbulence=args.wind_turbulence, gust=args.gust,
                     drag_area=crane.drag_area if args.drag_area is None else args.drag_area,
-                    swing_sensor=args.swing_sensor, disturbance_std=process.disturbance_std,
+                    swing_sensor=_swing_sensor(args, crane), disturbance_std=process.disturbance_std,
                     integral_gain=args.integral_gain)
     stem = f"{args.trajectory}_{args.controller.replace('+', '-')}"
     write_run(res, out, stem)

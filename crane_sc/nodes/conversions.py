@@ -21,7 +21,8 @@ from ..interfaces import COMMAND_JOINTS, ESTIMATE_JOINTS, FEEDFORWARD_JOINTS, RE
 __all__ = [
     "MessageError", "seconds_ns", "stamp_ns", "time_msg", "duration_ns", "duration_msg",
     "reference_msg", "reference_from_msg", "feedforward_msg", "feedforward_from_msg", "FeedforwardMessage",
-    "joint_state_msg", "joint_state_from_msg", "command_msg", "command_from_msg", "point_msg", "point_from_msg",
+    "joint_state_msg", "joint_state_from_msg", "joint_position", "disturbance_msg", "disturbance_from_msg",
+    "command_msg", "command_from_msg", "point_msg", "point_from_msg",
     "wrench_msg", "rope_force_from_msg", "estimate_msg", "estimate_from_msg", "estimate_std_from_msg", "clock_msg",
 ]
 
@@ -169,6 +170,18 @@ def joint_state_from_msg(msg: JointState, names, need_velocity: bool = True):
     return stamp_ns(msg.header.stamp), pos, vel
 
 
+def joint_position(msg: JointState, name: str) -> float | None:
+    """The position of the optional joint ``name`` (e.g. the swing sensor's), None if the message has none; a
+    non-finite or missing value raises MessageError (the caller drops that channel, not the sample)."""
+    try:
+        i = list(msg.name).index(name)
+    except ValueError:
+        return None
+    if i >= len(msg.position) or not math.isfinite(msg.position[i]):
+        raise MessageError("nonfinite", f"joint_states {name} position is missing or not finite")
+    return float(msg.position[i])
+
+
 def command_msg(u) -> Float64MultiArray:
     """/velocity_controller/commands: data = [u_s, u_l] in m/s (COMMAND_JOINTS order)."""
     return Float64MultiArray(data=[float(u[0]), float(u[1])])
@@ -208,6 +221,24 @@ def rope_force_from_msg(msg: WrenchStamped):
     if not math.isfinite(f):
         raise MessageError("nonfinite", f"rope force is {f}")
     return stamp_ns(msg.header.stamp), f
+
+
+def disturbance_msg(t_ns: int, force: float, weight: float, std: float) -> WrenchStamped:
+    """/crane/disturbance_estimate (crane_sc.interfaces): force.x = F_d, force.z = m g, torque.x = std of F_d (N)."""
+    msg = WrenchStamped()
+    msg.header.stamp = time_msg(t_ns)
+    msg.wrench.force.x, msg.wrench.force.z, msg.wrench.torque.x = float(force), float(weight), float(std)
+    return msg
+
+
+def disturbance_from_msg(msg: WrenchStamped, g: float):
+    """(t_ns, a_d = g F_d / (m g) in m/s^2) of a /crane/disturbance_estimate."""
+    f, w = float(msg.wrench.force.x), float(msg.wrench.force.z)
+    if not (math.isfinite(f) and math.isfinite(w)):
+        raise MessageError("nonfinite", f"disturbance estimate force ({f}, {w}) N is not finite")
+    if not w > 0.0:
+        raise MessageError("size", f"disturbance estimate: the load's weight force.z = {w} N must be positive")
+    return stamp_ns(msg.header.stamp), g * f / w
 
 
 # ------------------------------------------------------------------------------- estimate, truth, clock

@@ -225,6 +225,10 @@ class NodeDiagnostics:
     def level(self) -> bytes:
         return self._level
 
+    @property
+    def message(self) -> str:
+        return self._message
+
     # ------------------------------------------------------------------------------------ publishing
     def build(self) -> DiagnosticStatus:
         now_ns = self._node.get_clock().now().nanoseconds

@@ -15,6 +15,11 @@ crane, probing first if its side is unknown, and report when the load is at rest
 runs the watchdog, coasts through late estimates and checks the command topic for other publishers. Every stop
 is logged once with its reason. Invalid messages are dropped and counted. ``mode``, the tuning and the limits
 change only while stopped; a bad tuning is refused with the reason.
+
+Wind (``disturbance.compensate``): /crane/disturbance_estimate (swing_estimator with a disturbance state) gives the
+horizontal force on the load; the law then holds the leaned load, not the trolley, on the path, with optional
+integral action on the load position (``integral.*``; FeedbackLaw). An estimate older than
+``disturbance.timeout`` is not used (a_d = 0, counted, a warning on /diagnostics).
 """
 from __future__ import annotations
 
@@ -22,6 +27,7 @@ import sys
 import time
 
 import numpy as np
+from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
@@ -30,8 +36,8 @@ from trajectory_msgs.msg import JointTrajectory
 from ..core.control import (DAMP_Q, DAMP_R, MODES, ControllerConfigError, FeedbackLaw, LQRController,
                             SlidingModeController)
 from .base import CraneNode
-from .conversions import (MessageError, command_msg, estimate_from_msg, estimate_std_from_msg, feedforward_from_msg,
-                          seconds_ns)
+from .conversions import (MessageError, command_msg, disturbance_from_msg, estimate_from_msg, estimate_std_from_msg,
+                          feedforward_from_msg, seconds_ns)
 from .diagnostics import ERROR, OK, WARN, NodeDiagnostics, rejection_counters
 from .limits_sync import DRIVE_NODES, LimitsBoard, limit_values
 from .feedback_supervisor import (STOPPED, STOPPING, TRACKING, DampSettings, EnableTolerances, FeedbackSupervisor,
@@ -96,6 +102,15 @@ SPECS = (
               "rope range (Table 3's tracking weights give 0.04-0.16)"),
     ParamSpec("damp.r_diag", list(DAMP_R), "input weights of the damping LQR on [u_s, u_l] in m/s, > 0"),
     *LQR_SPECS,
+    ParamSpec("disturbance.compensate", True, "hold the leaned load on the path with the estimated horizontal "
+              "force (topics.disturbance_estimate, from a swing_estimator with disturbance.lean_std > 0); no "
+              "estimate: nothing changes"),
+    ParamSpec("disturbance.timeout", 0.5, "s: a disturbance estimate older than this is not used (a_d = 0)",
+              (0.001, 60.0)),
+    ParamSpec("integral.gain", 0.0, "1/s: integral action on the estimated load position (lqr, smc): the trolley's "
+              "reference moves by gain x the integral of the load's horizontal error; 0: off", (0.0, 10.0)),
+    ParamSpec("integral.limit", 0.5, "m: largest trolley reference shift of the integral action (anti-windup; it "
+              "does not integrate while the command is limited either)", (0.0, 100.0)),
     ParamSpec("lqr.grid_step", 0.1, "rope-length spacing in m of the precomputed LQR gains (scheduled on the "
               "desired rope length)", (0.001, 10.0)),
     ParamSpec("smc.theta_a", [1.0, 0.0, 0.0, 1.0], "SMC Theta_a (Eq. 40), 2x2 row-major, dimensionless "
@@ -109,18 +124,19 @@ SPECS = (
               "positive definite (Table 3: I2)"),
     DIAGNOSTICS_SPEC, *REALTIME_SPECS,
     *CRANE_SPECS, *LIMIT_SPECS, *DRIVER_SPECS,
-    topic_spec("feedforward"), topic_spec("state_estimate"), topic_spec("commands"), topic_spec("limits"),
-    topic_spec("diagnostics"),
+    topic_spec("feedforward"), topic_spec("state_estimate"), topic_spec("disturbance_estimate"), topic_spec("commands"),
+    topic_spec("limits"), topic_spec("diagnostics"),
 )
 
 #: Parameters the feedback law is built from: they change only while stopped.
 _LAW_KEYS = tuple(s.name for s in SPECS if s.name == "mode" or s.name in ("damp.q_diag", "damp.r_diag")
-                  or s.name.split(".")[0] in ("lqr", "smc", "limits", "crane", "driver"))
+                  or s.name.split(".")[0] in ("lqr", "smc", "limits", "crane", "driver", "integral"))
 #: most LQR gains of the rope-length grid (lqr.grid_step): about 6 ms of Riccati solution each
 MAX_GAINS = 250
 _DROP_KINDS = ("names", "size", "nonfinite", "timing", "stamp_future", "stamp_duplicate", "stamp_backwards",
                "stamp_stale")
-_COUNTERS = ("estimates", "feedforwards", *rejection_counters("dropped", _DROP_KINDS))
+_COUNTERS = ("estimates", "feedforwards", "disturbance_estimates", "disturbance_stale",
+             *rejection_counters("dropped", _DROP_KINDS), "disturbance_invalid")
 
 
 def build_law(v: dict) -> FeedbackLaw:
@@ -147,7 +163,7 @@ def build_law(v: dict) -> FeedbackLaw:
     # the travel guard brakes as if the last command ran for the driver's watchdog first (a dead controller)
     lag = v["driver.command_timeout"] + 2.0 * dt
     return FeedbackLaw(v["mode"], p, lim, dt, lqr=lqr, smc=smc, schedule=True, grid_step=v["lqr.grid_step"],
-                       stop_lag=lag, damp=damp)
+                       stop_lag=lag, damp=damp, integral_gain=v["integral.gain"], integral_limit=v["integral.limit"])
 
 
 _LAW_NAMES = {"track": "tracking", "damp": "damping law"}
@@ -205,6 +221,10 @@ class FeedbackController(CraneNode):
                                  subscription_qos("feedforward"))
         self.create_subscription(JointState, v["topics.state_estimate"], self._on_estimate,
                                  subscription_qos("state_estimate"))
+        self._disturbance = None   # (arrival ns, a_d m/s^2) of the last disturbance estimate
+        self._disturbance_stale = False
+        self.create_subscription(WrenchStamped, v["topics.disturbance_estimate"], self._on_disturbance,
+                                 subscription_qos("disturbance_estimate"))
         self.create_service(Trigger, "~/stop", self._srv_stop)
         self.create_service(SetBool, "~/enable", self._srv_enable)
         self.create_service(Trigger, "~/damp", self._srv_damp)
@@ -271,12 +291,34 @@ class FeedbackController(CraneNode):
             self.diag.count("estimates")
             try:
                 t_ns, y, v = estimate_from_msg(msg)
+                self.supervisor.a_d = self._disturbance_now(now)
                 cmd = self.supervisor.on_estimate(now, t_ns, y, v, estimate_std_from_msg(msg))
                 self.watch_est.touch(now)
                 self._publish(cmd, now)
             except (MessageError, InputRejected) as exc:
                 self.diag.reject("dropped", exc.kind, f"state estimate dropped ({exc.kind}): {exc}")
             self._report()
+
+    def _on_disturbance(self, msg: WrenchStamped) -> None:
+        try:
+            _, a_d = disturbance_from_msg(msg, self.supervisor.law.params.g)
+        except MessageError as exc:
+            self.diag.count("disturbance_invalid")
+            self.get_logger().warn(f"disturbance estimate dropped: {exc}", throttle_duration_sec=1.0)
+            return
+        self.diag.count("disturbance_estimates")
+        self._disturbance = (self.get_clock().now().nanoseconds, a_d)
+
+    def _disturbance_now(self, now: int) -> float:
+        """The disturbance acceleration the law compensates now: the last estimate's, 0 when off or stale."""
+        d = self._disturbance
+        if d is None or not self.params["disturbance.compensate"]:
+            return 0.0
+        stale = now - d[0] > seconds_ns(self.params["disturbance.timeout"])
+        if stale and not self._disturbance_stale:
+            self.diag.count("disturbance_stale")
+        self._disturbance_stale = stale
+        return 0.0 if stale else d[1]
 
     def _on_feedforward(self, msg: JointTrajectory) -> None:
         now = self.get_clock().now().nanoseconds
@@ -381,6 +423,8 @@ class FeedbackController(CraneNode):
             self.diag.status(OK, sup.reason)
         else:
             self.diag.status(WARN, f"stopped: {sup.reason}" + self._hold_text())
+        if self._disturbance_stale and self.diag.level == OK:
+            self.diag.status(WARN, f"{self.diag.message}; the disturbance estimate is stale (not compensated)")
         # every command the supervisor emits is published (_publish)
         now, commands = time.monotonic(), sup.counts["commands"]
         rate = (commands - self._window_start[1]) / max(now - self._window_start[0], 1e-9)
@@ -391,7 +435,9 @@ class FeedbackController(CraneNode):
                 ("last command [m/s]", "{:.4f}, {:.4f}".format(*sup.previous)),
                 ("swing peak load speed [m/s]", "-" if peak is None else f"{peak:.4f}"),
                 ("swing std [rad]", "-" if sup.last_std is None else f"{float(sup.last_std[2]):.3g}"),
-                ("foreign command publishers", ", ".join(sup.foreign) or "none"), *self._damping] + \
+                ("foreign command publishers", ", ".join(sup.foreign) or "none"),
+                ("disturbance compensated [m/s^2]", f"{sup.a_d:.4g}"),
+                ("integral shift [m]", f"{sup.law.integral_shift:.4f}"), *self._damping] + \
             [(k, str(n)) for k, n in sup.counts.items()]
 
     def _hold_text(self) -> str:

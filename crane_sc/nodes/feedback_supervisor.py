@@ -49,6 +49,9 @@ the feedforward u_d, dv of now (a late feedforward costs about 12 mm per period 
 in which a tick already commanded (coast, stop plan, ramp) gets no second command from an estimate arriving in it in
 sim time (the lockstep simulator would step twice; in real time the driver simply takes the newer command).
 
+Disturbance (``a_d``, m/s^2, set by the caller from the estimator's disturbance estimate; 0: none): the law holds
+the leaned load on the path (FeedbackLaw), and ``enable`` compares the estimate with the leaned desired state.
+
 Times are integer ns on the node clock; physical values SI with y = (s, l, phi).
 """
 from __future__ import annotations
@@ -175,6 +178,7 @@ class FeedbackSupervisor:
         self._now_max = None
         self._sat_since = None       # stamp of the first saturated tracking command of a run
         self._correction = (0.0, 0.0)   # last feedback correction u - u_d while tracking (coasting keeps it)
+        self.a_d = 0.0               # the disturbance acceleration of the load the law compensates, m/s^2 (+x)
         self.counts = dict.fromkeys(("commands", *(_COUNT_OF_KIND[k] for k in _KINDS), "saturated", "unanswered",
                                      "advanced", "waited", "watchdog_trips", "controller_errors", "clock_jumps",
                                      "ticks", "holds", "answered_by_watchdog", "late_estimates", "ramp_restarts",
@@ -396,7 +400,7 @@ class FeedbackSupervisor:
             self._stop(text, fault=True, t_ns=t_ns, plan=plan)
             return self._stopping(t_ns, y, v) if self.state == STOPPING else self._ramp(t_ns)
         try:
-            u = self.law.command(y, v, desired)
+            u = self.law.command(y, v, desired, self.a_d)
         except ControllerError as exc:
             self.counts["controller_errors"] += 1
             self._stop(f"controller error: {exc}", fault=True, t_ns=t_ns)
@@ -470,7 +474,7 @@ class FeedbackSupervisor:
                 self._end_stop("; the load left the stop plan: ramp", failed=True)
                 return self._ramp(t_ns)
             try:
-                u = self.law.command(y, v, desired)
+                u = self.law.command(y, v, desired, self.a_d)
             except ControllerError as exc:
                 self.counts["controller_errors"] += 1
                 self._end_stop(f"; controller error in the stop ({exc}): ramp", failed=True)
@@ -507,7 +511,7 @@ class FeedbackSupervisor:
         if self._hold_zero:
             return self._emit(self.law.limiter.apply(0.0, 0.0), "damp", t_ns)
         try:
-            u = self.law.damp_command(y, v, self.rest)
+            u = self.law.damp_command(y, v, self.rest, self.a_d)
         except ControllerError as exc:
             self.counts["controller_errors"] += 1
             self.rest, self._damp_ok, self.damp_request = None, False, None   # no damping until asked again
@@ -571,9 +575,10 @@ class FeedbackSupervisor:
         if not self._swing_known():
             return (f"the swing is unknown (estimate std {float(self.last_std[2]):.3g} rad > {tol.swing_std:g} rad): "
                     "~/damp resolves it with a small trolley motion")
-        checks = (("trolley position", y[0] - desired.y[0], tol.position, "m"),
-                  ("rope length", y[1] - desired.y[1], tol.position, "m"),
-                  ("swing angle", y[2] - desired.y[2], tol.angle, "rad"),
+        yd = desired.y if self.a_d == 0.0 or self.law.mode == "sc" else self.law.leaned(desired.y, self.a_d)
+        checks = (("trolley position", y[0] - yd[0], tol.position, "m"),
+                  ("rope length", y[1] - yd[1], tol.position, "m"),
+                  ("swing angle", y[2] - yd[2], tol.angle, "rad"),
                   ("trolley velocity", v[0] - desired.v[0], tol.velocity, "m/s"),
                   ("rope velocity", v[1] - desired.v[1], tol.velocity, "m/s"),
                   ("swing rate", v[2] - desired.v[2], tol.swing_rate, "rad/s"))

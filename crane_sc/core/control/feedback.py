@@ -130,7 +130,7 @@ class FeedbackLaw:
         ki = self._ki
         if a_d == 0.0 and ki == 0.0:
             return y_d
-        s_r, l_r, phi_r = self._lean(y_d, a_d)
+        s_r, l_r, phi_r = self.leaned(y_d, a_d)
         if ki > 0.0:
             x2_d = float(y_d[0]) + float(y_d[1]) * math.sin(float(y_d[2]))
             if not self.limiter.saturated:   # anti-windup: no growth while the command is limited
@@ -181,10 +181,10 @@ class FeedbackLaw:
             return self.command(y, v, rest, a_d)
         self.limiter.set_position(float(y[0]), float(y[1]))
         self._damper.select(float(y[1]))
-        y_r = rest.y if a_d == 0.0 else self._lean(rest.y, a_d)
+        y_r = rest.y if a_d == 0.0 else self.leaned(rest.y, a_d)
         return self._damper.command(y, v, y_r, rest.v, rest.u)
 
-    def _lean(self, y_d, a_d: float) -> tuple:
+    def leaned(self, y_d, a_d: float) -> tuple:
         """(s_r, l_r, phi_r): y_d with the same load position, leaned by the disturbance a_d (module docstring)."""
         s_d, l_d, phi_d = float(y_d[0]), float(y_d[1]), float(y_d[2])
         if a_d == 0.0:
