@@ -113,6 +113,10 @@ feedback_controller:
 swing_estimator:
   ros__parameters:
     use_velocity: false            # also fuse s', l' of /joint_states
+    swing_sensor: false            # fuse joint swing of /joint_states (a rope-angle sensor; crane_sim swing_sensor)
+    disturbance:                   # the wind's force on the load, estimated with the swing sensor only
+      lean_std: 0.02               # rad, the lean the wind can cause (3 N on 12.9 kg: 0.024 rad)
+      time_constant: 20.0          # s, correlation time of the estimated force
     process_noise:                 # std of white accelerations (UKF process noise; crane_estimator/ukf.py)
       drive_accel_s: 0.005         # m/s^2, trolley besides the drive model (small: no phantom swing)
       drive_accel_l: 0.005         # m/s^2, hoist

@@ -74,6 +74,8 @@ feedback_controller:
 
 swing_estimator:
   ros__parameters:
+    disturbance:                   # with a swing sensor (swing_sensor: true here and in crane_sim)
+      lean_std: 0.002              # rad: 1.5 m^2 at 10 m/s lean 5 t by 0.0019 rad (a wider prior follows noise)
     measurement_noise:             # the sensors below
       s: 0.001                     # m
       l: 0.001                     # m

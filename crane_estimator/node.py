@@ -74,10 +74,10 @@ SPECS = (
     ParamSpec("swing_sensor", False, "the crane has a swing sensor: fuse the rope angle phi (rad) of joint swing in "
               "/joint_states when a sample carries it (it removes the rope force's sign ambiguity and makes the "
               "disturbance force observable)", read_only=True),
-    ParamSpec("disturbance.lean_std", 0.0, "rad: estimate the horizontal force on the load (wind) as a "
-              "Gauss-Markov state whose stationary std is the lean it causes, a_d = g x this (crane_estimator.ukf; "
-              "observable only with swing_sensor); published on topics.disturbance_estimate. 0: not estimated",
-              (0.0, 0.5), read_only=True),
+    ParamSpec("disturbance.lean_std", 0.0, "rad: with swing_sensor, estimate the horizontal force on the load "
+              "(wind) as a Gauss-Markov state whose stationary std is the lean it causes, a_d = g x this "
+              "(crane_estimator.ukf; without the swing sensor it is not observable and not estimated); published on "
+              "topics.disturbance_estimate. 0: not estimated", (0.0, 0.5), read_only=True),
     ParamSpec("disturbance.time_constant", _PN.disturbance_time, "s: correlation time of the estimated disturbance "
               "(a steady wind is followed; without evidence it returns to zero)", (0.1, 3600.0), read_only=True),
     ParamSpec("process_noise.drive_accel_s", _PN.drive_accel[0], "m/s^2: std of the white trolley acceleration "
@@ -187,7 +187,8 @@ def estimator_from_params(v: dict) -> SwingEstimator:
     p = crane_params(v)
     pn = ProcessNoise(drive_accel=(v["process_noise.drive_accel_s"], v["process_noise.drive_accel_l"]),
                       load_accel=v["process_noise.load_accel"], mass_rate=v["process_noise.mass_rate"],
-                      mass_std=v["process_noise.mass_std"], disturbance_std=p.g * v["disturbance.lean_std"],
+                      mass_std=v["process_noise.mass_std"],
+                      disturbance_std=p.g * v["disturbance.lean_std"] if v["swing_sensor"] else 0.0,
                       disturbance_time=v["disturbance.time_constant"])
     return SwingEstimator(p, dt_ns(v) * 1e-9, process_noise=pn, measurement_noise=measurement_noise(v),
                           use_velocity=v["use_velocity"], accel_limits=limits(v).accel, swing_sensor=v["swing_sensor"])

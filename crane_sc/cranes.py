@@ -13,6 +13,7 @@ Shipped: ``lab`` (config/crane_sc.yaml, the paper's laboratory crane) and ``indu
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -54,8 +55,15 @@ class Crane:
     start: tuple          #: initial load position (x, z) in m
     lqr: dict             #: the feedback controller's LQR weights (LQRController keywords: Q, R or deviations)
     drag_area: float      #: c_d A of the load in m^2 (crane_sim's wind.drag_area)
-    swing_sensor: bool = False   #: the crane has a swing sensor (crane_sim's and swing_estimator's swing_sensor)
+    #: the crane has a swing sensor (crane_sim's and swing_estimator's swing_sensor); process_noise carries the
+    #: file's disturbance.lean_std either way, which the estimator uses only with the sensor (without_sensor)
+    swing_sensor: bool = False
     integral_gain: float = 0.0   #: 1/s, the feedback controller's integral.gain
+
+
+def without_sensor(process: ProcessNoise) -> ProcessNoise:
+    """The estimator's process noise for a crane without a swing sensor: no disturbance state (not observable)."""
+    return dataclasses.replace(process, disturbance_std=0.0)
 
 
 def crane_file(name_or_path: str) -> Path:

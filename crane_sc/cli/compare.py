@@ -52,6 +52,14 @@ def add_parser(sub) -> None:
     ap.add_argument("--settle", type=positive, default=5.0,
                     help="time simulated after each method's own end of motion in s (default %(default)s)")
     ap.add_argument("--no-plots", action="store_true", help="tables only")
+    r = ap.add_argument_group("--robustness: both cranes under mismatch and wind (crane_sc.analysis.robustness)")
+    r.add_argument("--robustness", action="store_true",
+                   help="ZV, ZVD, flatness, SC, SC+LQR and SMC (on the UKF and on the true state) on the lab and the "
+                        "industrial crane: nominal, drives x0.5 / x1.5, load -+30 %%, wind without and with the swing "
+                        "sensor; writes robustness.md/.json/.png (--conditions then names these conditions)")
+    r.add_argument("--cranes", help="comma-separated subset of lab, industrial (--robustness)")
+    r.add_argument("--seeds", type=int, default=6, help="wind seeds per wind condition (--robustness; default "
+                   "%(default)s)")
     ap.add_argument("--out-dir", default="results/compare", help="folder for the outputs (default %(default)s)")
     ap.set_defaults(run=run)
 
@@ -135,6 +143,9 @@ def write_rows(rows, out: str) -> None:
 
 
 def run(args) -> int:
+    if args.robustness:
+        from . import robustness
+        return robustness.run(args)
     cases = select_cases(args)
     if args.jobs < 0:
         raise CLIError("--jobs must be >= 0")

@@ -16,6 +16,7 @@ from ..core.feasibility import check_trajectory
 from ..core.params import CraneParams, Limits
 from ..core.solvers import FORMULATIONS
 from ..core.trajectory import PAPER_TRAJECTORIES
+from ..cranes import without_sensor
 from .common import (CLIError, add_trajectory_args, crane_from_args, ensure_dir, positive, time_step,
                      trajectory_from_args)
 
@@ -54,7 +55,7 @@ def add_parser(sub) -> None:
     d.add_argument("--disturbance-lean", type=float, default=None, metavar="RAD",
                    help="estimate the horizontal force on the load (a Gauss-Markov state of stationary std "
                         "g x RAD, the lean it causes) and hold the leaned load on the path (default: the crane "
-                        "file's disturbance.* of the swing_estimator; 0: off)")
+                        "file's swing_estimator disturbance.lean_std with a swing sensor, else off; 0: off)")
     d.add_argument("--integral-gain", type=float, default=None, metavar="K",
                    help="integral action on the load position in 1/s (0: off; default: the crane file's "
                         "feedback_controller integral.gain)")
@@ -94,7 +95,8 @@ def _swing_sensor(args, crane) -> bool:
 
 def run(args) -> int:
     crane, params, limits = crane_from_args(args)
-    process = crane.process_noise
+    # the crane file's disturbance estimate works with a swing sensor only (crane_sc.cranes.without_sensor)
+    process = crane.process_noise if _swing_sensor(args, crane) else without_sensor(crane.process_noise)
     if args.disturbance_lean is not None:
         if not (math.isfinite(args.disturbance_lean) and 0.0 <= args.disturbance_lean < 0.5):
             raise CLIError(f"--disturbance-lean must be in [0, 0.5) rad, got {args.disturbance_lean!r}")
