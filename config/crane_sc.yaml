@@ -123,6 +123,8 @@ swing_estimator:
       load_accel: 0.01             # m/s^2 on the load (swing: / l); small: trust the swing model near rest
       mass_rate: 0.002             # 1/sqrt(s), random walk of the estimated mass / crane.load_mass
       mass_std: 0.05               # initial std of that ratio (crane.load_mass within about 5 %)
+      tau_rate: 0.01               # 1/sqrt(s): track the drives' time constants on line (0: crane.tau_s, tau_l)
+      tau_std: 0.3                 # initial std of their ratio to crane.tau_s, tau_l
     measurement_noise:             # std of the sensors (the simulated laboratory crane: closed_loop.LAB_NOISE)
       s: 0.0005                    # m
       l: 0.0005                    # m

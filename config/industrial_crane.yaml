@@ -74,6 +74,8 @@ feedback_controller:
 
 swing_estimator:
   ros__parameters:
+    process_noise:
+      tau_rate: 0.01               # 1/sqrt(s): track the drives' time constants on line (the data sheet's are a guess)
     disturbance:                   # with a swing sensor (swing_sensor: true here and in crane_sim)
       lean_std: 0.002              # rad: 1.5 m^2 at 10 m/s lean 5 t by 0.0019 rad (a wider prior follows noise)
     measurement_noise:             # the sensors below

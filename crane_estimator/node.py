@@ -64,6 +64,10 @@ __all__ = ["SwingEstimatorNode", "SPECS", "RETIRED", "main", "estimator_from_par
            "settings_from_params"]
 
 _UKF_DEFAULTS = {k: p.default for k, p in inspect.signature(SwingEstimator).parameters.items()}
+#: the node's defaults where they differ from the filter's (ProcessNoise, which reproduces the paper's UKF): a real
+#: drive differs from its data sheet, so the node tracks the time constants; with a swing sensor it estimates the
+#: wind's force (lean prior for a light load: 3 N on 12.9 kg lean it by 0.024 rad)
+NODE_TAU_RATE, NODE_LEAN_STD = 0.01, 0.02
 _RUNTIME_DEFAULTS = EstimatorSettings(dt_ns=10_000_000)
 _PN = _UKF_DEFAULTS["process_noise"]
 SPECS = (
@@ -74,7 +78,7 @@ SPECS = (
     ParamSpec("swing_sensor", False, "the crane has a swing sensor: fuse the rope angle phi (rad) of joint swing in "
               "/joint_states when a sample carries it (it removes the rope force's sign ambiguity and makes the "
               "disturbance force observable)", read_only=True),
-    ParamSpec("disturbance.lean_std", 0.0, "rad: with swing_sensor, estimate the horizontal force on the load "
+    ParamSpec("disturbance.lean_std", NODE_LEAN_STD, "rad: with swing_sensor, estimate the horizontal force on the load "
               "(wind) as a Gauss-Markov state whose stationary std is the lean it causes, a_d = g x this "
               "(crane_estimator.ukf; without the swing sensor it is not observable and not estimated); published on "
               "topics.disturbance_estimate. 0: not estimated", (0.0, 0.5), read_only=True),
@@ -93,6 +97,12 @@ SPECS = (
               "(estimated mass / crane.load_mass; see crane_estimator.ukf)", (1e-9, 1.0), read_only=True),
     ParamSpec("process_noise.mass_std", _PN.mass_std, "initial std of the load-mass ratio: how far crane.load_mass "
               "may be off (a fraction)", (1e-6, 1.0), read_only=True),
+    ParamSpec("process_noise.tau_rate", NODE_TAU_RATE, "1/sqrt(s): track the drives' time constants on line, a "
+              "random walk of their ratios to crane.tau_s, tau_l (drives that differ from their data sheet; see "
+              "crane_estimator.ukf); 0: use crane.tau_s, tau_l as they are (the paper's filter, and the offline "
+              "loop's default)", (0.0, 1.0), read_only=True),
+    ParamSpec("process_noise.tau_std", _PN.tau_std, "initial std of those ratios (a fraction)", (1e-6, 1.0),
+              read_only=True),
     ParamSpec("measurement_noise.s", LAB_NOISE.s, "std of the trolley position s in m", (1e-9, 1.0),
               read_only=True),
     ParamSpec("measurement_noise.l", LAB_NOISE.l, "std of the rope length l in m", (1e-9, 1.0), read_only=True),
@@ -187,7 +197,8 @@ def estimator_from_params(v: dict) -> SwingEstimator:
     p = crane_params(v)
     pn = ProcessNoise(drive_accel=(v["process_noise.drive_accel_s"], v["process_noise.drive_accel_l"]),
                       load_accel=v["process_noise.load_accel"], mass_rate=v["process_noise.mass_rate"],
-                      mass_std=v["process_noise.mass_std"],
+                      mass_std=v["process_noise.mass_std"], tau_rate=v["process_noise.tau_rate"],
+                      tau_std=v["process_noise.tau_std"],
                       disturbance_std=p.g * v["disturbance.lean_std"] if v["swing_sensor"] else 0.0,
                       disturbance_time=v["disturbance.time_constant"])
     return SwingEstimator(p, dt_ns(v) * 1e-9, process_noise=pn, measurement_noise=measurement_noise(v),
@@ -408,6 +419,10 @@ class SwingEstimatorNode(CraneNode):
                ("load weighed [kg]", "-" if rt.weigher is None or rt.weigher.weighed is None
                 else f"{rt.weigher.weighed:.5g}"),
                ("swing sensor", "fused" if self.estimator.swing_sensor else "none")]
+        if self.estimator.tracks_drives:
+            tau_s, tau_l, sd_s, sd_l = self.estimator.time_constants
+            out += [("drive time constants [s]", f"{tau_s:.4g}, {tau_l:.4g}"),
+                    ("drive time constants std [s]", f"{sd_s:.2g}, {sd_l:.2g}")]
         if self.estimator.disturbance:
             f, f_std = self.estimator.disturbance_force
             out += [("disturbance force [N]", f"{f:.4g}"), ("disturbance force std [N]", f"{f_std:.3g}")]

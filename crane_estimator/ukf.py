@@ -32,7 +32,13 @@ Process noise (``ProcessNoise``): piecewise-constant white accelerations of s, l
   wandering off as a random walk would. It enters as the plant has it (crane_sim.plant): phi'' += a_d cos(phi) / l,
   F_S += m a_d sin(phi). A steady force only leans the load by atan(a_d / g): the rope force changes by the second
   order (m g / cos), so from s, l and F_S alone a_d is not observable (it stays at its prior). With a swing sensor
-  it is: the lean is measured.
+  it is: the lean is measured;
+- optionally the drives' time constants (``tau_rate`` > 0): their ratios to the model's tau_s, tau_l as random-walk
+  states (from ``tau_std`` at the first start; a restart keeps them), in the drive model of Eq. 3, 4 and of the
+  rope force. A drive off its data sheet otherwise leaves the filter a position lag it explains by a swing: on
+  trajectory 1 of the lab crane with the drives x1.5 SC+LQR on the filter went 9.9 mm RMS off the path with the
+  model's tau, 2.1 mm with tau tracked (on the true state 2.1 mm; the estimates 0.0449 / 0.0300 s for 0.045 /
+  0.030 s). A drive that does not move (the hoist of a pure transfer) is not identified: its ratio only wanders.
 
 Measurement noise of the rope force: ``MeasurementNoise.rope_force`` in N; the nodes and the offline loop set it
 as a fraction of the load's weight m g (``MeasurementNoise.from_sensors`` / ``with_rope_force_relative``), so the
@@ -74,6 +80,8 @@ __all__ = ["EstimatorError", "EstimatorDivergedError", "MeasurementNoise", "Proc
 STATE = tuple(STATE_NAMES) + tuple("d" + n for n in STATE_NAMES) + ("mu",)
 #: the horizontal disturbance acceleration of the load, F_d / m in m/s^2 (+x), when estimated
 DISTURBANCE_STATE = "a_d"
+#: the drives' time constants over the model's (tau_s, tau_l), when tracked (ProcessNoise.tau_rate > 0); they follow
+DRIVE_STATES = ("tau_ratio_s", "tau_ratio_l")
 _PHI = STATE_NAMES.index("phi")
 _AD = len(STATE)   # index of a_d
 #: |phi| in rad beyond which the estimate is taken as diverged: the model (taut rope, load below the trolley)
@@ -81,7 +89,7 @@ _AD = len(STATE)   # index of a_d
 _MAX_SWING = 0.5 * math.pi
 #: state sign flips of the mirrored swing hypothesis (phi, phi' negated): the same rope force and joint readings
 #: while the trolley does not accelerate (module docstring)
-_MIRROR = np.array([1.0, 1.0, -1.0, 1.0, 1.0, -1.0, 1.0, -1.0])   # (a_d too: the mirrored swing leans the other way)
+_MIRROR = np.array([1.0, 1.0, -1.0, 1.0, 1.0, -1.0, 1.0])
 #: default std of the rope force as a fraction of the load's weight m g: the simulated laboratory crane's load cell
 #: (1 N at 12.9 kg)
 ROPE_FORCE_RELATIVE = 0.008
@@ -152,8 +160,15 @@ class ProcessNoise:
     #: m/s^2, stationary std of the estimated disturbance acceleration a_d (a Gauss-Markov state); 0: no a_d state
     disturbance_std: float = 0.0
     disturbance_time: float = 20.0       #: s, correlation time of a_d (the wind's mean changes over minutes)
+    #: 1/sqrt(s), random walk of the drives' time constants over the model's (tracked on line); 0: not tracked
+    tau_rate: float = 0.0
+    tau_std: float = 0.3                 #: initial std of those ratios (the data sheet within about 30 %)
 
     def __post_init__(self) -> None:
+        if isinstance(self.tau_rate, bool) or not isinstance(self.tau_rate, (int, float)) \
+                or not (math.isfinite(self.tau_rate) and self.tau_rate >= 0.0):
+            raise EstimatorError(f"ProcessNoise.tau_rate must be >= 0 /sqrt(s), got {self.tau_rate!r}")
+        _pos(self.tau_std, "ProcessNoise.tau_std")
         if isinstance(self.disturbance_std, bool) or not isinstance(self.disturbance_std, (int, float)) \
                 or not (math.isfinite(self.disturbance_std) and self.disturbance_std >= 0.0):
             raise EstimatorError(f"ProcessNoise.disturbance_std must be >= 0 m/s^2, got {self.disturbance_std!r}")
@@ -230,6 +245,7 @@ class SwingEstimator:
         self._initial_std = np.array(_vec(initial_std, 6, "initial_std", positive=True))
         self._alim = None if accel_limits is None else _vec(accel_limits, 2, "accel_limits", True)
         self._substeps = substeps
+        self._tau_floor = 0.5 * self.dt / substeps
         self.use_velocity, self.swing_sensor = bool(use_velocity), bool(swing_sensor)
         self._channels = MEASUREMENT_NAMES[:3] + (MEASUREMENT_NAMES[3:5] if self.use_velocity else ()) \
             + (("swing",) if self.swing_sensor else ())
@@ -240,9 +256,13 @@ class SwingEstimator:
             raise EstimatorError("process_noise must be a ProcessNoise")
         self.process_noise = process_noise
         self.disturbance = process_noise.disturbance_std > 0.0
-        self.state_names = STATE + ((DISTURBANCE_STATE,) if self.disturbance else ())
+        self.tracks_drives = process_noise.tau_rate > 0.0
+        self.state_names = STATE + ((DISTURBANCE_STATE,) if self.disturbance else ()) \
+            + (DRIVE_STATES if self.tracks_drives else ())
         _N = self._n = len(self.state_names)
-        self._mirror_signs = _MIRROR[:_N]
+        self._tau = _N - 2 if self.tracks_drives else None   # index of tau_ratio_s
+        # the mirrored swing: phi, phi' and the lean (a_d) change sign
+        self._mirror_signs = np.concatenate([_MIRROR, [-1.0] * self.disturbance, [1.0, 1.0] * self.tracks_drives])
         # Q = sum_i sigma_i^2 G_i with the unit blocks G_i (position, rate) of each coordinate; sigma_i per period
         self._q_unit = np.zeros((3, _N, _N))
         for i in range(3):
@@ -254,6 +274,9 @@ class SwingEstimator:
         if self.disturbance:   # the exact discretisation of the Gauss-Markov state over dt
             sd, tc = process_noise.disturbance_std, process_noise.disturbance_time
             self._q_fixed[_AD, _AD] = sd * sd * -math.expm1(-2.0 * self.dt / tc)
+        if self.tracks_drives:
+            for i in (self._tau, self._tau + 1):
+                self._q_fixed[i, i] = process_noise.tau_rate ** 2 * self.dt
         self.recoveries = 0  #: how often a non-positive-definite covariance had to be repaired
         points = MerweScaledSigmaPoints(_N, alpha=_pos(alpha, "alpha"), beta=float(beta), kappa=float(kappa),
                                         sqrt_method=self._sqrt)
@@ -287,10 +310,10 @@ class SwingEstimator:
         def f(x):
             d = np.empty_like(x)
             d[0:3] = x[3:6]
-            dds, ddl = model.drive_accelerations(x[3:5], u, p, alim)
+            dds, ddl = self._drive_acc(x, u)
             d[3], d[4], d[5] = dds, ddl, model.swing_rhs(x[0:3], x[3:6], dds, p)
-            d[6] = 0.0   # mu: a random walk (process noise only)
-            if dist:     # the horizontal force on the load (crane_sim.plant) and its Gauss-Markov decay
+            d[6:] = 0.0   # mu and the time-constant ratios: random walks (process noise only)
+            if dist:      # the horizontal force on the load (crane_sim.plant) and its Gauss-Markov decay
                 d[5] += x[_AD] * np.cos(x[2]) / x[1]
                 d[_AD] = -rate * x[_AD]
             return d
@@ -308,13 +331,27 @@ class SwingEstimator:
         """Measurements of the channels ``idx`` (positions in the filter's channels) of all sigma points (rows of
         ``sigmas``) at once; the drive accelerations in F_S are clipped as in the process model."""
         x = sigmas.T
-        dds, ddl = model.drive_accelerations(x[3:5], u, self.p, self._alim)
+        dds, ddl = self._drive_acc(x, u)
         force = model.rope_force_from_accelerations(x[0:3], x[3:6], dds, ddl, self.p)
         if self.disturbance:
             force = force + self.p.load_mass * x[_AD] * np.sin(x[2])
         full = (x[0], x[1], x[6] * force, x[3], x[4], x[2])   # in the order of MEASUREMENT_NAMES
         rows = self._model_row
         return np.stack([full[rows[i]] for i in idx], axis=1)
+
+    def _drive_acc(self, x, u):
+        """(s'', l'') of the drives (Eq. 3, 4, clipped as the drives do) for the (n, k) state columns ``x``: with the
+        model's time constants, or the tracked ones."""
+        if self._tau is None:
+            return model.drive_accelerations(x[3:5], u, self.p, self._alim)
+        # a sigma point's time constant no shorter than half an RK4 step (stable; a real drive is never that fast)
+        tau_s = np.maximum(self.p.tau_s * x[self._tau], self._tau_floor)
+        tau_l = np.maximum(self.p.tau_l * x[self._tau + 1], self._tau_floor)
+        dds, ddl = (u[0] - x[3]) / tau_s, (u[1] - x[4]) / tau_l
+        if self._alim is None:
+            return dds, ddl
+        a_s, a_l = self._alim
+        return np.clip(dds, -a_s, a_s), np.clip(ddl, -a_l, a_l)
 
     def _sqrt(self, a):
         """Matrix square root for the sigma points; a non-PD covariance is repaired, never propagated."""
@@ -347,9 +384,21 @@ class SwingEstimator:
             raise EstimatorError(f"swing angle must be within +-pi/2 rad (load below the trolley), got {y[2]!r}")
         std = self._initial_std if std is None else np.array(_vec(std, 6, "std", positive=True))
         mu, mu_std = (1.0, self.process_noise.mass_std) if mass is None else mass
-        extra = (float(mu),) + ((0.0,) if self.disturbance else ())
-        self._ukf.x = np.array(y + v + extra)
-        stds = (mu_std, self.process_noise.disturbance_std)[:len(extra)]
+        pn = self.process_noise
+        extra, stds = [float(mu)], [mu_std]
+        if self.disturbance:
+            extra.append(0.0)
+            stds.append(pn.disturbance_std)
+        if self.tracks_drives:   # a restart keeps what the filter learnt of the drives
+            i = self._tau
+            old = self._ukf.x[i:i + 2]
+            if np.all(old > 0.0):   # (before the first reset filterpy's state is zero)
+                extra += old.tolist()
+                stds += np.sqrt(np.diag(self._ukf.P)[i:i + 2]).tolist()
+            else:
+                extra += [1.0, 1.0]
+                stds += [pn.tau_std, pn.tau_std]
+        self._ukf.x = np.array(y + v + tuple(extra))
         self._ukf.P = np.diag(np.append(std, stds) ** 2)
         self._u, self._predicted, self._nis, self._ll, self._ready = None, False, None, None, True
         self._corrected = False
@@ -544,7 +593,8 @@ class SwingEstimator:
         f = self._ukf
         P = 0.5 * (f.P + f.P.T)
         if not (np.all(np.isfinite(f.x)) and np.all(np.isfinite(P))) or not f.x[1] > 0.0 \
-                or not abs(f.x[_PHI]) < _MAX_SWING or not f.x[6] > 0.0:
+                or not abs(f.x[_PHI]) < _MAX_SWING or not f.x[6] > 0.0 \
+                or (self._tau is not None and not np.all(f.x[self._tau:] > 0.0)):
             bad, f.x, f.P = f.x, x0, p0
             raise EstimatorDivergedError(f"UKF diverged (state {bad!r}; the last valid estimate is kept)")
         f.P = P
@@ -577,6 +627,16 @@ class SwingEstimator:
             return 0.0, 0.0
         m = self.load_mass
         return m * float(self._ukf.x[_AD]), m * float(math.sqrt(self._ukf.P[_AD, _AD]))
+
+    @property
+    def time_constants(self) -> tuple:
+        """(tau_s, tau_l, their stds) in s: tracked on line (ProcessNoise.tau_rate > 0), else the model's (std 0)."""
+        p = self.p
+        if self._tau is None:
+            return p.tau_s, p.tau_l, 0.0, 0.0
+        r, P, i = self._ukf.x, self._ukf.P, self._tau
+        return (p.tau_s * float(r[i]), p.tau_l * float(r[i + 1]), p.tau_s * math.sqrt(P[i, i]),
+                p.tau_l * math.sqrt(P[i + 1, i + 1]))
 
     @property
     def disturbance_accel(self) -> float:

@@ -38,6 +38,7 @@ _ESTIMATOR_DEFAULTS = {"measurement_noise.s": None, "measurement_noise.l": None,
                        "process_noise.load_accel": ProcessNoise().load_accel,
                        "process_noise.mass_rate": ProcessNoise().mass_rate,
                        "process_noise.mass_std": ProcessNoise().mass_std, "measurement_noise.swing": None,
+                       "process_noise.tau_rate": ProcessNoise().tau_rate, "process_noise.tau_std": ProcessNoise().tau_std,
                        "disturbance.lean_std": 0.0, "disturbance.time_constant": ProcessNoise().disturbance_time}
 
 
@@ -105,6 +106,7 @@ def load_crane(name_or_path: str) -> Crane:
                           load_accel=float(est["process_noise.load_accel"]),
                           mass_rate=float(est["process_noise.mass_rate"]),
                           mass_std=float(est["process_noise.mass_std"]),
+                          tau_rate=float(est["process_noise.tau_rate"]), tau_std=float(est["process_noise.tau_std"]),
                           disturbance_std=params.g * float(est["disturbance.lean_std"]),
                           disturbance_time=float(est["disturbance.time_constant"]))
         start = (float(sim.get("initial_load.x", 15.0)), float(sim.get("initial_load.z", 4.0)))

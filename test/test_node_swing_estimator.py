@@ -14,8 +14,8 @@ from geometry_msgs.msg import PointStamped, WrenchStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from crane_estimator import EstimatorDivergedError, SwingEstimator
-from crane_estimator.node import SPECS, SwingEstimatorNode
+from crane_estimator import EstimatorDivergedError, ProcessNoise, SwingEstimator
+from crane_estimator.node import NODE_TAU_RATE, SPECS, SwingEstimatorNode
 from crane_sc.analysis.closed_loop import estimator_noise, lab_plant_config
 from crane_sc.core.params import CraneParams, Limits
 from crane_sc.core.solvers import make_solver
@@ -82,8 +82,10 @@ class Rig:
 
 
 def core_estimator():
-    """The filter of the offline closed loop (crane_sc.analysis.closed_loop): lab noise, drive limits."""
-    return SwingEstimator(P, DT, measurement_noise=estimator_noise(P), accel_limits=L.accel)
+    """The filter of the offline closed loop (crane_sc.analysis.closed_loop): lab noise, drive limits, and the
+    node's default tracking of the drives' time constants (crane_estimator.node.NODE_TAU_RATE)."""
+    return SwingEstimator(P, DT, ProcessNoise(tau_rate=NODE_TAU_RATE), measurement_noise=estimator_noise(P),
+                          accel_limits=L.accel)
 
 
 @pytest.fixture(scope="module")

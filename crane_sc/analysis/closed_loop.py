@@ -221,6 +221,8 @@ def run_closed_loop(traj, controller: str = "sc+lqr", estimator: str = "ukf", fo
     res.metrics["phi_estimate_rms_deg"] = _phi_estimate_rms_deg(res)
     res.metrics["disturbance_mean_n"] = float(np.mean(res.disturbance))
     res.metrics["disturbance_max_n"] = float(np.max(np.abs(res.disturbance)))
+    if est is not None and est.tracks_drives:
+        res.metrics["tau_estimate_s"] = list(est.time_constants[:2])   # at the end of the run
     if process_noise.disturbance_std > 0.0:
         after = res.t >= traj.tf   # after the motion: the steady wind the estimate should have found
         res.metrics["disturbance_estimate_mean_n"] = float(np.mean(res.disturbance_hat[after]))
