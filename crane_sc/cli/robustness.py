@@ -35,9 +35,9 @@ def select(args) -> list:
     return rb.robust_cases(cranes, conditions, args.seeds)
 
 
-#: (metric, scale, axis label) of the figure's rows
-_PANELS = (("path_err_rms", 1e3, "path error RMS [mm]"), ("final_mean_err", 1e3, "held off the goal [mm]"),
-           ("residual_swing", 1.0, "residual swing [deg]"))
+#: (metric, scale, axis label, floor of the log axis: smaller values are drawn at it) of the figure's rows
+_PANELS = (("path_err_rms", 1e3, "path error RMS [mm]", 1e-2), ("final_mean_err", 1e3, "held off the goal [mm]", 1e-2),
+           ("residual_swing", 1.0, "residual swing [deg]", 1e-3))
 
 
 def plot(summary, path: str) -> None:
@@ -50,7 +50,7 @@ def plot(summary, path: str) -> None:
     width = 0.8 / len(names)
     colours = plt.get_cmap("tab10")
     for j, crane in enumerate(cranes):
-        for i, (key, scale, label) in enumerate(_PANELS):
+        for i, (key, scale, label, floor) in enumerate(_PANELS):
             ax = axes[i][j]
             for k, name in enumerate(names):
                 med, err = [], [[], []]
@@ -58,13 +58,14 @@ def plot(summary, path: str) -> None:
                     e = next((e for e in summary if e["crane"] == crane and e["condition"] == c
                               and rb._row_name(e) == name), None)
                     v = None if e is None else e[key]
-                    m = np.nan if v is None else v[0] * scale
+                    m = np.nan if v is None else max(v[0] * scale, floor)
                     med.append(m)
-                    err[0].append(0.0 if v is None else m - v[1] * scale)
-                    err[1].append(0.0 if v is None else v[2] * scale - m)
+                    err[0].append(0.0 if v is None else m - max(v[1] * scale, floor))
+                    err[1].append(0.0 if v is None else max(v[2] * scale, floor) - m)
                 x = np.arange(len(conds)) + (k - 0.5 * (len(names) - 1)) * width
                 ax.bar(x, med, width, yerr=err, color=colours(k % 10), label=name, error_kw=dict(lw=0.6))
             ax.set_yscale("log")
+            ax.set_ylim(bottom=floor)
             ax.set_xticks(range(len(conds)), conds, fontsize=7)
             ax.set_ylabel(label, fontsize=8)
             if i == 0:

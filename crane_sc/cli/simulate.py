@@ -142,6 +142,9 @@ def run(args) -> int:
     if res.metrics["disturbance_max_n"] > 0.0:
         print(f"disturbance force on the load (true): mean {res.metrics['disturbance_mean_n']:.2f} N, largest "
               f"{res.metrics['disturbance_max_n']:.2f} N")
+    if "tau_estimate_s" in res.metrics:
+        print("drive time constants tracked: tau_s {:.4g} s, tau_l {:.4g} s at the end (the model's {:.4g}, {:.4g} s)"
+              .format(*res.metrics["tau_estimate_s"], params.tau_s, params.tau_l))
     if "disturbance_estimate_mean_n" in res.metrics:
         print(f"disturbance after the motion: estimated mean {res.metrics['disturbance_estimate_mean_n']:.2f} N, true "
               f"{res.metrics['disturbance_true_mean_after_n']:.2f} N, RMS error "
