@@ -256,6 +256,10 @@ class SwingEstimator:
             raise EstimatorError("process_noise must be a ProcessNoise")
         self.process_noise = process_noise
         self.disturbance = process_noise.disturbance_std > 0.0
+        if self.disturbance and not self.swing_sensor:
+            raise EstimatorError("a disturbance state (ProcessNoise.disturbance_std > 0) needs the swing sensor "
+                                 "(swing_sensor=True): without it the force is not observable and its estimate "
+                                 "would only wander in the controller's lean compensation")
         self.tracks_drives = process_noise.tau_rate > 0.0
         self.state_names = STATE + ((DISTURBANCE_STATE,) if self.disturbance else ()) \
             + (DRIVE_STATES if self.tracks_drives else ())

@@ -56,15 +56,17 @@ class Crane:
     start: tuple          #: initial load position (x, z) in m
     lqr: dict             #: the feedback controller's LQR weights (LQRController keywords: Q, R or deviations)
     drag_area: float      #: c_d A of the load in m^2 (crane_sim's wind.drag_area)
-    #: the crane has a swing sensor (crane_sim's and swing_estimator's swing_sensor); process_noise carries the
-    #: file's disturbance.lean_std either way, which the estimator uses only with the sensor (without_sensor)
+    #: the crane has a swing sensor (crane_sim's and swing_estimator's swing_sensor); process_noise then has the
+    #: disturbance state of disturbance_lean, as the swing_estimator node builds it (not without the sensor)
     swing_sensor: bool = False
-    integral_gain: float = 0.0   #: 1/s, the feedback controller's integral.gain
+    integral_gain: float = 0.0       #: 1/s, the feedback controller's integral.gain
+    disturbance_lean: float = 0.0    #: rad, the swing_estimator's disturbance.lean_std
 
-
-def without_sensor(process: ProcessNoise) -> ProcessNoise:
-    """The estimator's process noise for a crane without a swing sensor: no disturbance state (not observable)."""
-    return dataclasses.replace(process, disturbance_std=0.0)
+    def process_noise_for(self, swing_sensor: bool) -> ProcessNoise:
+        """The estimator's process noise with or without a swing sensor: the disturbance state (of
+        ``disturbance_lean``) only with one - without, the force is not observable (crane_estimator.ukf)."""
+        std = self.params.g * self.disturbance_lean if swing_sensor else 0.0
+        return dataclasses.replace(self.process_noise, disturbance_std=std)
 
 
 def crane_file(name_or_path: str) -> Path:
@@ -107,7 +109,6 @@ def load_crane(name_or_path: str) -> Crane:
                           mass_rate=float(est["process_noise.mass_rate"]),
                           mass_std=float(est["process_noise.mass_std"]),
                           tau_rate=float(est["process_noise.tau_rate"]), tau_std=float(est["process_noise.tau_std"]),
-                          disturbance_std=params.g * float(est["disturbance.lean_std"]),
                           disturbance_time=float(est["disturbance.time_constant"]))
         start = (float(sim.get("initial_load.x", 15.0)), float(sim.get("initial_load.z", 4.0)))
         ctrl = file_values(doc, "feedback_controller")
@@ -115,7 +116,10 @@ def load_crane(name_or_path: str) -> Crane:
         drag_area = float(sim.get("wind.drag_area", LAB_DRAG_AREA))
         swing_sensor = bool(sim.get("swing_sensor", False)) and bool(est.get("swing_sensor", False))
         integral_gain = float(ctrl.get("integral.gain", 0.0))
+        lean = float(est["disturbance.lean_std"])
+        if swing_sensor:   # as the swing_estimator node builds its filter
+            pn = dataclasses.replace(pn, disturbance_std=params.g * lean)
     except (TypeError, ValueError) as exc:
         raise ParameterError(f"{path}: {exc}") from exc
     name = next((n for n, f in SHIPPED.items() if f == path.name), path.stem)
-    return Crane(name, path, params, lim, sensors, noise, pn, start, lqr, drag_area, swing_sensor, integral_gain)
+    return Crane(name, path, params, lim, sensors, noise, pn, start, lqr, drag_area, swing_sensor, integral_gain, lean)

@@ -33,7 +33,8 @@ def _filter_at_rest(force_n, swing_sensor, seconds=30.0, seed=3):
     plant = CranePlant(lab_plant_config(P, LIM, DT, seed=seed, swing_sensor=swing_sensor,
                                         disturbance=lambda t: force_n))
     m = plant.reset((10.0, 4.0, 0.0))
-    est = SwingEstimator(P, DT, DIST, estimator_noise(P), swing_sensor=swing_sensor)
+    # without the sensor: the filter has the channel, the crane never reads it (such a filter is refused)
+    est = SwingEstimator(P, DT, DIST, estimator_noise(P), swing_sensor=True)
     est.reset((m.s, m.l, 0.0))
     n = int(round(seconds / DT))
     forces = []
@@ -82,6 +83,8 @@ def test_the_disturbance_force_is_estimated_with_a_swing_sensor_and_only_then():
     assert np.max(np.abs(forces)) < 0.05 and f_std > 0.95 * prior
     no_state = SwingEstimator(P, DT, ProcessNoise(), estimator_noise(P))
     assert no_state.disturbance_force == (0.0, 0.0) and len(no_state.state_names) == 7
+    with pytest.raises(ValueError, match="needs the swing sensor"):   # so it is refused without one
+        SwingEstimator(P, DT, DIST, estimator_noise(P))
 
 
 def _ff(y, u=(0.0, 0.0)):

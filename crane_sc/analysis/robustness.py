@@ -33,7 +33,7 @@ from ..core.control import ControllerError
 from ..core.feasibility import min_transition_time
 from ..core.solvers import SolverError
 from ..core.trajectory import line, paper_trajectory
-from ..cranes import load_crane, without_sensor
+from ..cranes import load_crane
 from .closed_loop import lab_plant_config, run_closed_loop
 from .compare import make_stream, path_deviation
 
@@ -113,7 +113,7 @@ def run_robust_case(case: RobustCase, dt: float = 0.01, settle: float = 10.0) ->
         if windy else None
     cfg = lab_plant_config(p, lim, dt, seed=case.seed, tau_factor=tau, mass_factor=mass, sensors=crane.sensors,
                            wind=wind, swing_sensor=sensor)
-    process = crane.process_noise if sensor else without_sensor(crane.process_noise)
+    process = crane.process_noise_for(sensor)
     stream = make_stream(case.method, p, dt, traj)
     extension = 0.0
     if isinstance(stream, ShapedStream):

@@ -16,7 +16,6 @@ from ..core.feasibility import check_trajectory
 from ..core.params import CraneParams, Limits
 from ..core.solvers import FORMULATIONS
 from ..core.trajectory import PAPER_TRAJECTORIES
-from ..cranes import without_sensor
 from .common import (CLIError, add_trajectory_args, crane_from_args, ensure_dir, positive, time_step,
                      trajectory_from_args)
 
@@ -95,8 +94,8 @@ def _swing_sensor(args, crane) -> bool:
 
 def run(args) -> int:
     crane, params, limits = crane_from_args(args)
-    # the crane file's disturbance estimate works with a swing sensor only (crane_sc.cranes.without_sensor)
-    process = crane.process_noise if _swing_sensor(args, crane) else without_sensor(crane.process_noise)
+    # the crane file's disturbance estimate, with a swing sensor only (Crane.process_noise_for)
+    process = crane.process_noise_for(_swing_sensor(args, crane))
     if args.disturbance_lean is not None:
         if not (math.isfinite(args.disturbance_lean) and 0.0 <= args.disturbance_lean < 0.5):
             raise CLIError(f"--disturbance-lean must be in [0, 0.5) rad, got {args.disturbance_lean!r}")
