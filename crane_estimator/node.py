@@ -50,7 +50,7 @@ from crane_sc.nodes.qos import publisher_qos, subscription_qos
 from crane_sc.nodes.runner import run_node
 
 from .runtime import COUNTERS, EstimatorRuntime, EstimatorSettings, MeasurementRejected, rope_force_range
-from .ukf import ROPE_FORCE_RELATIVE, MeasurementNoise, ProcessNoise, SwingEstimator
+from .ukf import NODE_LEAN_STD, NODE_TAU_RATE, ROPE_FORCE_RELATIVE, MeasurementNoise, ProcessNoise, SwingEstimator
 from .weighing import WeighingSettings
 
 #: the estimator's default measurement noise: the simulated laboratory crane's sensors
@@ -64,10 +64,6 @@ __all__ = ["SwingEstimatorNode", "SPECS", "RETIRED", "main", "estimator_from_par
            "settings_from_params"]
 
 _UKF_DEFAULTS = {k: p.default for k, p in inspect.signature(SwingEstimator).parameters.items()}
-#: the node's defaults where they differ from the filter's (ProcessNoise, which reproduces the paper's UKF): a real
-#: drive differs from its data sheet, so the node tracks the time constants; with a swing sensor it estimates the
-#: wind's force (lean prior for a light load: 3 N on 12.9 kg lean it by 0.024 rad)
-NODE_TAU_RATE, NODE_LEAN_STD = 0.01, 0.02
 _RUNTIME_DEFAULTS = EstimatorSettings(dt_ns=10_000_000)
 _PN = _UKF_DEFAULTS["process_noise"]
 SPECS = (

@@ -73,7 +73,8 @@ from crane_sc.core import model
 from crane_sc.core.params import STATE_NAMES, CraneParams, Limits, SensorNoise, check_vector
 
 __all__ = ["EstimatorError", "EstimatorDivergedError", "MeasurementNoise", "ProcessNoise", "SwingEstimator",
-           "ROPE_FORCE_RELATIVE", "STATE", "MEASUREMENT_NAMES"]
+           "ROPE_FORCE_RELATIVE", "STATE", "MEASUREMENT_NAMES", "DISTURBANCE_STATE", "DRIVE_STATES", "NODE_TAU_RATE",
+           "NODE_LEAN_STD"]
 
 #: names of the filter state, in order (mu: the load's mass over the model's); with a disturbance state
 #: (ProcessNoise.disturbance_std > 0) DISTURBANCE_STATE follows
@@ -93,6 +94,10 @@ _MIRROR = np.array([1.0, 1.0, -1.0, 1.0, 1.0, -1.0, 1.0])
 #: default std of the rope force as a fraction of the load's weight m g: the simulated laboratory crane's load cell
 #: (1 N at 12.9 kg)
 ROPE_FORCE_RELATIVE = 0.008
+#: the estimator node's defaults where they differ from ProcessNoise's (which reproduce the paper's filter): a real
+#: drive differs from its data sheet, so the node tracks the time constants (1/sqrt(s)); with a swing sensor it
+#: estimates the wind's force, with a lean prior in rad for a light load (3 N on 12.9 kg lean it by 0.024 rad)
+NODE_TAU_RATE, NODE_LEAN_STD = 0.01, 0.02
 #: measurement channels in order; ds, dl only with ``use_velocity=True``, swing only with ``swing_sensor=True``
 MEASUREMENT_NAMES = ("s", "l", "rope_force", "ds", "dl", "swing")
 

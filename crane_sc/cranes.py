@@ -19,7 +19,7 @@ from pathlib import Path
 
 import yaml
 
-from crane_estimator.ukf import ROPE_FORCE_RELATIVE, MeasurementNoise, ProcessNoise
+from crane_estimator.ukf import NODE_LEAN_STD, NODE_TAU_RATE, ROPE_FORCE_RELATIVE, MeasurementNoise, ProcessNoise
 from crane_sim.wind import LAB_DRAG_AREA
 
 from .core.params import CraneParams, Limits, ParameterError, SensorNoise
@@ -38,8 +38,9 @@ _ESTIMATOR_DEFAULTS = {"measurement_noise.s": None, "measurement_noise.l": None,
                        "process_noise.load_accel": ProcessNoise().load_accel,
                        "process_noise.mass_rate": ProcessNoise().mass_rate,
                        "process_noise.mass_std": ProcessNoise().mass_std, "measurement_noise.swing": None,
-                       "process_noise.tau_rate": ProcessNoise().tau_rate, "process_noise.tau_std": ProcessNoise().tau_std,
-                       "disturbance.lean_std": 0.0, "disturbance.time_constant": ProcessNoise().disturbance_time}
+                       "process_noise.tau_rate": NODE_TAU_RATE,
+                       "process_noise.tau_std": ProcessNoise().tau_std,
+                       "disturbance.lean_std": NODE_LEAN_STD, "disturbance.time_constant": ProcessNoise().disturbance_time}
 
 
 @dataclass(frozen=True)

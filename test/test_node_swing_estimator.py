@@ -83,7 +83,7 @@ class Rig:
 
 def core_estimator():
     """The filter of the offline closed loop (crane_sc.analysis.closed_loop): lab noise, drive limits, and the
-    node's default tracking of the drives' time constants (crane_estimator.node.NODE_TAU_RATE)."""
+    node's default tracking of the drives' time constants (crane_estimator.ukf.NODE_TAU_RATE)."""
     return SwingEstimator(P, DT, ProcessNoise(tau_rate=NODE_TAU_RATE), measurement_noise=estimator_noise(P),
                           accel_limits=L.accel)
 

@@ -29,7 +29,7 @@ def test_a_swing_sensor_holds_the_lab_load_closer_to_the_goal_under_wind_and_see
     cases = rb.robust_cases(("lab",), ("wind", "wind+sensor"), seeds=2, rows=rows_)
     rows = rb.run_robustness(cases, jobs=1, quiet=True)
     assert not [r for r in rows if r["error"]]
-    summary = {(e["condition"], rb._row_name(e)): e for e in rb.summarise(rows)}
+    summary = {(e["condition"], rb.row_name(e)): e for e in rb.summarise(rows)}
     plain, sensed = summary[("wind", "SC+LQR (UKF)")], summary[("wind+sensor", "SC+LQR (UKF)")]
     assert plain["seeds"] == sensed["seeds"] == 2
     med, lo, hi = sensed["final_mean_err"]

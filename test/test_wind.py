@@ -4,7 +4,7 @@ trolley) on the path under it.
 Reproduced first: on the lab crane under 10 m/s of wind with 15 % turbulence (3 N on the 12.9 kg load, a lean of
 1.4 deg, 0.1 m at a 4 m rope) SC+LQR on the UKF ended trajectory 1 about 0.1 m off the goal (97-134 mm for the
 seeds tried), on the true state 0.25 m: nothing estimated the force, so the feedback put the trolley, not the load,
-on the path. A swing sensor's channel was wired to the wrong row of the measurement model (found by these tests).
+on the path. A swing sensor's channel was wired to the wrong row of the measurement model (found measuring these cases).
 """
 from __future__ import annotations
 
@@ -154,9 +154,9 @@ def test_under_wind_the_disturbance_estimate_and_integral_action_bring_the_load_
     """Trajectory 1 under 10 m/s of wind with 15 % turbulence (seeded): where SC+LQR holds the load after the
     motion (its mean position over the last 5 s; the turbulence swings it about that point by up to 0.15 m at the
     lab load's 12.9 kg, with Table 3's light pendulum damping) moves from 0.1-0.3 m off the goal (nothing
-    estimated; measured for seeds 1-3, the gain held or scheduled: 104-283 mm) to 11-21 mm with the swing sensor and the disturbance estimate,
-    and 1-16 mm with integral action (0.1 /s); the estimated force after the motion lies within 20 % of the true
-    mean."""
+    estimated; measured for seeds 1-3, the gain held or scheduled: 104-283 mm) to 11-21 mm with the swing sensor
+    and the disturbance estimate, and 1-16 mm with integral action (0.1 /s); the estimated force after the motion
+    lies within 20 % of the true mean."""
     plain = _windy("ukf", False, ProcessNoise())
     lean = _windy("ukf", True, DIST)
     full = _windy("ukf", True, DIST, ki=0.1)

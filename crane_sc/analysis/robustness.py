@@ -38,7 +38,7 @@ from .closed_loop import lab_plant_config, run_closed_loop
 from .compare import make_stream, path_deviation
 
 __all__ = ["ROBUST_SCENARIOS", "ROBUST_CONDITIONS", "ROBUST_ROWS", "RobustCase", "robust_cases", "run_robust_case",
-           "run_robustness", "summarise", "robust_markdown", "WIND_MEAN", "WIND_TURBULENCE"]
+           "run_robustness", "summarise", "robust_markdown", "row_name", "WIND_MEAN", "WIND_TURBULENCE"]
 
 #: crane -> (description, trajectory factory name)
 ROBUST_SCENARIOS = {
@@ -62,8 +62,8 @@ _FEEDBACK = {"none": "sc", "lqr": "sc+lqr", "smc": "smc"}
 #: the wind of the wind conditions: m/s along +x, turbulence intensity
 WIND_MEAN, WIND_TURBULENCE = 5.0, 0.15
 #: numeric metrics of a row (SI: m, deg, N)
-METRICS = ("path_err_max", "path_err_rms", "path_dev_max", "final_err", "final_mean_err", "residual_swing", "phi_est_rms",
-           "force_est_mean", "force_true_mean")
+METRICS = ("path_err_max", "path_err_rms", "path_dev_max", "final_err", "final_mean_err", "residual_swing",
+           "phi_est_rms", "force_est_mean", "force_true_mean")
 
 
 @dataclass(frozen=True)
@@ -189,7 +189,7 @@ def summarise(rows) -> list:
     return out
 
 
-def _row_name(e) -> str:
+def row_name(e) -> str:
     name = {"gc3": "SC", "flat": "flatness", "zv": "ZV", "zvd": "ZVD"}[e["method"]]
     if e["feedback"] != "none":
         name = "SMC" if e["feedback"] == "smc" else name + "+" + e["feedback"].upper()
@@ -219,7 +219,7 @@ def robust_markdown(summary) -> str:
     head = ("crane", "condition", "row", "seeds") + tuple(c[0] for c in _COLUMNS)
     lines = ["| " + " | ".join(head) + " |", "|---|---|---|---:|" + "---:|" * len(_COLUMNS)]
     for e in summary:
-        cells = [e["crane"], e["condition"], _row_name(e), str(e["seeds"])]
+        cells = [e["crane"], e["condition"], row_name(e), str(e["seeds"])]
         for _, key, scale, fmt in _COLUMNS:
             if e["failed"] == e["seeds"]:
                 cells.append("FAIL")

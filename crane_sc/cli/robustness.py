@@ -44,7 +44,7 @@ def plot(summary, path: str) -> None:
     plt = pyplot()
     cranes = list(dict.fromkeys(e["crane"] for e in summary))
     conds = list(dict.fromkeys(e["condition"] for e in summary))
-    names = list(dict.fromkeys(rb._row_name(e) for e in summary))
+    names = list(dict.fromkeys(rb.row_name(e) for e in summary))
     fig, axes = plt.subplots(len(_PANELS), len(cranes), figsize=(6.5 * len(cranes), 2.6 * len(_PANELS)),
                              squeeze=False)
     width = 0.8 / len(names)
@@ -56,7 +56,7 @@ def plot(summary, path: str) -> None:
                 med, err = [], [[], []]
                 for c in conds:
                     e = next((e for e in summary if e["crane"] == crane and e["condition"] == c
-                              and rb._row_name(e) == name), None)
+                              and rb.row_name(e) == name), None)
                     v = None if e is None else e[key]
                     m = np.nan if v is None else max(v[0] * scale, floor)
                     med.append(m)
@@ -95,9 +95,8 @@ def run(args) -> int:
     if not args.no_plots:
         plot(summary, os.path.join(out, "robustness.png"))
     print(table)
-    for r in rows:
+    for case, r in zip(cases, rows):
         if r["error"]:
-            print(f"failed: {rb.RobustCase(*(r[k] for k in ('crane', 'condition', 'method', 'feedback', 'estimator', 'seed'))).label}: "
-                  f"{r['error']}", file=sys.stderr)
+            print(f"failed: {case.label}: {r['error']}", file=sys.stderr)
     print(f"wrote {os.path.join(out, 'robustness')}.md/.json" + ("" if args.no_plots else "/.png"), file=sys.stderr)
     return 0
