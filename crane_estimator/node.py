@@ -253,8 +253,9 @@ class SwingEstimatorNode(CraneNode):
         self.board = LimitsBoard(self, v["topics.limits"], limit_values(v), listen=False)   # the drive model's
         self.pub_state = self.create_publisher(JointState, v["topics.state_estimate"], publisher_qos("state_estimate"))
         self.pub_load = self.create_publisher(PointStamped, v["topics.load_estimate"], publisher_qos("load_estimate"))
-        self.pub_dist = None if not self.estimator.disturbance else self.create_publisher(
-            WrenchStamped, v["topics.disturbance_estimate"], publisher_qos("disturbance_estimate"))
+        # the topic exists on every estimator (crane_sc.interfaces); it carries estimates only with the state
+        self.pub_dist = self.create_publisher(WrenchStamped, v["topics.disturbance_estimate"],
+                                              publisher_qos("disturbance_estimate"))
         # rope force before joint states: messages of one stamp ready together are taken in creation order
         self.create_subscription(WrenchStamped, v["topics.rope_force"], self._on_rope_force,
                                  subscription_qos("rope_force"))
@@ -359,7 +360,7 @@ class SwingEstimatorNode(CraneNode):
         self.pub_state.publish(estimate_msg(est.t_ns, est.y, est.v, est.std))
         x2, z2 = self.estimator.load_position()
         self.pub_load.publish(point_msg(est.t_ns, x2, z2))
-        if self.pub_dist is not None:
+        if self.estimator.disturbance:
             f, f_std = self.estimator.disturbance_force
             self.pub_dist.publish(disturbance_msg(est.t_ns, f, self.estimator.load_mass * self.estimator.p.g, f_std))
         if self.estimator.nis is not None:

@@ -137,8 +137,9 @@ def test_a_crane_that_cannot_follow_its_plan_is_stopped_by_the_tracking_error_su
     both. Since the estimator trusts its drive model (issue 11: small white drive accelerations), its s, l
     innovations can leave the outlier gate first: it re-initialises with the swing unknown and the controller stops
     for the unverified swing instead - as safe, with that reason. (The supervisor's own tests drive a true tracking
-    error and a saturation into it.)"""
-    g = CraneGraph(ros, crane_sim={**FAST_TIMEOUT, "plant.tau_s": 0.6})
+    error and a saturation into it.) The estimator here uses the modelled time constants (process_noise.tau_rate 0);
+    the default tracks them and then follows this crane (the next test)."""
+    g = CraneGraph(ros, crane_sim={**FAST_TIMEOUT, "plant.tau_s": 0.6}, swing_estimator={"process_noise.tau_rate": 0.0})
     t0 = g.start("paper1")
     sup = g.ctl.supervisor
     g.run_until(lambda: sup.state != "tracking", 60.0)
@@ -152,4 +153,22 @@ def test_a_crane_that_cannot_follow_its_plan_is_stopped_by_the_tracking_error_su
     if sup.counts["swing_unknown_stops"]:
         assert g.est.runtime.counts["outlier_reinits"] >= 1   # the estimator said why
     assert (t_stop - t0) * 1e-9 < 10.0 and err_stop.max() < 0.25, err_stop.max()   # stopped before the true error
+    assert_commands_safe(g.cmds)
+
+
+def test_the_estimator_learns_a_drive_that_differs_from_its_data_sheet_and_the_crane_follows_its_plan(ros):  # noqa: F811
+    """Issue 11: the same trolley, 20 times slower than modelled, with the estimator's default tracking of the drives'
+    time constants (process_noise.tau_rate): it identifies the drive during the motion, the estimate stays with the
+    load, and paper1 runs to its end without a stop. Offline the same case: true load error at most 97 mm, the
+    trolley's time constant estimated 0.578 s (0.6 s true; with the modelled one the loop went 0.52 m off)."""
+    g = CraneGraph(ros, crane_sim={**FAST_TIMEOUT, "plant.tau_s": 0.6})
+    t0 = g.start("paper1")
+    sup = g.ctl.supervisor
+    g.run_until(lambda: g.t_ns - t0 > 11_000_000_000 or sup.state != "tracking", 60.0)
+    err = g.load_errors(t0, g.t_ns)
+    tau_s = g.est.estimator.time_constants[0]
+    print(f"\ntrolley 20x slower, tracked: {sup.state} after {(g.t_ns - t0) * 1e-9:.1f} s, true load error at most "
+          f"{1e3 * err.max():.0f} mm, estimated tau_s {tau_s:.3f} s")
+    assert sup.state == "tracking" and not sup.faulted, sup.reason
+    assert err.max() < 0.2 and abs(tau_s / 0.6 - 1.0) < 0.2, (err.max(), tau_s)
     assert_commands_safe(g.cmds)
