@@ -26,8 +26,8 @@ physical values SI. Inputs, each validated by the caller's message conversion fi
     while measurements kept arriving (a restarted driver on a new time base) does the filter re-initialise, so a
     flood of off-grid messages is dropped without restarting the filter. A gap above ``max_gap`` re-initialises.
     ``swing`` (rad, optional): the rope angle of a swing sensor (joint ``swing``), fused when the filter has the
-    channel (SwingEstimator swing_sensor); an initialisation with it starts from the measured swing, which is then
-    known (no side to resolve).
+    channel (SwingEstimator swing_sensor), through the same gate (``gate_floor`` read in rad); an initialisation
+    with it starts from the measured swing, which is then known (no side to resolve).
 ``on_deadline(now_ns)``
     The next measurement is late (the caller's timer, dt + a grace after the last one): predict that period and
     publish the prediction, at most ``max_predictions`` periods in a row, so that one late or lost sample never
@@ -80,7 +80,7 @@ UNKNOWN_SWING_STD = 1.0
 _REST_CHECK_SPEED = 0.02
 #: counters of the runtime (crane_estimator.node puts them on /diagnostics)
 COUNTERS = ("received", "published", "predicts", "bridged_predicts", "predicted_estimates", "late_measurements",
-            "updates_without_force", "late_force_updates", "gated_s", "gated_l", "withheld_estimates", "outlier_reinits",
+            "updates_without_force", "late_force_updates", "gated_s", "gated_l", "gated_swing", "withheld_estimates", "outlier_reinits",
             "resets",
             "reinit_gap", "resyncs", "rope_forces", "rope_force_implausible", "rope_force_faults", "commands",
             "commands_clipped", "command_timeouts", "foreign_command_events", "foreign_commands", "swing_decisions",
@@ -447,7 +447,9 @@ class EstimatorRuntime:
     def _update(self, z: dict, late: bool = False) -> bool:
         """Fuse ``z`` (gate on s, l); False if the filter diverged (then not ready)."""
         try:
-            rejected = self.ukf.update(z, gate=self.cfg.gate, gate_floor=self.cfg.gate_floor)
+            # the swing sensor's angle passes the same gate (its floor read in rad: a glitch of more than about a
+            # degree from the prediction is not fused)
+            rejected = self.ukf.update(z, gate=self.cfg.gate, gated=("s", "l", "swing"), gate_floor=self.cfg.gate_floor)
         except EstimatorDivergedError as exc:
             self._diverged(exc)
             return False

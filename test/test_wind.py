@@ -194,3 +194,24 @@ def test_the_estimator_runtime_starts_from_a_measured_swing_and_fuses_the_sensor
         rt.on_rope_force(t, t, m.rope_force)
         est = rt.on_joint_states(t, t, (m.s, m.l), (m.ds, m.dl), None if k % 2 else m.swing)
     assert abs(est.y[2] - plant.true_state[1][2]) < 0.003 and not rt.ambiguous
+
+
+def test_a_glitched_swing_reading_is_gated_not_fused():
+    """A swing sensor that reads 0.3 rad for one sample (a glitch) while the load hangs at 0.04 rad: the reading is
+    not fused (counted under gated_swing), the estimate stays with the load."""
+    from crane_estimator.runtime import EstimatorRuntime, EstimatorSettings, rope_force_range
+    noise = estimator_noise(P)
+    plant = CranePlant(lab_plant_config(P, LIM, DT, seed=4, swing_sensor=True))
+    m = plant.reset((10.0, 5.0, 0.04))
+    cfg = EstimatorSettings(dt_ns=10_000_000, force_range=rope_force_range(P, LIM, noise.rope_force))
+    rt = EstimatorRuntime(SwingEstimator(P, DT, measurement_noise=noise, swing_sensor=True), cfg)
+    rt.on_joint_states(0, 0, (m.s, m.l), (m.ds, m.dl), m.swing)
+    t = 0
+    for k in range(60):
+        m = plant.step((0.0, 0.0))
+        t += 10_000_000
+        rt.on_rope_force(t, t, m.rope_force)
+        est = rt.on_joint_states(t, t, (m.s, m.l), (m.ds, m.dl), 0.3 if k == 50 else m.swing)
+        if k == 50:
+            assert rt.counts["gated_swing"] == 1 and abs(est.y[2] - plant.true_state[1][2]) < 0.003
+    assert rt.counts["gated_swing"] == 1 and rt.counts["outlier_reinits"] == 0
