@@ -30,7 +30,7 @@ from __future__ import annotations
 import inspect
 import sys
 
-from geometry_msgs.msg import PointStamped, WrenchStamped
+from geometry_msgs.msg import PointStamped, Vector3Stamped, WrenchStamped
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -38,7 +38,7 @@ from std_msgs.msg import Float64MultiArray
 from crane_sc.core.params import SWING_JOINT, SensorNoise
 from crane_sc.interfaces import MEASURED_JOINTS
 from crane_sc.nodes.base import CraneNode
-from crane_sc.nodes.conversions import (MessageError, command_from_msg, disturbance_msg, estimate_msg,
+from crane_sc.nodes.conversions import (MessageError, command_from_msg, disturbance_msg, drive_msg, estimate_msg,
                                         joint_position, joint_state_from_msg, point_msg, rope_force_from_msg,
                                         seconds_ns)
 from crane_sc.nodes.diagnostics import ERROR, OK, WARN, NodeDiagnostics, rejection_counters
@@ -161,7 +161,8 @@ SPECS = (
     DIAGNOSTICS_SPEC, *REALTIME_SPECS,
     *CRANE_SPECS, *read_only(LIMIT_SPECS), *DRIVER_SPECS,   # the filter is built once
     topic_spec("joint_states"), topic_spec("rope_force"), topic_spec("commands"), topic_spec("state_estimate"),
-    topic_spec("load_estimate"), topic_spec("disturbance_estimate"), topic_spec("limits"), topic_spec("diagnostics"),
+    topic_spec("load_estimate"), topic_spec("disturbance_estimate"), topic_spec("drive_estimate"), topic_spec("limits"),
+    topic_spec("diagnostics"),
 )
 
 _DROP_KINDS = ("names", "size", "nonfinite", "no_clock", "stamp_future", "stamp_duplicate", "stamp_backwards",
@@ -256,6 +257,8 @@ class SwingEstimatorNode(CraneNode):
         # the topic exists on every estimator (crane_sc.interfaces); it carries estimates only with the state
         self.pub_dist = self.create_publisher(WrenchStamped, v["topics.disturbance_estimate"],
                                               publisher_qos("disturbance_estimate"))
+        self.pub_drive = self.create_publisher(Vector3Stamped, v["topics.drive_estimate"],
+                                               publisher_qos("drive_estimate"))
         # rope force before joint states: messages of one stamp ready together are taken in creation order
         self.create_subscription(WrenchStamped, v["topics.rope_force"], self._on_rope_force,
                                  subscription_qos("rope_force"))
@@ -360,6 +363,8 @@ class SwingEstimatorNode(CraneNode):
         self.pub_state.publish(estimate_msg(est.t_ns, est.y, est.v, est.std))
         x2, z2 = self.estimator.load_position()
         self.pub_load.publish(point_msg(est.t_ns, x2, z2))
+        if self.estimator.tracks_drives:
+            self.pub_drive.publish(drive_msg(est.t_ns, *self.estimator.identified_time_constants()))
         if self.estimator.disturbance:
             f, f_std = self.estimator.disturbance_force
             self.pub_dist.publish(disturbance_msg(est.t_ns, f, self.estimator.load_mass * self.estimator.p.g, f_std))

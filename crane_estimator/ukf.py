@@ -647,6 +647,12 @@ class SwingEstimator:
         return (p.tau_s * float(r[i]), p.tau_l * float(r[i + 1]), p.tau_s * math.sqrt(P[i, i]),
                 p.tau_l * math.sqrt(P[i + 1, i + 1]))
 
+    def identified_time_constants(self, rel_std: float = 0.1) -> tuple:
+        """(tau_s, tau_l) in s for a controller's drive model: each tracked one once its std is below ``rel_std`` of
+        it (identified), else the model's (a drive that has not moved enough, e.g. the hoist of a pure transfer)."""
+        tau_s, tau_l, sd_s, sd_l = self.time_constants
+        return (tau_s if sd_s < rel_std * tau_s else self.p.tau_s, tau_l if sd_l < rel_std * tau_l else self.p.tau_l)
+
     @property
     def disturbance_accel(self) -> float:
         """The estimated a_d = F_d / m in m/s^2 (+x), 0 without a disturbance state."""

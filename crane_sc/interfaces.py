@@ -182,6 +182,11 @@ _TOPIC_LIST = (
               "N: force.x = horizontal disturbance F_d (wind), force.z = the load's weight m g of the model in use "
               "(so atan2(x, z) is the lean); torque.x = the std of F_d; stamp = the estimate's (with "
               "swing_estimator disturbance.lean_std > 0 only)"),
+    TopicSpec("drive_estimate", "/crane/drive_estimate", "geometry_msgs/msg/Vector3Stamped", QOS_SENSOR_PUB,
+              QOS_SENSOR_SUB, ("swing_estimator",), ("feedback_controller", "operator"),
+              "the drives' time constants in s for a controller's drive model: vector.x = tau_s (trolley), "
+              "vector.y = tau_l (hoist), each the tracked one once identified (std below 10 %), else crane.tau_*; "
+              "z = 0; stamp = the estimate's (with swing_estimator process_noise.tau_rate > 0 only)"),
     TopicSpec("load_estimate", "/crane/load_estimate", "geometry_msgs/msg/PointStamped", QOS_SENSOR_PUB,
               QOS_SENSOR_SUB, ("swing_estimator",), ("operator",),
               "estimated load position z_hat = (s + l sin phi, l cos phi) (Eq. 50) as x, z in m; y = 0"),

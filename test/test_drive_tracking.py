@@ -51,3 +51,21 @@ def test_time_constant_states_and_their_checks():
     assert SwingEstimator(P, 0.01).time_constants == (P.tau_s, P.tau_l, 0.0, 0.0)
     with pytest.raises(EstimatorError):
         dataclasses.replace(ProcessNoise(), tau_rate=-1.0)
+
+
+def test_the_smc_takes_the_identified_time_constants_into_its_drive_inverse():
+    """The SMC's law holds the drive model: with drives x1.5 it left 15.5 mm RMS on the UKF with the model's tau;
+    with the identified time constants in its drive inverse 3.7 mm (x0.5: 11.7 -> 8.2 mm, the drive is identified
+    only during the motion). FeedbackLaw keeps each within 0.25-4 x the model's and refuses nonsense."""
+    tracked, fixed = _run(1.5, controller="smc"), _run(1.5, controller="smc", tau_rate=0.0)
+    assert tracked["rms_load_error_m"] < 0.4 * fixed["rms_load_error_m"], (tracked, fixed)
+    assert _run(0.5, controller="smc")["rms_load_error_m"] < _run(0.5, controller="smc", tau_rate=0.0)["rms_load_error_m"]
+    from crane_sc.core.control import ControllerError, FeedbackLaw
+    law = FeedbackLaw("smc", P, LIM, 0.01)
+    law.set_drive_time_constants(1.0, 0.001)                 # far outside: held at 4 x and 0.25 x the model's
+    assert law.drive_time_constants == pytest.approx((4.0 * P.tau_s, 0.25 * P.tau_l))
+    with pytest.raises(ControllerError):
+        law._smc.set_time_constants(float("nan"), 0.02)
+    lqr = FeedbackLaw("lqr", P, LIM, 0.01)
+    lqr.set_drive_time_constants(0.06, 0.04)                 # the LQR keeps the model's (insensitive)
+    assert lqr.drive_time_constants == (P.tau_s, P.tau_l)

@@ -172,3 +172,23 @@ def test_the_estimator_learns_a_drive_that_differs_from_its_data_sheet_and_the_c
     assert sup.state == "tracking" and not sup.faulted, sup.reason
     assert err.max() < 0.2 and abs(tau_s / 0.6 - 1.0) < 0.2, (err.max(), tau_s)
     assert_commands_safe(g.cmds)
+
+
+def test_the_smc_takes_the_drive_the_estimator_learnt(ros):  # noqa: F811
+    """Issue 11: the SMC's law holds a drive model; with the trolley and hoist 1.5 times slower than modelled the
+    estimator publishes the time constants it identified (/crane/drive_estimate) and the controller's SMC uses
+    them (offline: 15.5 -> 3.7 mm RMS on paper1). The graph runs paper1 to its end (measured: 10.6 mm of true load
+    error at most), the law's drive model ends within 10 % of the true trolley's (0.0451 s for 0.045 s)."""
+    g = CraneGraph(ros, crane_sim={**FAST_TIMEOUT, "plant.tau_s": 0.045, "plant.tau_l": 0.03},
+                   feedback_controller={"mode": "smc"})
+    t0 = g.start("paper1")
+    sup = g.ctl.supervisor
+    g.run_until(lambda: g.t_ns - t0 > 11_000_000_000 or sup.state != "tracking", 60.0)
+    err = g.load_errors(t0, g.t_ns)
+    model = sup.law.drive_time_constants
+    print(f"\nSMC, drives x1.5: {sup.state}, true load error at most {1e3 * err.max():.1f} mm, drive model "
+          f"{model[0]:.4f} / {model[1]:.4f} s, {g.ctl.diag.counters['drive_estimates']} drive estimates")
+    assert sup.state == "tracking" and not sup.faulted, sup.reason
+    assert abs(model[0] / 0.045 - 1.0) < 0.1 and g.ctl.diag.counters["drive_estimates"] > 1000
+    assert err.max() < 0.025, err.max()
+    assert_commands_safe(g.cmds)

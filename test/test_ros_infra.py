@@ -244,3 +244,11 @@ def test_swing_sensor_and_disturbance_messages_convert_and_refuse_garbage():
     for force, weight in ((math.nan, 126.5), (3.0, 0.0), (3.0, -1.0)):
         with pytest.raises(cv.MessageError):
             cv.disturbance_from_msg(cv.disturbance_msg(7, force, weight, 0.4), 9.81)
+
+
+def test_drive_estimate_messages_convert_and_refuse_garbage():
+    t, tau = cv.drive_from_msg(cv.drive_msg(9, 0.045, 0.03))
+    assert t == 9 and tau == (0.045, 0.03)
+    for bad in ((math.nan, 0.03), (0.045, 0.0), (-1.0, 0.03)):
+        with pytest.raises(cv.MessageError):
+            cv.drive_from_msg(cv.drive_msg(9, *bad))

@@ -8,6 +8,7 @@ One control period k (time t_k, period dt):
 2. the feedforward stream steps the solver to t_{k+1} (crane_sc.core.feedforward) and returns u_d for
    [t_k, t_{k+1}) with the desired state y_d(t_k), v_d(t_k) and v_d' (Eq. 49);
 3. the controller forms the command: ``sc`` u = u_d; ``sc+lqr`` u = u_d - K [y^ - y_d; v^ - v_d] (Eq. 38, 39);
+   with the drives tracked by the UKF the SMC's drive model takes their identified time constants;
    ``smc`` Eq. 42 on the sliding surface Eq. 40 (the SMC contains the feedforward itself); with a disturbance
    estimate (ProcessNoise.disturbance_std > 0) the feedback holds the leaned load on the path (FeedbackLaw: the
    estimated a_d, or the true one with ``estimator='truth'``);
@@ -127,6 +128,8 @@ def _loop(plant, meas, stream, traj, ctrl, est, n_steps, pre_inputs=None, t_on=N
                 est.predict(u_prev)
                 est.update(meas)
             yh, vh = est.y, est.v
+            if est.tracks_drives and ctrl is not None:   # the SMC's drive model from the identified drives
+                ctrl.set_drive_time_constants(*est.identified_time_constants())
             f_hat = est.disturbance_force[0]
             a_d = est.disturbance_accel if lean else 0.0
         else:

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
-from geometry_msgs.msg import PointStamped, WrenchStamped
+from geometry_msgs.msg import PointStamped, Vector3Stamped, WrenchStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -22,6 +22,7 @@ __all__ = [
     "MessageError", "seconds_ns", "stamp_ns", "time_msg", "duration_ns", "duration_msg",
     "reference_msg", "reference_from_msg", "feedforward_msg", "feedforward_from_msg", "FeedforwardMessage",
     "joint_state_msg", "joint_state_from_msg", "joint_position", "disturbance_msg", "disturbance_from_msg",
+    "drive_msg", "drive_from_msg",
     "command_msg", "command_from_msg", "point_msg", "point_from_msg",
     "wrench_msg", "rope_force_from_msg", "estimate_msg", "estimate_from_msg", "estimate_std_from_msg", "clock_msg",
 ]
@@ -239,6 +240,22 @@ def disturbance_from_msg(msg: WrenchStamped, g: float):
     if not w > 0.0:
         raise MessageError("size", f"disturbance estimate: the load's weight force.z = {w} N must be positive")
     return stamp_ns(msg.header.stamp), g * f / w
+
+
+def drive_msg(t_ns: int, tau_s: float, tau_l: float) -> Vector3Stamped:
+    """/crane/drive_estimate (crane_sc.interfaces): vector.x = tau_s, vector.y = tau_l in s."""
+    msg = Vector3Stamped()
+    msg.header.stamp = time_msg(t_ns)
+    msg.vector.x, msg.vector.y = float(tau_s), float(tau_l)
+    return msg
+
+
+def drive_from_msg(msg: Vector3Stamped):
+    """(t_ns, (tau_s, tau_l) in s) of a /crane/drive_estimate; MessageError unless both are positive and finite."""
+    tau = (float(msg.vector.x), float(msg.vector.y))
+    if not all(math.isfinite(t) and t > 0.0 for t in tau):
+        raise MessageError("nonfinite", f"drive estimate time constants {tau} s must be positive and finite")
+    return stamp_ns(msg.header.stamp), tau
 
 
 # ------------------------------------------------------------------------------- estimate, truth, clock

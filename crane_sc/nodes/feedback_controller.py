@@ -20,6 +20,9 @@ Wind (``disturbance.compensate``): /crane/disturbance_estimate (swing_estimator 
 horizontal force on the load; the law then holds the leaned load, not the trolley, on the path, with optional
 integral action on the load position (``integral.*``; FeedbackLaw). An estimate older than
 ``disturbance.timeout`` is not used (a_d = 0, counted, a warning on /diagnostics).
+
+Drives (``drives.use_estimate``): /crane/drive_estimate gives the time constants the estimator identified; the SMC's
+drive inverse takes them (FeedbackLaw.set_drive_time_constants), the model's when none is fresh.
 """
 from __future__ import annotations
 
@@ -27,7 +30,7 @@ import sys
 import time
 
 import numpy as np
-from geometry_msgs.msg import WrenchStamped
+from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
@@ -36,8 +39,8 @@ from trajectory_msgs.msg import JointTrajectory
 from ..core.control import (DAMP_Q, DAMP_R, MODES, ControllerConfigError, FeedbackLaw, LQRController,
                             SlidingModeController)
 from .base import CraneNode
-from .conversions import (MessageError, command_msg, disturbance_from_msg, estimate_from_msg, estimate_std_from_msg,
-                          feedforward_from_msg, seconds_ns)
+from .conversions import (MessageError, command_msg, disturbance_from_msg, drive_from_msg, estimate_from_msg,
+                          estimate_std_from_msg, feedforward_from_msg, seconds_ns)
 from .diagnostics import ERROR, OK, WARN, NodeDiagnostics, rejection_counters
 from .limits_sync import DRIVE_NODES, LimitsBoard, limit_values
 from .feedback_supervisor import (STOPPED, STOPPING, TRACKING, DampSettings, EnableTolerances, FeedbackSupervisor,
@@ -107,6 +110,10 @@ SPECS = (
               "estimate: nothing changes"),
     ParamSpec("disturbance.timeout", 0.5, "s: a disturbance estimate older than this is not used (a_d = 0)",
               (0.001, 60.0)),
+    ParamSpec("drives.use_estimate", True, "smc: take the drives' time constants the estimator identified "
+              "(topics.drive_estimate) into the law's drive inverse, each within 0.25-4 x crane.tau_*; none or "
+              "stale (drives.timeout): crane.tau_s, tau_l"),
+    ParamSpec("drives.timeout", 0.5, "s: a drive estimate older than this is not used", (0.001, 60.0)),
     ParamSpec("integral.gain", 0.0, "1/s: integral action on the estimated load position (lqr, smc): the trolley's "
               "reference moves by gain x the integral of the load's horizontal error; 0: off", (0.0, 10.0)),
     ParamSpec("integral.limit", 0.5, "m: largest trolley reference shift of the integral action (anti-windup; it "
@@ -124,7 +131,8 @@ SPECS = (
               "positive definite (Table 3: I2)"),
     DIAGNOSTICS_SPEC, *REALTIME_SPECS,
     *CRANE_SPECS, *LIMIT_SPECS, *DRIVER_SPECS,
-    topic_spec("feedforward"), topic_spec("state_estimate"), topic_spec("disturbance_estimate"), topic_spec("commands"),
+    topic_spec("feedforward"), topic_spec("state_estimate"), topic_spec("disturbance_estimate"),
+    topic_spec("drive_estimate"), topic_spec("commands"),
     topic_spec("limits"), topic_spec("diagnostics"),
 )
 
@@ -135,8 +143,8 @@ _LAW_KEYS = tuple(s.name for s in SPECS if s.name == "mode" or s.name in ("damp.
 MAX_GAINS = 250
 _DROP_KINDS = ("names", "size", "nonfinite", "timing", "stamp_future", "stamp_duplicate", "stamp_backwards",
                "stamp_stale")
-_COUNTERS = ("estimates", "feedforwards", "disturbance_estimates", "disturbance_stale",
-             *rejection_counters("dropped", _DROP_KINDS), "disturbance_invalid")
+_COUNTERS = ("estimates", "feedforwards", "disturbance_estimates", "disturbance_stale", "drive_estimates",
+             *rejection_counters("dropped", _DROP_KINDS), "disturbance_invalid", "drive_invalid")
 
 
 def build_law(v: dict) -> FeedbackLaw:
@@ -225,6 +233,9 @@ class FeedbackController(CraneNode):
         self._disturbance_stale = False
         self.create_subscription(WrenchStamped, v["topics.disturbance_estimate"], self._on_disturbance,
                                  subscription_qos("disturbance_estimate"))
+        self._drives = None        # (arrival ns, (tau_s, tau_l)) of the last drive estimate
+        self.create_subscription(Vector3Stamped, v["topics.drive_estimate"], self._on_drive,
+                                 subscription_qos("drive_estimate"))
         self.create_service(Trigger, "~/stop", self._srv_stop)
         self.create_service(SetBool, "~/enable", self._srv_enable)
         self.create_service(Trigger, "~/damp", self._srv_damp)
@@ -292,6 +303,7 @@ class FeedbackController(CraneNode):
             try:
                 t_ns, y, v = estimate_from_msg(msg)
                 self.supervisor.a_d = self._disturbance_now(now)
+                self._drive_model(now)
                 cmd = self.supervisor.on_estimate(now, t_ns, y, v, estimate_std_from_msg(msg))
                 self.watch_est.touch(now)
                 self._publish(cmd, now)
@@ -308,6 +320,25 @@ class FeedbackController(CraneNode):
             return
         self.diag.count("disturbance_estimates")
         self._disturbance = (self.get_clock().now().nanoseconds, a_d)
+
+    def _on_drive(self, msg: Vector3Stamped) -> None:
+        try:
+            _, tau = drive_from_msg(msg)
+        except MessageError as exc:
+            self.diag.count("drive_invalid")
+            self.get_logger().warn(f"drive estimate dropped: {exc}", throttle_duration_sec=1.0)
+            return
+        self.diag.count("drive_estimates")
+        self._drives = (self.get_clock().now().nanoseconds, tau)
+
+    def _drive_model(self, now: int) -> None:
+        """The law's drive model for this period: the identified time constants while fresh, else the model's."""
+        law, d = self.supervisor.law, self._drives
+        if d is not None and self.params["drives.use_estimate"] and \
+                now - d[0] <= seconds_ns(self.params["drives.timeout"]):
+            law.set_drive_time_constants(*d[1])
+        else:
+            law.set_drive_time_constants(law.params.tau_s, law.params.tau_l)
 
     def _disturbance_now(self, now: int) -> float:
         """The disturbance acceleration the law compensates now: the last estimate's, 0 when off or stale."""
@@ -437,7 +468,8 @@ class FeedbackController(CraneNode):
                 ("swing std [rad]", "-" if sup.last_std is None else f"{float(sup.last_std[2]):.3g}"),
                 ("foreign command publishers", ", ".join(sup.foreign) or "none"),
                 ("disturbance compensated [m/s^2]", f"{sup.a_d:.4g}"),
-                ("integral shift [m]", f"{sup.law.integral_shift:.4f}"), *self._damping] + \
+                ("integral shift [m]", f"{sup.law.integral_shift:.4f}"),
+                ("drive model [s]", "{:.4g}, {:.4g}".format(*sup.law.drive_time_constants)), *self._damping] + \
             [(k, str(n)) for k, n in sup.counts.items()]
 
     def _hold_text(self) -> str:

@@ -119,6 +119,22 @@ class FeedbackLaw:
         (self._lqr or self._smc or self.limiter).reset(u_prev)
         self._integral = 0.0
 
+    def set_drive_time_constants(self, tau_s: float, tau_l: float) -> None:
+        """The drives' time constants in s as tracked by the estimator: the SMC's drive inverse uses them (its
+        law holds the drive model: with the model's tau it left 93-96 mm of path error on trajectory 1 with drives
+        x0.5 / x1.5, 1.9-2.2 mm with the true ones). Each is held within 0.25-4 x the model's. The LQR keeps
+        the gains of the model (it is insensitive to the time constants: 0.3 / 2.1 mm there)."""
+        if self._smc is None:
+            return
+        p = self.params
+        self._smc.set_time_constants(min(max(tau_s, 0.25 * p.tau_s), 4.0 * p.tau_s),
+                                     min(max(tau_l, 0.25 * p.tau_l), 4.0 * p.tau_l))
+
+    @property
+    def drive_time_constants(self) -> tuple:
+        """(tau_s, tau_l) in s of the law's drive model (the SMC's; the model's in the other modes)."""
+        return self._smc.time_constants if self._smc is not None else (self.params.tau_s, self.params.tau_l)
+
     @property
     def integral_shift(self) -> float:
         """The trolley reference shift of the integral action in m (module docstring)."""

@@ -133,13 +133,22 @@ class SlidingModeController:
         self._ka = tuple(map(float, ka))
         self._phi_inv = tuple(map(float, np.linalg.inv(ph).ravel()))
         self._det_ta = det_ta
-        if zoh:
-            # ZOH-exact inverse of the first-order drive: holding u over dt changes v_a by exactly a* dt.
-            self._tau = tuple(self.dt / -math.expm1(-self.dt / t) for t in (params.tau_s, params.tau_l))
-        else:
-            self._tau = (params.tau_s, params.tau_l)
         self.zoh = bool(zoh)
+        self.set_time_constants(params.tau_s, params.tau_l)
         self.reset()
+
+    def set_time_constants(self, tau_s: float, tau_l: float) -> None:
+        """Use the drive time constants tau_s, tau_l in s in the drive inverse u = v_a + tau a* (e.g. the ones the
+        estimator tracks: the law holds the drive model, the rest of it does not depend on tau)."""
+        for t, name in ((tau_s, "tau_s"), (tau_l, "tau_l")):
+            if isinstance(t, bool) or not isinstance(t, (int, float)) or not (math.isfinite(t) and t > 0.0):
+                raise ControllerConfigError(f"{name} must be a positive time constant in s, got {t!r}")
+        if self.zoh:
+            # ZOH-exact inverse of the first-order drive: holding u over dt changes v_a by exactly a* dt.
+            self._tau = tuple(self.dt / -math.expm1(-self.dt / t) for t in (tau_s, tau_l))
+        else:
+            self._tau = (float(tau_s), float(tau_l))
+        self.time_constants = (float(tau_s), float(tau_l))
 
     # ------------------------------------------------------------------------------------ set-up
     def _check_workspace(self, limits: Limits) -> None:
