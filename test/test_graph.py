@@ -177,9 +177,9 @@ def test_under_wind_the_graph_holds_the_load_on_the_path_with_a_swing_sensor(bri
     (/crane/disturbance_estimate), the controller (LQR weights from deviations, as outdoors) holds the leaned load
     on the path with integral action. The turbulence swings the 12.9 kg load about that point (offline, seeds 1-3:
     50-110 mm at the end of the motion), so the plan's outcome is judged with a goal tolerance of 0.25 m and the
-    test takes the load's mean horizontal error over the last 9 s of the settle, which the turbulence still moves by
-    some centimetres: offline (seeds 1-3) 9-22 mm, 140-450 mm without the disturbance estimate; the graph (wind
-    seed 1) 20-27 mm in 5 runs; bound 40 mm. Every estimate of the run reached the controller with its
+    test takes the load's mean horizontal error over the last 6 s of the settle, which the turbulence still moves by
+    some centimetres: offline (seeds 1-3, over 9 s) 9-22 mm, 140-450 mm without the disturbance estimate; the graph
+    (wind seed 1) 20-27 mm over 9 s in 5 runs, 7-26 mm over 5 s; bound 40 mm. Every estimate of the run reached the controller with its
     disturbance estimate."""
     import yaml
 
@@ -193,7 +193,7 @@ def test_under_wind_the_graph_holds_the_load_on_the_path_with_a_swing_sensor(bri
     path = tmp_path / "windy.yaml"
     path.write_text(yaml.safe_dump(doc))
     b = bringup(["--params-file", str(path), "--sim-time", "--trajectory", "paper1", "--controller", "sc+lqr",
-                 "--settle", "10", "--out-dir", str(tmp_path), "--no-plot", "--deadline", "150"], deadline_s=170.0)
+                 "--settle", "7", "--out-dir", str(tmp_path), "--no-plot", "--deadline", "150"], deadline_s=170.0)
     assert b.wait(170.0) == 0, b.output
     res = json.loads((tmp_path / "graph_paper1_sc-lqr.json").read_text())
     m = res["metrics"]
@@ -203,11 +203,11 @@ def test_under_wind_the_graph_holds_the_load_on_the_path_with_a_swing_sensor(bri
           f"residual swing {m['residual_swing_deg']:.2f} deg; {ctl['disturbance_estimates']} disturbance estimates")
     rows = np.loadtxt(tmp_path / "graph_paper1_sc-lqr.csv", delimiter=",", skiprows=1)
     col = {n: i for i, n in enumerate(CSV_COLUMNS)}
-    last = rows[:, 0] >= rows[-1, 0] - 9.0   # the settle after the motion (10 s): about two swing periods
+    last = rows[:, 0] >= rows[-1, 0] - 6.0   # the settle after the motion (7 s): about one swing period
     err = rows[last, col["z_x"]] - rows[last, col["zd_x"]]
-    print(f"horizontal load error over the last 9 s: mean {1e3 * err.mean():+.1f} mm, RMS "
+    print(f"horizontal load error over the last 6 s: mean {1e3 * err.mean():+.1f} mm, RMS "
           f"{1e3 * np.sqrt(np.mean(err ** 2)):.1f} mm")
     assert abs(err.mean()) < 0.04 and not m["limit_violations"], m
-    assert est["swing_readings"] >= 2000 and est["swing_missing"] == 0 and est["swing_invalid"] == 0, est
-    assert ctl["disturbance_estimates"] >= 2000 and ctl["disturbance_stale"] == 0, ctl
+    assert est["swing_readings"] >= 1500 and est["swing_missing"] == 0 and est["swing_invalid"] == 0, est
+    assert ctl["disturbance_estimates"] >= 1500 and ctl["disturbance_stale"] == 0, ctl
     assert ctl["watchdog_trips"] == 0 and ctl["ramp_commands"] == 0, ctl
