@@ -110,9 +110,10 @@ SPECS = (
               "estimate: nothing changes"),
     ParamSpec("disturbance.timeout", 0.5, "s: a disturbance estimate older than this is not used (a_d = 0)",
               (0.001, 60.0)),
-    ParamSpec("drives.use_estimate", True, "smc: take the drives' time constants the estimator identified "
+    ParamSpec("drives.use_estimate", False, "smc: take the drives' time constants the estimator identified "
               "(topics.drive_estimate) into the law's drive inverse, each within 0.25-4 x crane.tau_*; none or "
-              "stale (drives.timeout): crane.tau_s, tau_l"),
+              "stale (drives.timeout): crane.tau_s, tau_l. Off by default: offline it removes most of a drive "
+              "mismatch, but in the node graph one run in nine ended 0.1 m off (README, robustness)"),
     ParamSpec("drives.timeout", 0.5, "s: a drive estimate older than this is not used", (0.001, 60.0)),
     ParamSpec("integral.gain", 0.0, "1/s: integral action on the estimated load position (lqr, smc): the trolley's "
               "reference moves by gain x the integral of the load's horizontal error; 0: off", (0.0, 10.0)),
