@@ -275,6 +275,7 @@ class SwingEstimatorNode(CraneNode):
         self.nis = self.diag.stats("NIS", size=256)
         self.js_watch = self.diag.watch("joint_states", v["joint_states_timeout"])
         self.force_watch = self.diag.watch("rope_force", v["rope_force_timeout"])
+        self._swing_missing_seen = 0   # swing readings missing or invalid, as of the last /diagnostics
         self.deadline = None
         if v["predict_missing"] > 0 and not self.get_parameter("use_sim_time").value:
             self.deadline = self.create_timer((self.dt_ns + seconds_ns(v["deadline_grace"])) * 1e-9, self._on_deadline,
@@ -411,6 +412,12 @@ class SwingEstimatorNode(CraneNode):
         js_writers = self.sub_js.get_publisher_count()
         if js_writers > 1 and self.diag.level == OK:
             self.diag.status(WARN, f"{js_writers} publishers on {self.sub_js.topic_name}")
+        missing = self.diag.counters["swing_missing"] + self.diag.counters["swing_invalid"]
+        if missing > self._swing_missing_seen and self.diag.level == OK:   # a configured sensor that does not read
+            self.diag.status(WARN, f"swing_sensor is set but {missing - self._swing_missing_seen} samples in this "
+                                   "window had no valid swing joint: fused without it (the disturbance estimate "
+                                   "is blind meanwhile)")
+        self._swing_missing_seen = missing
         out = [("NIS expected mean", str(3 + 2 * int(self.estimator.use_velocity) + int(self.estimator.swing_sensor))),
                ("initialisations", str(rt.initialised)), ("covariance repairs", str(self.estimator.recoveries)),
                ("command publishers", str(self.sub_cmd.get_publisher_count())),

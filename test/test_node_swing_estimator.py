@@ -25,7 +25,7 @@ from crane_sc.nodes.conversions import (command_msg, estimate_from_msg, joint_st
                                         wrench_msg)
 from crane_sc.nodes.qos import publisher_qos, qos_profile, subscription_qos
 from crane_sim.node import CraneSimNode
-from crane_sim.plant import CranePlant
+from crane_sim.plant import CranePlant, PlantConfig
 from ros_harness import diag_statuses, shipped_config_diff, SimClock, ros  # noqa: F401 - fixture
 
 P, L = CraneParams(), Limits()
@@ -298,3 +298,21 @@ def test_estimator_on_crane_sim_in_sim_time(ros, gc3_paper1):  # noqa: F811
 def test_shipped_config_section_equals_the_defaults():
     """config/crane_sc.yaml (/** and the node's section) loads and states exactly the SPECS defaults."""
     assert shipped_config_diff(SwingEstimatorNode, SPECS) == {}
+
+
+def test_a_configured_swing_sensor_that_does_not_read_is_reported(ros):  # noqa: F811
+    """swing_sensor set, /joint_states without joint swing: the samples are fused without it and counted, and
+    /diagnostics warns (the disturbance estimate is blind meanwhile); a sample with it is fused."""
+    rig = Rig(ros, swing_sensor=True, **{"disturbance.lean_std": 0.02})
+    plant = CranePlant(PlantConfig.for_crane(P, L, DT, swing_sensor=True))
+    m = plant.reset((10.0, 5.0, 0.0))
+    t = T0_NS
+    for k in range(5):
+        rig.force(t, m.rope_force)
+        rig.measure(t, m)                                    # no swing joint
+        m, t = plant.step((0.0, 0.0)), t + DT_NS
+    assert rig.node.diag.counters["swing_missing"] == 5
+    assert rig.ros.wait_for(lambda: any("no valid swing joint" in s.message for s in rig.statuses()), 5.0)
+    rig.force(t, m.rope_force)
+    rig.measure(t, msg=joint_state_msg(t, MEASURED_JOINTS + ("swing",), (m.s, m.l, m.swing), (m.ds, m.dl, 0.0)))
+    assert rig.node.diag.counters["swing_readings"] == 1
