@@ -15,16 +15,12 @@ import numpy as np
 from ..analysis import robustness as rb
 from ..analysis.plots import pyplot
 from .common import CLIError, ensure_dir, json_clean
+from .compare import _names as compare_names
 
 
 def _names(text, allowed, what: str) -> tuple:
-    if not text:
-        return tuple(allowed)
-    items = tuple(x.strip() for x in text.split(",") if x.strip())
-    bad = [x for x in items if x not in allowed]
-    if bad or not items:
-        raise CLIError(f"unknown {what} {bad or text!r}; choose from {', '.join(allowed)}")
-    return items
+    """The comma-separated ``text`` checked against ``allowed`` (crane_sc.cli.compare), all of them if empty."""
+    return compare_names(text, tuple(allowed), what) if text else tuple(allowed)
 
 
 def select(args) -> list:

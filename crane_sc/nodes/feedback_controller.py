@@ -235,6 +235,7 @@ class FeedbackController(CraneNode):
         self.create_subscription(WrenchStamped, v["topics.disturbance_estimate"], self._on_disturbance,
                                  subscription_qos("disturbance_estimate"))
         self._drives = None        # (arrival ns, (tau_s, tau_l)) of the last drive estimate
+        self._drive_applied = None  # (law, (tau_s, tau_l)) last handed to the law
         self.create_subscription(Vector3Stamped, v["topics.drive_estimate"], self._on_drive,
                                  subscription_qos("drive_estimate"))
         self.create_service(Trigger, "~/stop", self._srv_stop)
@@ -312,34 +313,37 @@ class FeedbackController(CraneNode):
                 self.diag.reject("dropped", exc.kind, f"state estimate dropped ({exc.kind}): {exc}")
             self._report()
 
-    def _on_disturbance(self, msg: WrenchStamped) -> None:
+    def _latest(self, msg, parse, what: str):
+        """(arrival ns, value) of an estimator side stream (disturbance, drives), or None when the message is
+        invalid (counted as ``<what>_invalid``, warned)."""
         try:
-            _, a_d = disturbance_from_msg(msg, self.supervisor.law.params.g)
+            _, value = parse(msg)
         except MessageError as exc:
-            self.diag.count("disturbance_invalid")
-            self.get_logger().warn(f"disturbance estimate dropped: {exc}", throttle_duration_sec=1.0)
-            return
-        self.diag.count("disturbance_estimates")
-        self._disturbance = (self.get_clock().now().nanoseconds, a_d)
+            self.diag.count(f"{what}_invalid")
+            self.get_logger().warn(f"{what} estimate dropped: {exc}", throttle_duration_sec=1.0)
+            return None
+        self.diag.count(f"{what}_estimates")
+        return self.get_clock().now().nanoseconds, value
+
+    def _on_disturbance(self, msg: WrenchStamped) -> None:
+        got = self._latest(msg, lambda m: disturbance_from_msg(m, self.supervisor.law.params.g), "disturbance")
+        self._disturbance = got or self._disturbance
 
     def _on_drive(self, msg: Vector3Stamped) -> None:
-        try:
-            _, tau = drive_from_msg(msg)
-        except MessageError as exc:
-            self.diag.count("drive_invalid")
-            self.get_logger().warn(f"drive estimate dropped: {exc}", throttle_duration_sec=1.0)
-            return
-        self.diag.count("drive_estimates")
-        self._drives = (self.get_clock().now().nanoseconds, tau)
+        self._drives = self._latest(msg, drive_from_msg, "drive") or self._drives
 
     def _drive_model(self, now: int) -> None:
-        """The law's drive model for this period: the identified time constants while fresh, else the model's."""
+        """The law's drive model for this period: the identified time constants while fresh, else the model's;
+        the law is told only when that changes (no per-period recomputation)."""
         law, d = self.supervisor.law, self._drives
         if d is not None and self.params["drives.use_estimate"] and \
                 now - d[0] <= seconds_ns(self.params["drives.timeout"]):
-            law.set_drive_time_constants(*d[1])
+            tau = d[1]
         else:
-            law.set_drive_time_constants(law.params.tau_s, law.params.tau_l)
+            tau = (law.params.tau_s, law.params.tau_l)
+        if (law, tau) != self._drive_applied:
+            law.set_drive_time_constants(*tau)
+            self._drive_applied = (law, tau)
 
     def _disturbance_now(self, now: int) -> float:
         """The disturbance acceleration the law compensates now: the last estimate's, 0 when off or stale."""
