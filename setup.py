@@ -1,9 +1,12 @@
 import os
+import runpy
 from glob import glob
 
 from setuptools import find_packages, setup
 
 package_name = "crane_sc"
+# the node list lives in crane_sc/registry.py (standard library only, so it can be read before installing)
+_registry = runpy.run_path(os.path.join(os.path.dirname(os.path.abspath(__file__)), "crane_sc", "registry.py"))
 
 setup(
     name=package_name,
@@ -23,14 +26,7 @@ setup(
     license="Apache-2.0",
     extras_require={"test": ["pytest"]},
     entry_points={
-        "console_scripts": [
-            "crane-sc = crane_sc.cli.main:main",
-            "trajectory_generator = crane_sc.nodes.trajectory_generator:main",
-            "sc_feedforward = crane_sc.nodes.sc_feedforward:main",
-            "feedback_controller = crane_sc.nodes.feedback_controller:main",
-            "crane_bringup = crane_sc.bringup:main",
-            "swing_estimator = crane_estimator.node:main",
-            "crane_sim = crane_sim.node:main",
-        ],
+        "console_scripts": ["crane-sc = crane_sc.cli.main:main", "crane_bringup = crane_sc.bringup:main",
+                            *_registry["console_scripts"]()],
     },
 )

@@ -23,6 +23,7 @@ import re
 import sys
 
 from .interfaces import NODE_NAMES, REQUEST_GRAMMAR, STATUS_EVENTS, TOPICS, QosIntent
+from .registry import NODES
 
 __all__ = ["topic_table", "shared_table", "param_table", "blocks", "extract_blocks", "replace_blocks",
            "check", "main"]
@@ -79,9 +80,8 @@ def topic_table() -> str:
 
 
 def _node_specs() -> dict:
-    """node name -> its SPECS tuple (module of crane_sc.bringup.processes.NODE_MODULES)."""
-    from .bringup.processes import NODE_MODULES
-    return {name: importlib.import_module(NODE_MODULES[name]).SPECS for name in NODE_NAMES}
+    """node name -> its SPECS tuple (the node modules of crane_sc.registry)."""
+    return {n.name: importlib.import_module(n.module).SPECS for n in NODES}
 
 
 def _shared() -> dict:

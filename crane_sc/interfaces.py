@@ -35,6 +35,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .core.params import JOINT_NAMES, SWING_JOINT
+from .registry import NODE_NAMES as _REGISTERED
 
 __all__ = [
     "QosIntent", "TopicSpec", "TOPICS", "topic", "NODE_NAMES",
@@ -60,8 +61,8 @@ MEASURED_JOINTS = tuple(JOINT_NAMES)
 #: Velocity command order on /velocity_controller/commands: [u_s, u_l] in m/s (the controller's `joints`).
 COMMAND_JOINTS = tuple(JOINT_NAMES)
 
-#: Node names (the keys of their sections in config/crane_sc.yaml).
-NODE_NAMES = ("trajectory_generator", "sc_feedforward", "feedback_controller", "swing_estimator", "crane_sim")
+#: Node names (the keys of their sections in config/crane_sc.yaml): crane_sc.registry.
+NODE_NAMES = _REGISTERED
 #: hardware_id of every DiagnosticStatus crane_sc publishes.
 DIAGNOSTIC_HARDWARE_ID = "crane_sc"
 

@@ -22,9 +22,11 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from crane_sc.registry import NODE_NAMES
+
 PACKAGE = "crane_sc"
 #: executables (console scripts installed to lib/crane_sc), one node each; node name = executable name
-EXECUTABLES = ("trajectory_generator", "sc_feedforward", "feedback_controller", "swing_estimator", "crane_sim")
+EXECUTABLES = NODE_NAMES
 #: controller argument -> feedback_controller mode
 CONTROLLERS = {"sc": "sc", "sc+lqr": "lqr", "smc": "smc"}
 #: params file inside share/crane_sc

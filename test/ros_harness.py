@@ -302,15 +302,9 @@ def launcher():
 
 # ------------------------------------------------------------------------------------------- node objects
 def node_classes() -> dict:
-    """Node name (crane_sc.interfaces.NODE_NAMES) -> the rclpy Node class that runs it (imported on demand)."""
-    from crane_estimator.node import SwingEstimatorNode
-    from crane_sc.nodes.feedback_controller import FeedbackController
-    from crane_sc.nodes.sc_feedforward import ScFeedforward
-    from crane_sc.nodes.trajectory_generator import TrajectoryGenerator
-    from crane_sim.node import CraneSimNode
-    return {"trajectory_generator": TrajectoryGenerator, "sc_feedforward": ScFeedforward,
-            "feedback_controller": FeedbackController, "swing_estimator": SwingEstimatorNode,
-            "crane_sim": CraneSimNode}
+    """Node name -> the rclpy Node class that runs it (crane_sc.registry; imported on demand)."""
+    from crane_sc.registry import NODES
+    return {n.name: n.load() for n in NODES}
 
 
 @contextmanager

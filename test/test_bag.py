@@ -39,12 +39,13 @@ def _bringup(args, timeout_s=150.0):
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
-    """One sim-time bringup run with --bag: (exit code, output, out dir, bag dir, result JSON, wall window)."""
+    """One sim-time bringup run with --bag (the nodes in one process: the bag sees the same topics as with five, and
+    it starts faster): (exit code, output, out dir, bag dir, result JSON, wall window)."""
     out = tmp_path_factory.mktemp("bagrun")
     bag = out / "bag"
     t0 = time.time_ns()
     code, text = _bringup(["--sim-time", "--trajectory", "paper1", "--settle", "1", "--out-dir", str(out), "--no-plot",
-                           "--deadline", "120", "--bag", str(bag)])
+                           "--deadline", "120", "--bag", str(bag), "--one-process"])
     t1 = time.time_ns()
     res = json.loads((out / f"{STEM}.json").read_text()) if code == 0 else None
     return code, text, out, bag, res, (t0, t1)

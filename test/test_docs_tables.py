@@ -5,7 +5,7 @@ import re
 import pytest
 
 from crane_sc import docs_tables
-from crane_sc.bringup.processes import NODE_MODULES
+from crane_sc.registry import entry
 from crane_sc.interfaces import NODE_NAMES, TOPICS
 from ros_harness import REPO
 
@@ -23,7 +23,7 @@ def test_every_topic_and_every_declared_parameter_has_a_row():
     assert _names(gen["topics"]) == {t.name for t in TOPICS.values()}
     shared = _names(gen["params:shared"])
     for node in NODE_NAMES:
-        declared = {s.name for s in importlib.import_module(NODE_MODULES[node]).SPECS}
+        declared = {s.name for s in importlib.import_module(entry(node).module).SPECS}
         own = _names(gen[f"params:{node}"])
         # every declared parameter is in the node's table or in the shared table (which the node's table names)
         assert declared <= own | shared, declared - own - shared

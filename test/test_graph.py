@@ -1,4 +1,5 @@
-"""The whole graph as five processes through crane_bringup: paper trajectory 1 in sim time, and clean stops."""
+"""The whole graph through crane_bringup, as five processes or as one (crane_graph, issue 12): paper trajectory 1 in
+sim time, the industrial crane, wind, an external driver, and clean stops."""
 import json
 import os
 import re
@@ -9,6 +10,7 @@ import numpy as np
 import pytest
 
 from crane_sc.bringup.recorder import CSV_COLUMNS
+from crane_sc.registry import NODE_NAMES
 from ros_harness import bringup_cmd, launcher  # noqa: F401 - fixture
 
 
@@ -35,10 +37,12 @@ def started_pids(b):
     return {name: int(pid) for name, pid in re.findall(r"(\w+) \((\d+)\)", m.group(1))}
 
 
-def test_graph_tracks_paper1_in_sim_time_with_one_command_per_period(bringup, tmp_path):
+@pytest.mark.parametrize("mode", [[], ["--one-process"]], ids=["processes", "one-process"])
+def test_graph_tracks_paper1_in_sim_time_with_one_command_per_period(bringup, tmp_path, mode):
+    """Five processes, or the five nodes in one crane_graph process (issue 12): the same result."""
     t0 = time.monotonic()
     b = bringup(["--sim-time", "--trajectory", "paper1", "--controller", "sc+lqr", "--settle", "2",
-                 "--out-dir", str(tmp_path), "--no-plot", "--deadline", "100"])
+                 "--out-dir", str(tmp_path), "--no-plot", "--deadline", "100", *mode])
     code = b.wait(110.0)
     wall = time.monotonic() - t0
     assert code == 0, b.output
@@ -72,6 +76,7 @@ def test_graph_tracks_paper1_in_sim_time_with_one_command_per_period(bringup, tm
     assert timing["extra_commands"] == 0, timing
     assert timing["missed_cycles"] <= 0.01 * timing["periods_judged"], timing
     assert res["exit_codes"] == {name: 0 for name in res["pids"]}, res["exit_codes"]
+    assert set(res["pids"]) == ({"crane_graph"} if mode else set(NODE_NAMES)), res["pids"]
     assert not [n for n, pid in res["pids"].items() if alive(pid)], "node processes left behind"
     rows = np.loadtxt(tmp_path / "graph_paper1_sc-lqr.csv", delimiter=",", skiprows=1)
     assert np.all(np.diff(rows[:, 0]) > 0.0) and rows[0, 0] <= 0.0 and rows[-1, 0] > 11.5, "motion + 2 s settle"
@@ -122,14 +127,15 @@ def test_bad_bringup_arguments_are_refused_before_any_node_starts(args, text, ca
 
 def test_the_graph_runs_next_to_an_external_driver_and_judges_its_own_accuracy(bringup, launcher, tmp_path):
     """Issue 10, cases 1 and 15: ``--without crane_sim`` leaves the driver to someone else (here a crane_sim of
-    our own, the sim-time clock source), and a run whose load error exceeds ``--max-error`` fails with the reason
-    (the demo's bound is 10 mm; 0.1 mm here, which no run meets)."""
+    our own, the sim-time clock source; the other nodes in one crane_graph process, issue 12), and a run whose
+    load error exceeds ``--max-error`` fails with the reason (the demo's bound is 10 mm; 0.1 mm here, which no run
+    meets)."""
     from crane_sc.bringup.processes import params_file
 
     sim = launcher.start("crane_sim.node", ["--params-file", str(params_file()), "-p",
                                             "crane_sim:sim_time.publish_clock:=true"], deadline_s=150.0)
     b = bringup(["--sim-time", "--without", "crane_sim", "--max-error", "0.0001", "--settle", "1",
-                 "--out-dir", str(tmp_path), "--no-plot", "--deadline", "100"])
+                 "--out-dir", str(tmp_path), "--no-plot", "--deadline", "100", "--one-process"])
     code = b.wait(110.0)
     sim.stop()
     assert code == 1, b.output
@@ -138,16 +144,17 @@ def test_the_graph_runs_next_to_an_external_driver_and_judges_its_own_accuracy(b
                   b.output)
     assert m and 0.1 < float(m.group(1)) < 5.0, b.output
     res = json.loads((tmp_path / "graph_paper1_sc-lqr.json").read_text())
-    assert not res["ok"] and "crane_sim" not in res["pids"]
+    assert not res["ok"] and set(res["pids"]) == {"crane_graph"}
+    assert "--without crane_sim" in (tmp_path / "logs" / "crane_graph.log").read_text().splitlines()[0]
 
 
 def test_the_industrial_crane_runs_as_the_graph(bringup, tmp_path):
     """Issue 11: the shipped 5 t crane (config/industrial_crane.yaml: slower drives, 10 m rope, 1 mm sensors, a 100
     kN load pin) runs as the node graph from its file alone: a 3 m move of the load, tracked within 15 mm (measured
     2.1-9.2 mm over five runs: the noise realisation relative to the motion differs from run to run), and the
-    estimator weighs the 5 t load at rest (its model's mass: nothing to change)."""
+    estimator weighs the 5 t load at rest (its model's mass: nothing to change). (In one process: cheaper.)"""
     b = bringup(["--crane", "industrial", "--sim-time", "--goal", "13,10", "--controller", "sc+lqr", "--settle", "2",
-                 "--out-dir", str(tmp_path), "--no-plot", "--deadline", "150"], deadline_s=170.0)
+                 "--out-dir", str(tmp_path), "--no-plot", "--deadline", "150", "--one-process"], deadline_s=170.0)
     assert b.wait(170.0) == 0, b.output
     (path,) = tmp_path.glob("graph_*.json")
     res = json.loads(path.read_text())

@@ -5,7 +5,7 @@ import importlib
 import pytest
 import yaml
 
-from crane_sc.bringup.processes import NODE_MODULES
+from crane_sc.registry import entry
 from crane_sc.interfaces import NODE_NAMES
 from ros_harness import REPO, node_classes, node_in_context
 
@@ -29,7 +29,7 @@ def _sections(path) -> dict:
 
 
 def _declared(node: str) -> set:
-    return {s.name for s in importlib.import_module(NODE_MODULES[node]).SPECS} | {"use_sim_time"}
+    return {s.name for s in importlib.import_module(entry(node).module).SPECS} | {"use_sim_time"}
 
 
 def _construct(node: str, ros_args):

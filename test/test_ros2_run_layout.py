@@ -24,10 +24,10 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from crane_sc.nodes.qos import subscription_qos
+from crane_sc.registry import GRAPH_EXECUTABLE, NODE_NAMES
 from ros_harness import REPO, ros  # noqa: F401 - fixture
 
-EXECUTABLES = ("trajectory_generator", "sc_feedforward", "feedback_controller", "swing_estimator", "crane_sim",
-               "crane_bringup", "crane-sc")
+EXECUTABLES = (*NODE_NAMES, GRAPH_EXECUTABLE, "crane_bringup", "crane-sc")
 SOURCES = ("setup.py", "setup.cfg", "package.xml", "resource", "config", "launch", "crane_sc", "crane_sim",
            "crane_estimator")
 SITE = f"lib/python{sys.version_info.major}.{sys.version_info.minor}/site-packages"
@@ -169,7 +169,7 @@ def launched_nodes(prefix: Path, monkeypatch, **arguments):
 def test_launch_file_names_installed_executables_and_params(installed, monkeypatch):
     prefix = installed
     nodes = launched_nodes(prefix, monkeypatch, controller="smc", use_sim_time="true")
-    assert [n["executable"] for n in nodes] == list(EXECUTABLES[:5])
+    assert [n["executable"] for n in nodes] == list(NODE_NAMES)
     for n in nodes:
         assert n["package"] == "crane_sc" and (prefix / "lib" / "crane_sc" / n["executable"]).is_file()
         assert Path(n["parameters"][0]) == prefix / "share" / "crane_sc" / "config" / "crane_sc.yaml"

@@ -209,6 +209,7 @@ def test_the_topic_table_says_who_publishes_and_subscribes_what(ros):  # noqa: F
     from ros_harness import node_classes
 
     nodes = {name: ros.add(cls) for name, cls in node_classes().items()}
+    assert {name: node.get_name() for name, node in nodes.items()} == {n: n for n in nodes}   # registry name = node
     for key, spec in TOPICS.items():
         if key == "clock":   # only in sim time (crane_sim publishes it, the others follow it: the table's note)
             continue

@@ -86,7 +86,8 @@ def test_zero_order_hold_alignment_tracks_trajectory_1_to_millimetres(formulatio
         x = np.array([15.0, 4.0, 0.0, 0.0, 0.0, 0.0])
         err = 0.0
         for k in range(len(sol.t) - 1):
-            x = solve_ivp(rhs, (sol.t[k], sol.t[k + 1]), x, method="DOP853", rtol=1e-10, atol=1e-12).y[:, -1]
+            # (rtol 1e-8 gives the errors of rtol 1e-10 to 1e-11 m, in half the time)
+            x = solve_ivp(rhs, (sol.t[k], sol.t[k + 1]), x, method="DOP853", rtol=1e-8, atol=1e-10).y[:, -1]
             err = max(err, float(np.hypot(*(np.array(model.output(x[:3])) - TRAJ1.sample(sol.t[k + 1])[0]))))
         return err
 

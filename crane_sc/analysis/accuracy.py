@@ -5,6 +5,9 @@ u_flat(t_k) at its own solution point.
 """
 from __future__ import annotations
 
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+
 import numpy as np
 
 from ..core.flatness import flat_state
@@ -25,28 +28,48 @@ def error_history(traj, formulation: str, params: CraneParams, dt: float, newton
     return sol.t, np.max(np.abs(sol.u - uf), axis=1), sol
 
 
-def emax_sweep(traj=None, params: CraneParams | None = None, dts=FIG2_DTS,
-               formulations=("gc3", "rc3", "gc5", "rc5"), newton=(1, 10), progress=None):
-    """e_max (Eq. 54) for each formulation, Newton limit and step size (Fig. 2).
+def _emax_row(traj, f: str, params: CraneParams, dt: float, nm: int) -> dict:
+    row = dict(formulation=f, newton_max=nm, dt=dt, e_max=None, iterations_max=None, diverged=None)
+    try:
+        _, e, sol = error_history(traj, f, params, dt, nm)
+        row.update(e_max=float(e.max()), iterations_max=int(sol.iterations.max()))
+    except SolverDivergedError as exc:
+        row["diverged"] = str(exc)
+    return row
 
-    Returns a list of dicts {formulation, newton_max, dt, e_max, iterations_max, diverged (str or None)}.
+
+def emax_sweep(traj=None, params: CraneParams | None = None, dts=FIG2_DTS,
+               formulations=("gc3", "rc3", "gc5", "rc5"), newton=(1, 10), progress=None, jobs: int | None = None):
+    """e_max (Eq. 54) for each formulation, Newton limit and step size (Fig. 2), on ``jobs`` processes (default:
+    one per core; 1: in this process). Every run is independent, so the rows are the same either way.
+
+    Returns a list of dicts {formulation, newton_max, dt, e_max, iterations_max, diverged (str or None)} in the
+    order formulation, Newton limit, step size.
     """
     traj = traj or paper_trajectory("paper1")
     params = params or CraneParams()
-    rows = []
-    total = len(formulations) * len(newton) * len(dts)
-    for f in formulations:
-        for nm in newton:
-            for dt in dts:
-                row = dict(formulation=f, newton_max=nm, dt=dt, e_max=None, iterations_max=None, diverged=None)
-                try:
-                    _, e, sol = error_history(traj, f, params, dt, nm)
-                    row.update(e_max=float(e.max()), iterations_max=int(sol.iterations.max()))
-                except SolverDivergedError as exc:
-                    row["diverged"] = str(exc)
-                rows.append(row)
-                if progress:
-                    progress(len(rows), total, f"{f} imax={nm} dt={dt * 1e3:g} ms")
+    cases = [(f, nm, dt) for f in formulations for nm in newton for dt in dts]
+    jobs = (os.cpu_count() or 1) if jobs is None else int(jobs)
+    rows = [None] * len(cases)
+    done = 0
+
+    def report(i):
+        nonlocal done
+        done += 1
+        if progress:
+            f, nm, dt = cases[i]
+            progress(done, len(cases), f"{f} imax={nm} dt={dt * 1e3:g} ms")
+
+    if jobs <= 1:
+        for i, (f, nm, dt) in enumerate(cases):
+            rows[i] = _emax_row(traj, f, params, dt, nm)
+            report(i)
+        return rows
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        futures = {pool.submit(_emax_row, traj, f, params, dt, nm): i for i, (f, nm, dt) in enumerate(cases)}
+        for fut in as_completed(futures):
+            rows[futures[fut]] = fut.result()
+            report(futures[fut])
     return rows
 
 

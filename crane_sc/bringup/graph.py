@@ -1,6 +1,7 @@
 """``crane_bringup``: the whole crane_sc graph as five processes, one plan, recorded and evaluated.
 
-Phases: start (the five nodes, crane_sc.bringup.processes), readiness (discovery counts of every stream, then data
+Phases: start (the five nodes, crane_sc.bringup.processes; ``--one-process``: all of them in one crane_graph
+process, crane_sc.nodes.one_process), readiness (discovery counts of every stream, then data
 on the feedforward and estimate streams, then ``/feedback_controller/enable`` until it reports tracking - waits
 on events, never fixed sleeps), plan (``--trajectory`` as /crane/trajectory_request or ``--goal`` as /crane/goal;
 the generator's /crane/plan_status must say ``accepted``), record until the plan ``finished`` plus ``--settle``
@@ -25,10 +26,13 @@ from ..cli.common import point
 from ..core.params import Limits
 from ..core.trajectory import PAPER_TRAJECTORIES
 from ..interfaces import DIAGNOSTIC_HARDWARE_ID, NODE_NAMES
+from ..registry import GRAPH_ENTRY_POINT, GRAPH_EXECUTABLE
 from .processes import NODE_MODULES, GraphProcesses, cpu_seconds, limit_values, params_file, write_limit_values
 
-__all__ = ["CONTROLLERS", "add_arguments", "build_parser", "run", "main", "node_arguments"]
+__all__ = ["CONTROLLERS", "add_arguments", "build_parser", "run", "main", "node_arguments", "graph_arguments"]
 
+#: the module of the one-process graph (``python -m``)
+GRAPH_MODULE = GRAPH_ENTRY_POINT.split(":")[0]
 #: --controller -> feedback_controller ``mode``
 CONTROLLERS = {"sc": "sc", "sc+lqr": "lqr", "smc": "smc"}
 EXIT_OK, EXIT_FAILED, EXIT_INTERRUPTED = 0, 1, 130
@@ -91,6 +95,9 @@ def add_arguments(ap: argparse.ArgumentParser, out_dir: str = "results/bringup")
     ap.add_argument("--without", action="append", default=[], choices=NODE_NAMES, metavar="NODE",
                     help="do not start NODE (repeatable): e.g. --without crane_sim next to a real crane driver, "
                          "which then provides /joint_states, /rope_force and takes the commands")
+    ap.add_argument("--one-process", action="store_true",
+                    help="run the nodes in one process (crane_graph: one executor, the same node names, topics and "
+                         "parameters) instead of one process per node")
     ap.add_argument("--out-dir", default=out_dir, help="CSV, JSON, PNG and the node logs go here")
     ap.add_argument("--params-file", default=None, help="node parameters (default: crane_sc.yaml of the code "
                     "that runs: source checkout, else the installed share/crane_sc/config)")
@@ -193,6 +200,19 @@ def node_arguments(name: str, args, params: Path) -> list:
     return out
 
 
+def graph_arguments(names, args, params: Path) -> list:
+    """--ros-args of the one-process graph running ``names``: node_arguments of each node, every override made
+    node-specific (``-p name:value`` -> ``-p node:name:=value``), since every argument reaches every node."""
+    out = ["--params-file", str(params)]
+    for name in names:
+        rest = node_arguments(name, args, params)[2:]   # after its --params-file: -p pairs only
+        for flag, item in zip(rest[::2], rest[1::2]):
+            if flag != "-p":
+                raise ValueError(f"unexpected node argument {flag!r}")
+            out += ["-p", item if ":" in item.split(":=", 1)[0] else f"{name}:{item}"]
+    return out
+
+
 class _Run:
     """One bringup run: processes, the recorder and the readiness / plan / record phases."""
 
@@ -267,9 +287,13 @@ class _Run:
         args, rec = self.args, self.rec
         params, out = self.params, Path(args.out_dir)
         self.procs = GraphProcesses(out / "logs", rt_priority=args.rt_priority)
-        for name, module in NODE_MODULES.items():
-            if name not in args.without:
-                self.procs.start(name, module, node_arguments(name, args, params))
+        names = [n for n in NODE_NAMES if n not in args.without]
+        if getattr(args, "one_process", False):
+            self.procs.start(GRAPH_EXECUTABLE, GRAPH_MODULE, graph_arguments(names, args, params),
+                             pre_args=[a for n in args.without for a in ("--without", n)])
+        else:
+            for name in names:
+                self.procs.start(name, NODE_MODULES[name], node_arguments(name, args, params))
         print(f"crane_bringup: started {', '.join(f'{n} ({p})' for n, p in self.procs.pids().items())}; "
               f"params {params}; logs in {out / 'logs'}", flush=True)
         if args.goal is None:

@@ -19,17 +19,13 @@ from pathlib import Path
 
 import crane_sc
 
+from ..registry import NODES
+
 __all__ = ["NODE_MODULES", "NodeProcess", "GraphProcesses", "params_file", "source_root", "node_env",
            "cpu_seconds", "limit_values", "write_limit_values", "log_tail"]
 
-#: node name -> module run with ``python -m`` (the console scripts of setup.py call the same ``main``)
-NODE_MODULES = {
-    "trajectory_generator": "crane_sc.nodes.trajectory_generator",
-    "sc_feedforward": "crane_sc.nodes.sc_feedforward",
-    "feedback_controller": "crane_sc.nodes.feedback_controller",
-    "swing_estimator": "crane_estimator.node",
-    "crane_sim": "crane_sim.node",
-}
+#: node name -> module run with ``python -m`` (crane_sc.registry; the console scripts call the same ``main``)
+NODE_MODULES = {n.name: n.module for n in NODES}
 
 _PR_SET_PDEATHSIG = 1
 
@@ -183,10 +179,11 @@ class GraphProcesses:
         self.grace_s = float(grace_s)
         self.nodes: dict = {}
 
-    def start(self, name: str, module: str, ros_args) -> NodeProcess:
+    def start(self, name: str, module: str, ros_args, pre_args=()) -> NodeProcess:
+        """Start ``python -m module *pre_args --ros-args *ros_args`` as process ``name``."""
         # real time: the node raises only its executor thread, after its DDS threads exist (crane_sc.nodes.realtime)
         rt = [] if self.rt_priority is None else ["-p", f"realtime.priority:={int(self.rt_priority)}"]
-        cmd = [sys.executable, "-m", module, "--ros-args", *ros_args, *rt]
+        cmd = [sys.executable, "-m", module, *pre_args, "--ros-args", *ros_args, *rt]
         node = NodeProcess(name, cmd, self.log_dir / f"{name}.log")
         node._log = open(node.log_path, "w")
         node._log.write("$ " + " ".join(cmd) + "\n")

@@ -250,6 +250,7 @@ class FeedbackController(CraneNode):
         self.watch_est = self.diag.watch("state estimate", v["input_timeout"])
         self.watch_ff = self.diag.watch("feedforward", v["input_timeout"])
         self._last_pub_ns = None
+        self._last_u = None        # the last command published (halted)
         self._window_start = (time.monotonic(), 0)   # (wall s, supervisor commands) at the window's start
         self.timer = self.create_timer(self.dt_ns * 1e-9, self._tick)
         self.get_logger().info(f"mode {v['mode']} at {v['rate_hz']:g} Hz: {v['topics.feedforward']} + "
@@ -409,11 +410,32 @@ class FeedbackController(CraneNode):
         if cmd is None:
             return
         self.pub.publish(command_msg(cmd.u))   # finite and within the limits: CommandLimiter's guarantee
+        self._last_u = cmd.u
         if self._last_pub_ns is not None and now > self._last_pub_ns:
             self.command_period.add((now - self._last_pub_ns) * 1e-6)
         self._last_pub_ns = now
         if cmd.t_ns is not None:
             self.input_latency.add((now - cmd.t_ns) * 1e-6)
+
+    # ------------------------------------------------------------------------------------- graph failure
+    def halt(self, reason: str) -> None:
+        """Part of the graph failed (crane_sc.nodes.runner): stop the crane for good (FeedbackSupervisor.halt)."""
+        self.supervisor.halt(reason)
+        self._report()
+
+    @property
+    def last_command(self) -> tuple | None:
+        """The last command published (m/s), None before the first."""
+        return None if self._last_u is None else (float(self._last_u[0]), float(self._last_u[1]))
+
+    def halted(self) -> bool:
+        """Stopped after ``halt`` and the last command on the wire is an exact zero (or none was ever sent)."""
+        return self.supervisor.state == STOPPED and self.last_command in (None, (0.0, 0.0))
+
+    def command_zero(self) -> None:
+        """Publish one exact zero command at once (the last resort when the stop cannot run to its end)."""
+        self.pub.publish(command_msg((0.0, 0.0)))
+        self._last_u = (0.0, 0.0)
 
     # ------------------------------------------------------------------------------------- services
     def _srv_stop(self, request, response):

@@ -178,6 +178,7 @@ class FeedbackSupervisor:
         self._now_max = None
         self._sat_since = None       # stamp of the first saturated tracking command of a run
         self._correction = (0.0, 0.0)   # last feedback correction u - u_d while tracking (coasting keeps it)
+        self.halted = None           # why the controller was halted for good (halt), or None
         self.a_d = 0.0               # the disturbance acceleration of the load the law compensates, m/s^2 (+x)
         self.counts = dict.fromkeys(("commands", *(_COUNT_OF_KIND[k] for k in _KINDS), "saturated", "unanswered",
                                      "advanced", "waited", "watchdog_trips", "controller_errors", "clock_jumps",
@@ -492,7 +493,8 @@ class FeedbackSupervisor:
             self.counts["stop_plan_failures"] += 1
 
     def _damping(self) -> bool:
-        return (self.state == STOPPED and self.damp_swing and self._damp_ok and self.law.mode != "sc"
+        return (self.state == STOPPED and self.damp_swing and self._damp_ok and not self.halted
+                and self.law.mode != "sc"
                 and not self.foreign and self._swing_known()
                 and (self.rest is not None or self.law.limiter.previous == (0.0, 0.0)))
 
@@ -589,6 +591,8 @@ class FeedbackSupervisor:
 
     def enable(self, now_ns: int) -> tuple:
         """Request tracking: (True, message) or (False, reason)."""
+        if self.halted:
+            return False, f"halted for good: {self.halted}"
         if self.state == TRACKING:
             return True, "already tracking"
         if self.state == STOPPING:
@@ -611,6 +615,8 @@ class FeedbackSupervisor:
 
     def damp(self, now_ns: int) -> tuple:
         """The operator's damp-only request (module docstring): (True, message) or (False, reason)."""
+        if self.halted:
+            return False, f"halted for good: {self.halted}"
         if self.moving:
             return False, f"the controller is {self.state}; ~/damp is for a stopped crane"
         if self.law.mode == "sc":
@@ -638,6 +644,17 @@ class FeedbackSupervisor:
         if self.state == STOPPING:
             return
         self._stop(reason, fault=False, t_ns=self._grid_now(self._now_ns) if self._now_ns is not None else None)
+
+    def halt(self, reason: str) -> None:
+        """Stop for good: part of the graph failed and the process ends after this stop (crane_sc.nodes.runner).
+        A fault stop, swing-aware when the inputs allow it (one in progress goes on), and no damped hold or
+        ~/damp after it: the command ends on an exact zero whatever the swing; ``enable`` is refused."""
+        self.halted = reason
+        self.rest, self.damp_request, self._damp_ok, self._armed = None, None, False, False
+        if self.state == STOPPING:
+            self.reason, self.faulted = f"{self.reason}; {reason}", True
+            return
+        self._stop(reason, fault=True, t_ns=self._grid_now(self._now_ns) if self._now_ns is not None else None)
 
     def _start(self) -> None:
         self.law.reset(self.law.limiter.previous)
