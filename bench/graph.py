@@ -1,6 +1,7 @@
-"""Real-time ROS graph (crane_bringup, five node processes): command period jitter, latency, CPU per node.
+"""Real-time ROS graph (crane_bringup): command period jitter, latency, CPU per process, in both modes.
 
-For each control rate the whole graph runs in real time on paper trajectory 1 (SC+LQR) and is recorded for the
+Modes: the five nodes as five processes (``processes``) and in one crane_graph process (``one-process``,
+``crane_bringup --one-process``), side by side in one run. For each control rate the whole graph runs in real time on paper trajectory 1 (SC+LQR) and is recorded for the
 duration after the plan was accepted, with the light recorder (``--record timing``: /joint_states, the state
 estimate and the commands only). Jitter = |command period - dt| from the controller's publish times (DDS source
 timestamps); latency = publish time of a command minus that of the /joint_states message of the estimate it
@@ -9,9 +10,10 @@ missed = periods whose measurement got no command (estimate skipped or unanswere
 of /joint_states itself (crane_sim's timer), the floor of the command jitter. Each rate runs side by side under
 normal scheduling and SCHED_FIFO (``crane_bringup --rt-priority``; root or CAP_SYS_NICE, else skipped), and the
 first rate also with the machine deliberately loaded: one busy process per core (normal scheduling, nice 0,
-started before the graph, each with its own deadline), as a control PC that also runs other work.
+started before the graph, each with its own deadline), as a control PC that also runs other work. Rates above the
+first run in one process only (five Python processes cannot hold 500 Hz on two cores: measured, README).
 
-    python bench/graph.py [--duration 60] [--quick] [--rates 100 500] [--no-load]
+    python bench/graph.py [--duration 60] [--quick] [--rates 100 500 1000] [--no-load] [--modes ...]
 """
 import argparse
 import contextlib
@@ -22,15 +24,17 @@ import sys
 import tempfile
 from pathlib import Path
 
-from crane_sc.bringup.processes import NODE_MODULES
+from crane_sc.registry import GRAPH_EXECUTABLE, NODE_NAMES
 
 REPO = Path(__file__).resolve().parents[1]
-RATES = (100.0, 500.0)
-#: the columns of the CPU table: the node processes, then the bringup's own (its recorder)
-NODES = (*NODE_MODULES, "crane_bringup (recorder)")
+RATES = (100.0, 500.0, 1000.0)
+MODES = ("processes", "one-process")
+RECORDER = "crane_bringup (recorder)"
+#: the columns of the CPU table: the node processes (or the one graph process), then the bringup's own recorder
+NODES = (*NODE_NAMES, GRAPH_EXECUTABLE, RECORDER)
 
 
-def _bringup(rate: float, duration: float, out: Path, rt_priority=None) -> dict:
+def _bringup(rate: float, duration: float, out: Path, rt_priority=None, mode: str = "processes") -> dict:
     env = dict(os.environ)
     env.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 101))   # no crosstalk with another run at once
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -39,6 +43,8 @@ def _bringup(rate: float, duration: float, out: Path, rt_priority=None) -> dict:
            "--record", "timing", "--no-plot", "--out-dir", str(out), "--deadline", str(duration + 120.0)]
     if rt_priority is not None:
         cmd += ["--rt-priority", str(rt_priority)]
+    if mode == "one-process":
+        cmd += ["--one-process"]
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=duration + 180.0)
     path = out / "graph_paper1_sc-lqr.json"
     if not path.is_file():
@@ -59,20 +65,23 @@ def busy_machine(seconds: float, n: int | None = None):
             p.wait()
 
 
-def run(duration: float = 60.0, rates=RATES, load: bool = True):
+def run(duration: float = 60.0, rates=RATES, load: bool = True, modes=MODES):
     rows = []
     fifo = 20 if _can_fifo() else None
     with tempfile.TemporaryDirectory(prefix="crane_sc_bench_graph_") as tmp:
         for i, rate in enumerate(rates):
-            for sched, prio in (("normal", None), ("fifo", fifo)):
-                if sched == "fifo" and prio is None:
-                    continue
-                for loaded in ((False, True) if load and i == 0 else (False,)):
-                    with busy_machine(duration + 180.0) if loaded else contextlib.nullcontext():
-                        res = _bringup(rate, duration, Path(tmp) / f"{rate:g}{sched}{int(loaded)}", prio)
-                    t = res["metrics"].get("timing", {})
-                    rows.append(dict(rate=rate, sched=sched + ("+load" if loaded else ""), duration=duration,
-                                     ok=res["ok"], failure=res["failure"], timing=t, cpu=res["cpu_percent"]))
+            for mode in modes if i == 0 else [m for m in modes if m == "one-process"] or modes:
+                for sched, prio in (("normal", None), ("fifo", fifo)):
+                    if sched == "fifo" and prio is None:
+                        continue
+                    for loaded in ((False, True) if load and i == 0 else (False,)):
+                        with busy_machine(duration + 180.0) if loaded else contextlib.nullcontext():
+                            res = _bringup(rate, duration, Path(tmp) / f"{rate:g}{mode}{sched}{int(loaded)}", prio,
+                                           mode)
+                        t = res["metrics"].get("timing", {})
+                        rows.append(dict(rate=rate, mode=mode, sched=sched + ("+load" if loaded else ""),
+                                         duration=duration, ok=res["ok"], failure=res["failure"], timing=t,
+                                         cpu=res["cpu_percent"], counters=res["metrics"].get("node_counters", {})))
     return rows
 
 
@@ -91,24 +100,26 @@ def _f(d, key):
 def print_table(rows):
     print("ROS graph in real time (crane_bringup, paper1, SC+LQR): command jitter |period - dt|, "
           "/joint_states -> command latency, CPU per process")
-    print(f"{'rate':>6}{'sched':>12}{'dur s':>7}{'jitter p50/p99/max ms':>24}{'latency p50/p99/max ms':>25}"
-          f"{'missed/periods':>16}{'driver p99':>11}  controller")
+    print(f"{'rate':>6}{'mode':>12}{'sched':>12}{'dur s':>7}{'jitter p50/p99/max ms':>24}"
+          f"{'latency p50/p99/max ms':>25}{'missed/periods':>16}{'driver p99':>11}{'watchdog':>9}  controller")
     for r in rows:
         t = r["timing"]
         jit, lat = t.get("command_jitter_ms", {}), t.get("latency_joint_states_to_command_ms", {})
-        print(f"{r['rate']:>5g}H{r['sched']:>12}{r['duration']:>7g}"
+        trips = r.get("counters", {}).get("feedback_controller", {}).get("watchdog_trips", "-")
+        print(f"{r['rate']:>5g}H{r['mode']:>12}{r['sched']:>12}{r['duration']:>7g}"
               f"{'/'.join(_f(jit, k) for k in ('p50', 'p99', 'max')):>24}"
               f"{'/'.join(_f(lat, k) for k in ('p50', 'p99', 'max')):>25}"
               f"{str(t.get('missed_cycles', '-')) + '/' + str(t.get('periods', '-')):>16}"
-              f"{_f(t.get('joint_states_jitter_ms', {}), 'p99'):>11}  "
+              f"{_f(t.get('joint_states_jitter_ms', {}), 'p99'):>11}{str(trips):>9}  "
               + ("ok" if r["ok"] else f"FAILED: {r['failure']}"))
-    print(f"{'CPU %':>18}" + "".join(f"{n.split(' ')[0][:14]:>15}" for n in NODES))
+    print(f"{'CPU %':>30}" + "".join(f"{n.split(' ')[0][:14]:>15}" for n in NODES))
     for r in rows:
-        print(f"{r['rate']:>5g}H{r['sched']:>12}" + "".join(f"{r['cpu'].get(n, float('nan')):>15.1f}" for n in NODES))
+        print(f"{r['rate']:>5g}H{r['mode']:>12}{r['sched']:>12}"
+              + "".join(f"{r['cpu'].get(n, float('nan')):>15.1f}" for n in NODES))
     for r in rows:
-        total = sum(v for v in r["cpu"].values() if v == v)
-        print(f"{r['rate']:g} Hz {r['sched']}: all processes together {total:.0f} % of one core "
-              f"({os.cpu_count()} cores here)")
+        graph = sum(v for n, v in r["cpu"].items() if v == v and n != RECORDER)
+        print(f"{r['rate']:g} Hz {r['mode']} {r['sched']}: the graph's processes together {graph:.0f} % of one core, "
+              f"the recorder {r['cpu'].get(RECORDER, float('nan')):.0f} % ({os.cpu_count()} cores here)")
 
 
 def main():
@@ -117,8 +128,9 @@ def main():
     ap.add_argument("--quick", action="store_true", help="10 s per rate")
     ap.add_argument("--rates", type=float, nargs="+", default=list(RATES), help="control rates in Hz")
     ap.add_argument("--no-load", action="store_true", help="skip the runs on the deliberately loaded machine")
+    ap.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES), help="graph modes to run")
     args = ap.parse_args()
-    print_table(run(10.0 if args.quick else args.duration, args.rates, load=not args.no_load))
+    print_table(run(10.0 if args.quick else args.duration, args.rates, load=not args.no_load, modes=args.modes))
 
 
 if __name__ == "__main__":

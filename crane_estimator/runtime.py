@@ -17,7 +17,8 @@ physical values SI. Inputs, each validated by the caller's message conversion fi
     the limits) is rejected: no plausible force for ``force_fault`` while joint states arrive makes the swing
     unverified (a broken or forged load cell) until plausible forces return.
 ``on_joint_states(now_ns, t_ns, position, velocity)``
-    On the driver's stamp grid t_prev + n dt (within ``stamp_tol``): n predicts, then the update; s and l pass an
+    On the driver's stamp grid t_prev + n dt (within ``stamp_tol``; t_prev is the stamp of the last sample fused,
+    so the grid follows a driver whose timer phase moves): n predicts, then the update; s and l pass an
     innovation gate (``gate`` sigma and ``gate_floor`` m: a forged or glitched sample is not fused;
     ``outlier_limit`` in a row re-initialise the filter with the swing unknown). A gated sample publishes no
     estimate: a second measurement of a stamp whose s, l were not fused (the first was gated - a forgery that won
@@ -354,6 +355,8 @@ class EstimatorRuntime:
             # this period was predicted at its deadline, or its first sample was gated: fuse this one
             late = self._published_t == self.t_ns
             ok = self._update(self._channels(pos, vel, t), late=late)
+            if ok and self.ready:
+                self._follow(t)
             self._accepted()
             if late:
                 self.counts["late_measurements"] += 1
@@ -383,12 +386,21 @@ class EstimatorRuntime:
         self._update(self._channels(pos, vel, t))
         if not self.ready:   # diverged in the update
             return None
+        self._follow(t)
         if not {"s", "l"} <= self._fused:
             # s or l failed the gate: a forged or glitched sample, possibly racing the real one - publish with the
             # second sample of this stamp, else at the deadline (a prediction; sim time: the lockstep times out)
             self.counts["withheld_estimates"] += 1
             return None
         return self._publish()
+
+    def _follow(self, t: int) -> None:
+        """The grid follows the driver's stamps: a real-time driver that learns or drifts its timer phase moves
+        them by a fraction of stamp_tol now and then (crane_sim: its first tick is late). Once s and l of the
+        sample stamped ``t`` are fused, the state and its estimate carry that stamp; a gated (forged) sample does
+        not move the grid."""
+        if {"s", "l"} <= self._fused:
+            self.t_ns = t
 
     def on_deadline(self, now_ns: int) -> Estimate | None:
         """The next measurement is late: predict its period and return the prediction (module docstring)."""

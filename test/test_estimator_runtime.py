@@ -299,3 +299,24 @@ def test_a_load_is_weighed_while_the_controller_holds_it_with_small_corrections(
     assert new == pytest.approx(20.0, rel=2e-3)
     w2 = LoadWeigher(WeighingSettings(rated_mass=25.0), 9.81, 12.9, 1.0)
     assert all(w2.add(T0 + k * DT_NS, 196.2, (0.05, 0.0), (10.0, 5.0)) is None for k in range(400))   # moving
+
+
+def test_estimates_carry_the_stamps_of_a_driver_whose_timer_phase_moves():
+    """A real-time driver learns its timer's phase (crane_sim: the first tick is late, the grid moves to the
+    earliest tick) and a real one may drift: its stamps move by a fraction of the stamp tolerance now and then.
+    Seen in one process (issue 12): the estimator kept the ideal grid of its first sample, so every estimate was
+    stamped 15 us off the measurement it fused (the bringup could not match them), and drift beyond the tolerance
+    would have dropped every sample as off the grid. The grid follows the driver: each estimate carries the stamp
+    of its measurement, none is dropped."""
+    run = Run()
+    rt = run.rt
+    t = run.t
+    shift = 300_000   # 0.3 ms earlier every 10 periods: 1.5 ms after 50, beyond the 1 ms tolerance
+    for k in range(1, 60):
+        run.rt.on_command(t, (0.0, 0.0))
+        run.m = run.plant.step((0.0, 0.0))
+        t += DT_NS - (shift if k % 10 == 0 else 0)
+        rt.on_rope_force(t, t, run.m.rope_force)
+        est = rt.on_joint_states(t, t, (run.m.s, run.m.l), (run.m.ds, run.m.dl))
+        assert est is not None and est.t_ns == t, (k, None if est is None else est.t_ns - t)
+    assert rt.counts.get("dropped_stamp_off_grid", 0) == 0
