@@ -27,9 +27,9 @@ import time
 
 import rclpy
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
+from .executor import LeanExecutor
 from .parameters import ConfigurationError
 from .realtime import CpuBudget, enter_realtime
 
@@ -128,6 +128,15 @@ def _safe_stop(executor, nodes, exc, stop: threading.Event, poll_s: float, deadl
             n.command_zero()
 
 
+def make_executor():
+    """The executor of a node process: LeanExecutor (crane_sc.nodes.executor), or rclpy's SingleThreadedExecutor
+    when the environment sets CRANE_SC_EXECUTOR=rclpy (the fallback, and the benchmark's comparison)."""
+    if os.environ.get("CRANE_SC_EXECUTOR", "lean") == "rclpy":
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor()
+    return LeanExecutor()
+
+
 def run_node(node_factory, args=None, **kwargs) -> int:
     """Create ``node_factory()`` (a Node subclass or any callable returning a Node), spin it until SIGINT /
     SIGTERM, shut down in order; returns the process exit code (run_nodes)."""
@@ -151,7 +160,7 @@ def run_nodes(node_factories, args=None, *, poll_s: float = 0.1, shutdown_deadli
                 name = getattr(factory, "__name__", "node")
                 rclpy.logging.get_logger("crane_sc").fatal(f"invalid configuration, not starting ({name}): {exc}")
                 return EXIT_CONFIG
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         for node in nodes:
             executor.add_node(node)
         budget = _realtime(nodes)
