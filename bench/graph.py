@@ -10,8 +10,9 @@ missed = periods whose measurement got no command (estimate skipped or unanswere
 of /joint_states itself (crane_sim's timer), the floor of the command jitter. Each rate runs side by side under
 normal scheduling and SCHED_FIFO (``crane_bringup --rt-priority``; root or CAP_SYS_NICE, else skipped), and the
 first rate also with the machine deliberately loaded: one busy process per core (normal scheduling, nice 0,
-started before the graph, each with its own deadline), as a control PC that also runs other work. Rates above the
-first run in one process only (five Python processes cannot hold 500 Hz on two cores: measured, README).
+started before the graph, each with its own deadline), as a control PC that also runs other work. The first rate runs
+once more on rclpy's own executor (CRANE_SC_EXECUTOR=rclpy) in each mode, to show what crane_sc.nodes.executor
+saves. Rates above the first run in one process only (five Python processes cannot hold 500 Hz on two cores: measured, README).
 
     python bench/graph.py [--duration 60] [--quick] [--rates 100 500 1000] [--no-load] [--modes ...]
 """
@@ -34,8 +35,10 @@ RECORDER = "crane_bringup (recorder)"
 NODES = (*NODE_NAMES, GRAPH_EXECUTABLE, RECORDER)
 
 
-def _bringup(rate: float, duration: float, out: Path, rt_priority=None, mode: str = "processes") -> dict:
+def _bringup(rate: float, duration: float, out: Path, rt_priority=None, mode: str = "processes",
+             executor: str = "lean") -> dict:
     env = dict(os.environ)
+    env["CRANE_SC_EXECUTOR"] = executor
     env.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 101))   # no crosstalk with another run at once
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env["PYTHONPATH"] = os.pathsep.join([str(REPO)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
@@ -79,10 +82,18 @@ def run(duration: float = 60.0, rates=RATES, load: bool = True, modes=MODES):
                             res = _bringup(rate, duration, Path(tmp) / f"{rate:g}{mode}{sched}{int(loaded)}", prio,
                                            mode)
                         t = res["metrics"].get("timing", {})
-                        rows.append(dict(rate=rate, mode=mode, sched=sched + ("+load" if loaded else ""),
-                                         duration=duration, ok=res["ok"], failure=res["failure"], timing=t,
-                                         cpu=res["cpu_percent"], counters=res["metrics"].get("node_counters", {})))
+                        rows.append(_row(res, rate, mode, sched + ("+load" if loaded else ""), duration))
+            if i == 0:   # the same quiet run on rclpy's own executor: what LeanExecutor saves, side by side
+                for mode in modes:
+                    res = _bringup(rate, duration, Path(tmp) / f"{rate:g}{mode}rclpy", None, mode, "rclpy")
+                    rows.append(_row(res, rate, mode, "normal, rclpy executor", duration))
     return rows
+
+
+def _row(res: dict, rate: float, mode: str, sched: str, duration: float) -> dict:
+    return dict(rate=rate, mode=mode, sched=sched, duration=duration, ok=res["ok"], failure=res["failure"],
+                timing=res["metrics"].get("timing", {}), cpu=res["cpu_percent"],
+                counters=res["metrics"].get("node_counters", {}))
 
 
 def _can_fifo() -> bool:
@@ -100,21 +111,21 @@ def _f(d, key):
 def print_table(rows):
     print("ROS graph in real time (crane_bringup, paper1, SC+LQR): command jitter |period - dt|, "
           "/joint_states -> command latency, CPU per process")
-    print(f"{'rate':>6}{'mode':>12}{'sched':>12}{'dur s':>7}{'jitter p50/p99/max ms':>24}"
+    print(f"{'rate':>6}{'mode':>12}{'sched':>24}{'dur s':>7}{'jitter p50/p99/max ms':>24}"
           f"{'latency p50/p99/max ms':>25}{'missed/periods':>16}{'driver p99':>11}{'watchdog':>9}  controller")
     for r in rows:
         t = r["timing"]
         jit, lat = t.get("command_jitter_ms", {}), t.get("latency_joint_states_to_command_ms", {})
         trips = r.get("counters", {}).get("feedback_controller", {}).get("watchdog_trips", "-")
-        print(f"{r['rate']:>5g}H{r['mode']:>12}{r['sched']:>12}{r['duration']:>7g}"
+        print(f"{r['rate']:>5g}H{r['mode']:>12}{r['sched']:>24}{r['duration']:>7g}"
               f"{'/'.join(_f(jit, k) for k in ('p50', 'p99', 'max')):>24}"
               f"{'/'.join(_f(lat, k) for k in ('p50', 'p99', 'max')):>25}"
               f"{str(t.get('missed_cycles', '-')) + '/' + str(t.get('periods', '-')):>16}"
               f"{_f(t.get('joint_states_jitter_ms', {}), 'p99'):>11}{str(trips):>9}  "
               + ("ok" if r["ok"] else f"FAILED: {r['failure']}"))
-    print(f"{'CPU %':>30}" + "".join(f"{n.split(' ')[0][:14]:>15}" for n in NODES))
+    print(f"{'CPU %':>42}" + "".join(f"{n.split(' ')[0][:14]:>15}" for n in NODES))
     for r in rows:
-        print(f"{r['rate']:>5g}H{r['mode']:>12}{r['sched']:>12}"
+        print(f"{r['rate']:>5g}H{r['mode']:>12}{r['sched']:>24}"
               + "".join(f"{r['cpu'].get(n, float('nan')):>15.1f}" for n in NODES))
     for r in rows:
         graph = sum(v for n, v in r["cpu"].items() if v == v and n != RECORDER)

@@ -388,7 +388,12 @@ class CraneSimNode(CraneNode):
             return   # use_sim_time and no /clock yet, or stopped
         with self.monitor.at(now):
             if self.origin is None:
-                self.origin, self.t_ns = now, now
+                # the state of the first tick is stamped on the timer's phase (the tick it was scheduled for), not
+                # with the time it came: a first tick that came late would otherwise move the grid at the second
+                # (below) and every consumer's stamp grid with it (issue 12)
+                until = self.timer.time_until_next_call()
+                late = self.dt_ns - until if until is not None and 0 < until <= self.dt_ns else 0
+                self.origin = self.t_ns = now - late
                 self._publish()
                 return
             since = now - (self.origin + self.k * self.dt_ns)

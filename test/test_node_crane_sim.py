@@ -294,3 +294,19 @@ def test_wind_switched_on_at_run_time_pushes_the_load(ros):  # noqa: F811
     assert np.all(np.array(phis[:21]) == 0.0) and max(phis) > 0.01, max(phis)   # downwind: phi > 0 (+x)
     (res,) = rig.node.set_parameters([Parameter("wind.turbulence", value=-1.0)])
     assert not res.successful
+
+
+def test_a_late_first_tick_does_not_shift_the_stamp_grid(ros):  # noqa: F811
+    """Seen in the benchmark (issue 12): on a busy machine crane_sim's first timer tick came 3 ms late; it stamped
+    that state with the late time, then moved its grid back to the timer's phase, so the second stamp came 6.9 ms
+    after the first. The estimator, which had taken the first stamp's grid, dropped every later sample as off the
+    grid and re-initialised with the swing unknown, and the controller stopped at the start. The first state is
+    stamped on the timer's phase: every stamp is one dt after the one before, however late the first tick."""
+    ros.add(CraneSimNode)
+    js = ros.recorder(JointState, "/joint_states", RELIABLE)
+    time.sleep(0.025)                   # the executor does not spin: the first tick comes 15-25 ms late
+    assert ros.wait_for(lambda: len(js) >= 10, 5.0)
+    stamps = [stamp_ns(m.header.stamp) for m in js.msgs[:10]]
+    gaps = np.diff(stamps)
+    print(f"\ncrane_sim first stamps: gaps {gaps * 1e-6} ms")
+    assert np.all(gaps % DT_NS == 0) and np.all(gaps > 0), gaps

@@ -104,9 +104,11 @@ def test_use_sim_time_cannot_be_changed_at_run_time(ros):  # noqa: F811
         assert node.get_parameter("use_sim_time").value is False
 
 
-def test_the_demo_runs_at_normal_scheduling_in_sim_time_and_judges_its_accuracy_by_default():
+def test_the_demo_runs_at_normal_scheduling_in_sim_time_in_one_process_and_judges_its_accuracy_by_default():
     from crane_sc.cli.main import build_parser
 
     args = build_parser().parse_args(["demo"])
     assert args.rt_priority is None and args.max_error == 0.01 and args.sim_time is True
     assert build_parser().parse_args(["demo", "--real-time"]).sim_time is False
+    # one process for the graph by default (the cheaper mode in make bench), five with --processes
+    assert args.one_process is True and build_parser().parse_args(["demo", "--processes"]).one_process is False

@@ -9,6 +9,9 @@ how busy the machine is. ``--real-time`` runs them against the wall clock at 100
 (README, graph performance: about 0.6 of a core on a quiet 2-core machine); a machine that cannot keep up is
 found by the watchdogs, which stop the crane with the reason, and the run fails.
 
+One process for the five nodes by default (crane_graph, ``--processes`` for five): the same nodes, topics and
+parameters, at less CPU and jitter (README, graph performance; ``make bench``).
+
 Normal scheduling by default, also as root: a real-time process that spins could starve everything else.
 ``--rt-priority N`` runs the nodes' executor threads with SCHED_FIFO, bounded (crane_sc.nodes.realtime).
 """
@@ -23,12 +26,14 @@ DEMO_MAX_ERROR = 0.01
 def add_parser(sub) -> None:
     from ..bringup.graph import add_arguments
 
-    ap = sub.add_parser("demo", help="run the ROS 2 graph (five nodes) on the simulated crane",
+    ap = sub.add_parser("demo", help="run the ROS 2 graph (five nodes, one process) on the simulated crane",
                         description=__doc__, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     add_arguments(ap, out_dir="results/demo")
     ap.add_argument("--real-time", dest="sim_time", action="store_false",
                     help="run against the wall clock at the control rate instead of the default sim time")
-    ap.set_defaults(run=run, max_error=DEMO_MAX_ERROR, parser=ap, sim_time=True)
+    ap.add_argument("--processes", dest="one_process", action="store_false",
+                    help="one process per node instead of the default one process for the graph (crane_graph)")
+    ap.set_defaults(run=run, max_error=DEMO_MAX_ERROR, parser=ap, sim_time=True, one_process=True)
 
 
 def run(args) -> int:
