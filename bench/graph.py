@@ -1,18 +1,19 @@
 """Real-time ROS graph (crane_bringup): command period jitter, latency, CPU per process, in both modes.
 
 Modes: the five nodes as five processes (``processes``) and in one crane_graph process (``one-process``,
-``crane_bringup --one-process``), side by side in one run. For each control rate the whole graph runs in real time on paper trajectory 1 (SC+LQR) and is recorded for the
-duration after the plan was accepted, with the light recorder (``--record timing``: /joint_states, the state
-estimate and the commands only). Jitter = |command period - dt| from the controller's publish times (DDS source
-timestamps); latency = publish time of a command minus that of the /joint_states message of the estimate it
-answered (driver -> estimator -> controller); CPU = (utime + stime) / wall of each process from /proc/<pid>/stat;
-missed = periods whose measurement got no command (estimate skipped or unanswered); driver p99 = the period jitter
-of /joint_states itself (crane_sim's timer), the floor of the command jitter. Each rate runs side by side under
-normal scheduling and SCHED_FIFO (``crane_bringup --rt-priority``; root or CAP_SYS_NICE, else skipped), and the
-first rate also with the machine deliberately loaded: one busy process per core (normal scheduling, nice 0,
-started before the graph, each with its own deadline), as a control PC that also runs other work. The first rate runs
-once more on rclpy's own executor (CRANE_SC_EXECUTOR=rclpy) in each mode, to show what crane_sc.nodes.executor
-saves. Rates above the first run in one process only (five Python processes cannot hold 500 Hz on two cores: measured, README).
+``crane_bringup --one-process``), side by side in one run. For each control rate the whole graph runs in real time
+on paper trajectory 1 (SC+LQR) and is recorded for the duration after the plan was accepted, with the light
+recorder (``--record timing``: /joint_states, the state estimate and the commands only). Jitter = |command period
+- dt| from the controller's publish times (DDS source timestamps); latency = publish time of a command minus that
+of the /joint_states message of the estimate it answered (driver -> estimator -> controller); CPU = (utime +
+stime) / wall of each process from /proc/<pid>/stat; missed = periods whose measurement got no command (estimate
+skipped or unanswered); driver p99 = the period jitter of /joint_states itself (crane_sim's timer), the floor of
+the command jitter; watchdog = the controller's watchdog trips. Each rate runs under normal scheduling and
+SCHED_FIFO (``crane_bringup --rt-priority``; root or CAP_SYS_NICE, else skipped), and the first rate also with the
+machine deliberately loaded: one busy process per core (normal scheduling, nice 0, started before the graph, each
+with its own deadline), as a control PC that also runs other work. The first rate runs once more on rclpy's own
+executor (CRANE_SC_EXECUTOR=rclpy) in each mode, to show what crane_sc.nodes.executor saves. Rates above the first
+run in one process only (five Python processes cannot hold 500 Hz on two cores: measured, README).
 
     python bench/graph.py [--duration 60] [--quick] [--rates 100 500 1000] [--no-load] [--modes ...]
 """
@@ -81,7 +82,6 @@ def run(duration: float = 60.0, rates=RATES, load: bool = True, modes=MODES):
                         with busy_machine(duration + 180.0) if loaded else contextlib.nullcontext():
                             res = _bringup(rate, duration, Path(tmp) / f"{rate:g}{mode}{sched}{int(loaded)}", prio,
                                            mode)
-                        t = res["metrics"].get("timing", {})
                         rows.append(_row(res, rate, mode, sched + ("+load" if loaded else ""), duration))
             if i == 0:   # the same quiet run on rclpy's own executor: what LeanExecutor saves, side by side
                 for mode in modes:

@@ -3,9 +3,9 @@
     crane_graph [--without NODE ...] --ros-args --params-file config/crane_sc.yaml [-p node:name:=value ...]
 
 The nodes of crane_sc.registry (all of them, or all but those left out: ``--without crane_sim`` next to a real
-crane driver) are built in the data-flow order and spun by one SingleThreadedExecutor in the main thread
-(crane_sc.nodes.runner.run_nodes). Node names, topics, services and parameters are those of the five processes
-of ``ros2 run``, so the two modes are interchangeable: the same parameters file, the same remappings. Every
+crane driver) are built in the data-flow order and spun by one executor in the main thread (runner.run_nodes,
+executor.LeanExecutor). Node names, topics, services and parameters are those of the five processes of
+``ros2 run``, so the two modes are interchangeable: the same parameters file, the same remappings. Every
 ``--ros-args`` argument reaches every node of the process, so an override meant for one node is written
 ``-p node_name:name:=value`` (a plain ``-p name:=value`` sets it on every node that declares it).
 

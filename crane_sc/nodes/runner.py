@@ -2,12 +2,12 @@
 
 Phases: init (rclpy.init without rclpy's signal handlers; our SIGINT/SIGTERM handlers only set an Event),
 construction (a ConfigurationError / refused parameter ends the process with exit code 2 and one clear log line),
-execution (SingleThreadedExecutor spun in the main thread with spin_once(timeout) so the Event is seen within
-``poll_s``; a callback that raises is logged with its node and traceback, the crane is stopped safely by the
-feedback controller if it runs in this process, and the process ends with exit code 1), teardown
-(executor.shutdown, node.destroy_node, rclpy.try_shutdown) under a hard deadline: if teardown hangs, faulthandler
-dumps the stacks and ends the process (exit code 1). A second signal during
-execution or teardown exits immediately (code 130). Exit code 0 on a clean stop.
+execution (one executor, crane_sc.nodes.executor.LeanExecutor, spun in the main thread with spin_once(timeout) so
+the Event is seen within ``poll_s``; a callback that raises is logged with its node and traceback, the crane is
+stopped safely by the feedback controller if it runs in this process, and the process ends with exit code 1),
+teardown (executor.shutdown, node.destroy_node, rclpy.try_shutdown) under a hard deadline: if teardown hangs,
+faulthandler dumps the stacks and ends the process (exit code 1). A second signal during execution or teardown
+exits immediately (code 130). Exit code 0 on a clean stop.
 
 ``--ros-args`` (``-p``, ``--params-file``, remapping) is handled by rcl as usual, so ``ros2 run`` works.
 
@@ -145,7 +145,7 @@ def run_node(node_factory, args=None, **kwargs) -> int:
 
 def run_nodes(node_factories, args=None, *, poll_s: float = 0.1, shutdown_deadline_s: float = 5.0,
               stop_deadline_s: float = 30.0) -> int:
-    """Create every node of ``node_factories`` in order, spin them on one SingleThreadedExecutor until SIGINT /
+    """Create every node of ``node_factories`` in order, spin them on one executor (make_executor) until SIGINT /
     SIGTERM, shut down in order; returns the process exit code. A callback that raises ends the process with
     EXIT_ERROR after a safe stop of the crane (``_safe_stop``, within ``stop_deadline_s``)."""
     stop = threading.Event()
