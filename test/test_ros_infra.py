@@ -253,3 +253,15 @@ def test_drive_estimate_messages_convert_and_refuse_garbage():
     for bad in ((math.nan, 0.03), (0.045, 0.0), (-1.0, 0.03)):
         with pytest.raises(cv.MessageError):
             cv.drive_from_msg(cv.drive_msg(9, *bad))
+
+
+def test_a_rejection_of_an_undeclared_kind_is_counted_and_never_raises(ros):  # noqa: F811
+    """Issue 12: a callback that raises stops the crane (crane_sc.nodes.runner), so counting a dropped input must
+    not raise: ``reject`` with a kind the node did not declare counts it as ``<prefix>_other``."""
+    from crane_sc.nodes.diagnostics import NodeDiagnostics, rejection_counters
+
+    diag = NodeDiagnostics(ros.helper, "/diagnostics_reject_test", rejection_counters("dropped", ("size",)), 10.0)
+    diag.reject("dropped", "size", "size")
+    diag.reject("dropped", "brand_new_kind", "a kind nobody declared")
+    assert diag.counters["dropped"] == 2 and diag.counters["dropped_size"] == 1
+    assert diag.counters["dropped_other"] == 1 and "dropped_brand_new_kind" not in diag.counters

@@ -169,8 +169,9 @@ class InputWatch:
 
 
 def rejection_counters(prefix: str, kinds) -> tuple:
-    """Counter names of ``NodeDiagnostics.reject``: ``prefix`` (all) and ``prefix_<kind>`` for each kind."""
-    return (prefix, *(f"{prefix}_{k}" for k in kinds))
+    """Counter names of ``NodeDiagnostics.reject``: ``prefix`` (all), ``prefix_<kind>`` for each kind and
+    ``prefix_other`` (a kind nobody declared)."""
+    return (prefix, *(f"{prefix}_{k}" for k in kinds), f"{prefix}_other")
 
 
 class NodeDiagnostics:
@@ -213,9 +214,12 @@ class NodeDiagnostics:
 
     def reject(self, prefix: str, kind: str, message: str) -> None:
         """A dropped input: count it under ``prefix`` and ``prefix_<kind>`` (rejection_counters) and warn with
-        ``message``, at most once a second (one call site per node: all its drops share the throttle)."""
+        ``message``, at most once a second (one call site per node: all its drops share the throttle). A kind the
+        node did not declare is counted as ``prefix_other``: dropping an input never raises inside a callback
+        (which would stop the crane: crane_sc.nodes.runner)."""
         self.counters[prefix] += 1
-        self.counters[f"{prefix}_{kind}"] += 1
+        key = f"{prefix}_{kind}"
+        self.counters[key if key in self.counters else f"{prefix}_other"] += 1
         self._node.get_logger().warn(message, throttle_duration_sec=1.0)
 
     def status(self, level: bytes, message: str) -> None:
