@@ -23,6 +23,7 @@ from std_srvs.srv import SetBool
 
 from crane_sc.bringup.graph import build_parser, graph_arguments
 from crane_sc.bringup.processes import NODE_MODULES, params_file
+from crane_sc.nodes.conversions import stamp_ns
 from crane_sc.interfaces import NODE_NAMES as INTERFACE_NODE_NAMES
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
 from crane_sc.nodes.runner import EXIT_CONFIG, EXIT_ERROR, _safe_stop
@@ -232,12 +233,23 @@ def test_a_killed_crane_graph_is_stopped_by_the_driver_watchdog(ros, launcher): 
     crane = _Crane(ros, launcher)
     graph = launcher.spawn(_graph_cmd("--without", "crane_sim", *_GRAPH_ROS_ARGS), deadline_s=60.0, cwd=REPO)
     crane.start_paper1(graph)
-    v_kill = crane.speed()
+    v_kill, t_kill = crane.speed(), stamp_ns(crane.truth.last.header.stamp)
     n_cmd = len(crane.cmds)
     graph.send(signal.SIGKILL)
     assert graph.wait(10.0) == -signal.SIGKILL
-    # 0.1 s watchdog + v / 3 m/s^2 + 0.2 s for the drives' time constants, with margin for a loaded machine
-    v, _ = crane.rest_after(0.1 + v_kill / 3.0 + 1.0)
-    print(f"\ncrane_graph killed at {v_kill:.3f} m/s: drives at {v:.1e} m/s 1 s after the driver's watchdog")
-    assert v < 1e-3 and len(crane.cmds) <= n_cmd + 5, (v, len(crane.cmds) - n_cmd)
-    assert crane.sim.proc.poll() is None
+    t0 = time.monotonic()
+    # the drives at rest in a state stamped later than 0.1 s watchdog + v / 3 m/s^2 + 0.2 s for the drives' time
+    # constants after the kill. (Seen once under the whole suite: no state from crane_sim for a while after the
+    # kill - Fast DDS between a killed participant and the living ones - so the wait is on crane_sim's own
+    # stamps, with 15 s of wall time for it.)
+    t_rest = t_kill + int((0.1 + v_kill / 3.0 + 0.2) * 1e9)
+
+    def at_rest() -> bool:
+        m = crane.truth.last
+        return stamp_ns(m.header.stamp) > t_rest and max(abs(m.velocity[0]), abs(m.velocity[1])) < 1e-3
+
+    assert ros.wait_for(at_rest, 15.0), (v_kill, list(crane.truth.last.velocity), crane.sim.proc.poll())
+    waited = time.monotonic() - t0
+    print(f"\ncrane_graph killed at {v_kill:.3f} m/s: the drives at rest {(t_rest - t_kill) * 1e-9:.2f} s later "
+          f"(crane_sim's time; seen {waited:.2f} s of wall time after the kill)")
+    assert len(crane.cmds) <= n_cmd + 5 and crane.sim.proc.poll() is None
