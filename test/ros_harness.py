@@ -1,8 +1,8 @@
 """Test helpers for the crane_sc ROS nodes: an in-process harness and a subprocess launcher.
 
-In-process (fixture ``ros``): a fresh rclpy Context per test, one SingleThreadedExecutor, a helper node that
-publishes and records; ``wait_for(predicate, timeout)`` spins until the predicate holds (no fixed sleeps), and
-``wait_matched`` waits on get_subscription_count / get_publisher_count. ``SimClock`` drives /clock so that nodes
+In-process (fixture ``ros``): a fresh rclpy Context per test, one executor (the nodes' own, runner.make_executor),
+a helper node that publishes and records; ``wait_for(predicate, timeout)`` spins until the predicate holds (no
+fixed sleeps), and ``wait_matched`` waits on get_subscription_count / get_publisher_count. ``SimClock`` drives /clock so that nodes
 with use_sim_time run tick by tick, deterministically. ``call`` calls a service, ``last_status`` picks a node's
 latest DiagnosticStatus, ``node_in_context`` builds one node in a context of its own (global ROS arguments).
 
@@ -28,7 +28,6 @@ from pathlib import Path
 import pytest
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
@@ -36,6 +35,7 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
 from crane_sc.bringup.processes import node_env
+from crane_sc.nodes.runner import make_executor
 from crane_sc.interfaces import DIAGNOSTIC_HARDWARE_ID
 
 REPO = Path(__file__).resolve().parents[1]
@@ -73,7 +73,8 @@ class RosHarness:
     def __init__(self):
         self.context = Context()
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        # the executor the nodes run on in their processes (crane_sc.nodes.runner), so the tests exercise it too
+        self.executor = make_executor(self.context)
         self.helper = Node("test_helper", context=self.context)
         self.executor.add_node(self.helper)
         self._nodes = [self.helper]

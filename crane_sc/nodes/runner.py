@@ -128,13 +128,13 @@ def _safe_stop(executor, nodes, exc, stop: threading.Event, poll_s: float, deadl
             n.command_zero()
 
 
-def make_executor():
+def make_executor(context=None):
     """The executor of a node process: LeanExecutor (crane_sc.nodes.executor), or rclpy's SingleThreadedExecutor
     when the environment sets CRANE_SC_EXECUTOR=rclpy (the fallback, and the benchmark's comparison)."""
     if os.environ.get("CRANE_SC_EXECUTOR", "lean") == "rclpy":
         from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor()
-    return LeanExecutor()
+        return SingleThreadedExecutor(context=context)
+    return LeanExecutor(context=context)
 
 
 def run_node(node_factory, args=None, **kwargs) -> int:
