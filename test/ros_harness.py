@@ -2,9 +2,10 @@
 
 In-process (fixture ``ros``): a fresh rclpy Context per test, one executor (the nodes' own, runner.make_executor),
 a helper node that publishes and records; ``wait_for(predicate, timeout)`` spins until the predicate holds (no
-fixed sleeps), and ``wait_matched`` waits on get_subscription_count / get_publisher_count. ``SimClock`` drives /clock so that nodes
-with use_sim_time run tick by tick, deterministically. ``call`` calls a service, ``last_status`` picks a node's
-latest DiagnosticStatus, ``node_in_context`` builds one node in a context of its own (global ROS arguments).
+fixed sleeps), and ``wait_matched`` waits on get_subscription_count / get_publisher_count. ``SimClock`` drives
+/clock so that nodes with use_sim_time run tick by tick, deterministically. ``call`` calls a service,
+``last_status`` picks a node's latest DiagnosticStatus, ``node_in_context`` builds one node in a context of its own
+(global ROS arguments).
 
 Subprocess (fixture ``launcher``): ``start(module, ros_args)`` runs ``python -m module --ros-args ...``,
 ``spawn(cmd)`` any command (``bringup_cmd(args)``: crane_bringup), with the environment of the bringup's nodes
