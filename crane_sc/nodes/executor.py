@@ -198,4 +198,7 @@ class LeanExecutor(SingleThreadedExecutor):
                 raise ConditionReachedException()
         finally:
             if timeout_timer is not None:
-                timeout_timer.destroy()
+                try:
+                    timeout_timer.destroy()
+                except Exception:  # noqa: BLE001 - a generator closed after the context shut down
+                    pass
