@@ -192,8 +192,10 @@ def test_the_launched_processes_run_the_graph(installed, ros, monkeypatch, tmp_p
         for n in nodes:
             cmd = [str(prefix / "lib" / "crane_sc" / n["executable"]), "--ros-args", "-r",
                    f"__node:={n['name']}", "--params-file", n["parameters"][0], *n["ros_arguments"]]
-            procs.append(subprocess.Popen(cmd, env=env, cwd=tmp_path, stdout=subprocess.DEVNULL,
-                                          stderr=subprocess.DEVNULL, start_new_session=True))
+            log = open(tmp_path / f"{n['name']}.log", "w")
+            procs.append(subprocess.Popen(cmd, env=env, cwd=tmp_path, stdout=log, stderr=subprocess.STDOUT,
+                                          start_new_session=True))
+            log.close()
         # the controller answers every estimate (zero until it tracks), the feedforward streams at rest
         assert ros.wait_for(lambda: len(cmd_rec) > 50 and len(ff_rec) > 50, 40.0), (len(cmd_rec), len(ff_rec))
         assert all(p.poll() is None for p in procs), [p.poll() for p in procs]
@@ -208,4 +210,5 @@ def test_the_launched_processes_run_the_graph(installed, ros, monkeypatch, tmp_p
             except subprocess.TimeoutExpired:
                 os.killpg(p.pid, signal.SIGKILL)
                 codes.append(p.wait(10.0))
-    assert codes == [0] * 5, codes
+    logs = {n["name"]: (tmp_path / f"{n['name']}.log").read_text()[-3000:] for n, c in zip(nodes, codes) if c != 0}
+    assert codes == [0] * 5, (codes, logs)
