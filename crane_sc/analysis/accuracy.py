@@ -5,15 +5,13 @@ u_flat(t_k) at its own solution point.
 """
 from __future__ import annotations
 
-import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
-
 import numpy as np
 
 from ..core.flatness import flat_state
 from ..core.params import CraneParams
 from ..core.solvers import SolverDivergedError, make_solver
 from ..core.trajectory import RestToRestPolyline, paper_trajectory
+from .parallel import default_jobs, run_all
 
 __all__ = ["FIG2_DTS", "error_history", "emax_sweep", "drift_study"]
 
@@ -49,28 +47,14 @@ def emax_sweep(traj=None, params: CraneParams | None = None, dts=FIG2_DTS,
     traj = traj or paper_trajectory("paper1")
     params = params or CraneParams()
     cases = [(f, nm, dt) for f in formulations for nm in newton for dt in dts]
-    jobs = (os.cpu_count() or 1) if jobs is None else int(jobs)
-    rows = [None] * len(cases)
-    done = 0
 
-    def report(i):
-        nonlocal done
-        done += 1
+    def report(i, done, _row):
         if progress:
             f, nm, dt = cases[i]
             progress(done, len(cases), f"{f} imax={nm} dt={dt * 1e3:g} ms")
 
-    if jobs <= 1:
-        for i, (f, nm, dt) in enumerate(cases):
-            rows[i] = _emax_row(traj, f, params, dt, nm)
-            report(i)
-        return rows
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = {pool.submit(_emax_row, traj, f, params, dt, nm): i for i, (f, nm, dt) in enumerate(cases)}
-        for fut in as_completed(futures):
-            rows[futures[fut]] = fut.result()
-            report(futures[fut])
-    return rows
+    return run_all(_emax_row, [(traj, f, params, dt, nm) for f, nm, dt in cases],
+                   default_jobs() if jobs is None else int(jobs), report)
 
 
 def drift_study(params: CraneParams | None = None, dt: float = 0.01, cycles: int = 15,

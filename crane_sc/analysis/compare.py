@@ -30,10 +30,8 @@ motion_end + settle. Metrics per run (SI units; lengths reported in mm in the ta
 from __future__ import annotations
 
 import math
-import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from functools import lru_cache
 
@@ -51,6 +49,7 @@ from ..core.solvers import SolverError, make_solver
 from ..core.trajectory import PAPER_TRAJECTORIES, line, paper_trajectory
 from .closed_loop import lab_plant_config, run_closed_loop
 from .metrics import settling_time
+from .parallel import default_jobs, run_all
 
 __all__ = ["METHODS", "FEEDBACK", "SCENARIOS", "CONDITIONS", "Case", "make_stream", "scenario_trajectory",
            "default_cases", "run_case", "METRIC_KEYS", "run_comparison", "path_deviation", "markdown_table", "TABLE_COLUMNS", "GOAL_TOL_M", "GOAL_TOL_DEG"]
@@ -232,22 +231,10 @@ def run_comparison(cases, jobs: int | None = None, dt: float = 0.01, settle: flo
     """
     cases = list(cases)
     stream = None if quiet else (stream or sys.stderr)
-    jobs = jobs or min(2, os.cpu_count() or 1)
-    rows = [None] * len(cases)
 
-    def report(i, done):
+    def report(i, done, row):
         if stream is not None:
-            print(f"[{done:3d}/{len(cases)}] {cases[i].label}: {_describe(rows[i])}", file=stream, flush=True)
+            print(f"[{done:3d}/{len(cases)}] {cases[i].label}: {_describe(row)}", file=stream, flush=True)
 
-    if jobs <= 1:
-        for i, c in enumerate(cases):
-            rows[i] = run_case(c, dt, settle, c in keep, estimator)
-            report(i, i + 1)
-        return rows
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = {pool.submit(run_case, c, dt, settle, c in keep, estimator): i for i, c in enumerate(cases)}
-        for done, fut in enumerate(as_completed(futures), 1):
-            i = futures[fut]
-            rows[i] = fut.result()
-            report(i, done)
-    return rows
+    return run_all(run_case, [(c, dt, settle, c in keep, estimator) for c in cases],
+                   jobs or default_jobs(2), report)

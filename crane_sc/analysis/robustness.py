@@ -16,10 +16,8 @@ true mean disturbance force after the motion. Runs of several seeds are summaris
 from __future__ import annotations
 
 import math
-import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from functools import lru_cache
 
@@ -36,6 +34,7 @@ from ..core.trajectory import line, paper_trajectory
 from ..cranes import load_crane
 from .closed_loop import lab_plant_config, run_closed_loop
 from .compare import make_stream, path_deviation
+from .parallel import default_jobs, run_all
 
 __all__ = ["ROBUST_SCENARIOS", "ROBUST_CONDITIONS", "ROBUST_ROWS", "RobustCase", "robust_cases", "run_robust_case",
            "run_robustness", "summarise", "robust_markdown", "row_name", "WIND_MEAN", "WIND_TURBULENCE"]
@@ -145,28 +144,15 @@ def run_robustness(cases, jobs: int | None = None, quiet: bool = False, stream=N
     """Run the cases in ``jobs`` worker processes (default: up to 2); rows in case order, one progress line each."""
     cases = list(cases)
     out = None if quiet else (stream or sys.stderr)
-    jobs = jobs or min(2, os.cpu_count() or 1)
-    rows = [None] * len(cases)
 
-    def report(i, done):
+    def report(i, done, r):
         if out is not None:
-            r = rows[i]
             text = f"FAILED: {r['error']}" if r["error"] else (
                 f"path RMS {1e3 * r['path_err_rms']:.1f} mm, final {1e3 * r['final_err']:.1f} mm, residual swing "
                 f"{r['residual_swing']:.3f} deg ({r['wall_s']:.1f} s)")
             print(f"[{done:3d}/{len(cases)}] {cases[i].label}: {text}", file=out, flush=True)
 
-    if jobs <= 1:
-        for i, c in enumerate(cases):
-            rows[i] = run_robust_case(c)
-            report(i, i + 1)
-        return rows
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = {pool.submit(run_robust_case, c): i for i, c in enumerate(cases)}
-        for done, fut in enumerate(as_completed(futures), 1):
-            rows[futures[fut]] = fut.result()
-            report(futures[fut], done)
-    return rows
+    return run_all(run_robust_case, [(c,) for c in cases], jobs or default_jobs(2), report)
 
 
 def summarise(rows) -> list:

@@ -26,6 +26,7 @@ from ..cli.common import point
 from ..core.params import Limits
 from ..core.trajectory import PAPER_TRAJECTORIES
 from ..interfaces import DIAGNOSTIC_HARDWARE_ID, NODE_NAMES
+from ..nodes.one_process import selected_nodes
 from ..registry import GRAPH_ENTRY_POINT, GRAPH_EXECUTABLE
 from .processes import NODE_MODULES, GraphProcesses, cpu_seconds, limit_values, params_file, write_limit_values
 
@@ -287,7 +288,7 @@ class _Run:
         args, rec = self.args, self.rec
         params, out = self.params, Path(args.out_dir)
         self.procs = GraphProcesses(out / "logs", rt_priority=args.rt_priority)
-        names = [n for n in NODE_NAMES if n not in args.without]
+        names = selected_nodes(args.without)
         if getattr(args, "one_process", False):
             self.procs.start(GRAPH_EXECUTABLE, GRAPH_MODULE, graph_arguments(names, args, params),
                              pre_args=[a for n in args.without for a in ("--without", n)])

@@ -20,7 +20,8 @@ enters each handle's context during the wait so that another thread cannot destr
 """
 from __future__ import annotations
 
-from rclpy.executors import ConditionReachedException, ShutdownException, SingleThreadedExecutor, TimeoutException
+from rclpy.executors import (ConditionReachedException, ExternalShutdownException, ShutdownException,
+                             SingleThreadedExecutor, TimeoutException)
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.timer import Timer
 from rclpy.utilities import timeout_sec_to_nsec
@@ -138,18 +139,11 @@ class LeanExecutor(SingleThreadedExecutor):
                 guards = [self._guard, self._sigint_gc]
                 ws = plan.wait_set_for(1 if timeout_timer is not None else 0, len(guards), self._context.handle)
                 ws.clear_entities()
-                for e, h in plan.entities["subscription"]:
-                    if not e._executor_event:
-                        ws.add_subscription(h)
-                for e, h in plan.entities["client"]:
-                    if not e._executor_event:
-                        ws.add_client(h)
-                for e, h in plan.entities["service"]:
-                    if not e._executor_event:
-                        ws.add_service(h)
-                for e, h in plan.entities["timer"]:
-                    if not e._executor_event:
-                        ws.add_timer(h)
+                for kind, add in (("subscription", ws.add_subscription), ("client", ws.add_client),
+                                  ("service", ws.add_service), ("timer", ws.add_timer)):
+                    for e, h in plan.entities[kind]:
+                        if not e._executor_event:   # its handler is pending: out of the wait set, as in rclpy
+                            add(h)
                 if timeout_timer is not None:
                     ws.add_timer(timeout_timer.handle)
                 node_guards = [(g, h) for g, h in plan.entities["guard_condition"] if not g._executor_event]
@@ -163,15 +157,10 @@ class LeanExecutor(SingleThreadedExecutor):
                 if self._is_shutdown:
                     raise ShutdownException()
                 if not self._context.ok():
-                    from rclpy.executors import ExternalShutdownException
                     raise ExternalShutdownException()
-                ready = []
-                timers_ready = ws.get_ready_entities("timer")
-                for kind in ("timer", "subscription", "client", "service"):
-                    for pointer in timers_ready if kind == "timer" else ws.get_ready_entities(kind):
-                        hit = plan.table.get((kind, pointer))
-                        if hit is not None:
-                            ready.append(hit)
+                pointers = {k: ws.get_ready_entities(k) for k in ("timer", "subscription", "client", "service")}
+                ready = [plan.table[(k, p)] for k, ps in pointers.items() for p in ps if (k, p) in plan.table]
+                timers_ready = pointers["timer"]
                 guards_ready = set(ws.get_ready_entities("guard_condition"))
                 for g, h in node_guards:
                     if h.pointer in guards_ready:
