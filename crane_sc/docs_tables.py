@@ -3,8 +3,8 @@
 Sources: the topic table from crane_sc.interfaces.TOPICS (name, parameter key, type, who publishes and who
 subscribes, contents, QoS of both ends); one parameter table per node from its ``SPECS`` (crane_sc.nodes.parameters
 ParamSpec rows: name, default, range or choices, read-only, description with SI unit); the rows every node shares
-(crane_sc.nodes.parameters.CRANE_SPECS, LIMIT_SPECS) once in their own table. Importing the node modules needs
-rclpy.
+(crane_sc.nodes.parameters.CRANE_SPECS, LIMIT_SPECS) once in their own table. The tables come from the nodes'
+ROS-free params modules (crane_sc.registry NodeEntry.params): no rclpy needed.
 
 In README.md each table sits between marker comments, ``<!-- BEGIN topics -->`` ... ``<!-- END topics -->``,
 ``<!-- BEGIN params:shared -->`` ... and ``<!-- BEGIN params:<node> -->`` ...; test/test_docs_tables.py checks
@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import importlib
 import re
 import sys
 
@@ -80,8 +79,8 @@ def topic_table() -> str:
 
 
 def _node_specs() -> dict:
-    """node name -> its SPECS tuple (the node modules of crane_sc.registry)."""
-    return {n.name: importlib.import_module(n.module).SPECS for n in NODES}
+    """node name -> its SPECS tuple (the ROS-free params modules of crane_sc.registry)."""
+    return {n.name: n.specs() for n in NODES}
 
 
 def _shared() -> dict:

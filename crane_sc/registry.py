@@ -20,24 +20,33 @@ class NodeEntry(NamedTuple):
     module: str     #: the module with the node class and ``main`` (``python -m <module>`` runs the node)
     cls: str        #: the rclpy Node subclass; built without arguments it reads its parameters from --ros-args
     role: str       #: one line for the docs
+    params: str     #: the ROS-free module with the node's parameter table ``SPECS`` and what it builds
 
     def load(self):
         """The node class (imports the module, and rclpy with it)."""
         return getattr(importlib.import_module(self.module), self.cls)
 
+    def specs(self) -> tuple:
+        """The node's parameter table (ROS-free: the params module needs no rclpy)."""
+        return importlib.import_module(self.params).SPECS
+
 
 #: in the order of the data flow: plan -> feedforward -> feedback -> plant -> estimate
 NODES = (
     NodeEntry("trajectory_generator", "crane_sc.nodes.trajectory_generator", "TrajectoryGenerator",
-              "plans load goals and the paper's trajectories, streams the reference z_d"),
+              "plans load goals and the paper's trajectories, streams the reference z_d",
+              "crane_sc.nodes.generator_params"),
     NodeEntry("sc_feedforward", "crane_sc.nodes.sc_feedforward", "ScFeedforward",
-              "servo-constraint inverse of the reference: feedforward input and desired state"),
+              "servo-constraint inverse of the reference: feedforward input and desired state",
+              "crane_sc.nodes.feedforward_params"),
     NodeEntry("feedback_controller", "crane_sc.nodes.feedback_controller", "FeedbackController",
-              "SC, SC+LQR or SMC on the state estimate; watchdog, supervision, stops; velocity commands"),
+              "SC, SC+LQR or SMC on the state estimate; watchdog, supervision, stops; velocity commands",
+              "crane_sc.nodes.feedback_params"),
     NodeEntry("swing_estimator", "crane_estimator.node", "SwingEstimatorNode",
-              "UKF of the swing from rope length and rope force (and a swing sensor if there is one)"),
+              "UKF of the swing from rope length and rope force (and a swing sensor if there is one)",
+              "crane_estimator.params"),
     NodeEntry("crane_sim", "crane_sim.node", "CraneSimNode",
-              "the simulated crane behind a ros2_control driver's interface"),
+              "the simulated crane behind a ros2_control driver's interface", "crane_sim.params"),
 )
 NODE_NAMES = tuple(n.name for n in NODES)
 #: the one-process graph: every node above (or those not left out) on one executor (crane_sc.nodes.one_process)

@@ -206,7 +206,7 @@ def test_weights_from_allowed_deviations_damp_the_swing_on_every_rope(params, ro
 def test_the_node_builds_either_tuning_and_reports_its_damping():
     """feedback_controller's lqr.weights: table3 (the paper, default) or deviations; /diagnostics carries the
     damping ratio over the rope range (damping_report)."""
-    from crane_sc.nodes.feedback_controller import SPECS, build_law, damping_report
+    from crane_sc.nodes.feedback_params import SPECS, build_law, damping_report
 
     v = {s.name: s.default for s in SPECS}
     rows = dict(damping_report(build_law(v)))

@@ -16,6 +16,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from .parameters import seconds_ns  # noqa: F401 - re-exported: the nodes convert durations here
 from ..interfaces import COMMAND_JOINTS, ESTIMATE_JOINTS, FEEDFORWARD_JOINTS, REFERENCE_JOINTS, REFERENCE_POINTS
 
 __all__ = [
@@ -50,11 +51,6 @@ def _sized(values, n: int, what: str):
 
 
 # ------------------------------------------------------------------------------------------------ time
-def seconds_ns(seconds: float) -> int:
-    """A duration in s (a parameter) as integer ns, rounded to the nearest ns."""
-    return int(round(seconds * 1e9))
-
-
 def stamp_ns(t: Time) -> int:
     return int(t.sec) * 1_000_000_000 + int(t.nanosec)
 

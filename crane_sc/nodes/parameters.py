@@ -19,14 +19,14 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 
 from ..core.control.lqr import Deviations
 from ..core.params import CraneParams, Limits, ParameterError, SensorNoise
 from ..interfaces import topic
 
 __all__ = ["ParamSpec", "NodeParameters", "ConfigurationError", "topic_spec", "read_only", "CRANE_SPECS",
-           "SENSOR_SPECS", "LQR_SPECS", "LIMIT_SPECS", "lqr_tuning", "float_list", "file_values", "DRIVER_SPECS", "REALTIME_SPECS", "DIAGNOSTICS_SPEC", "crane_params", "limits", "dt_ns"]
+           "SENSOR_SPECS", "LQR_SPECS", "LIMIT_SPECS", "lqr_tuning", "float_list", "file_values", "DRIVER_SPECS", "REALTIME_SPECS", "DIAGNOSTICS_SPEC", "crane_params", "limits", "dt_ns",
+           "seconds_ns", "spec_values"]
 
 
 class ConfigurationError(ValueError):
@@ -44,7 +44,10 @@ class ParamSpec:
     choices: tuple | None = None  #: allowed values of a str parameter
     read_only: bool = False
 
-    def descriptor(self) -> ParameterDescriptor:
+    def descriptor(self):
+        """The rcl_interfaces ParameterDescriptor (imported here: the spec tables and ``spec_values`` work without
+        ROS, e.g. for crane_sc.embedded)."""
+        from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
         d = ParameterDescriptor(name=self.name, description=self.description, read_only=self.read_only)
         if self.range is not None:
             lo, hi = self.range
@@ -185,6 +188,56 @@ _WITHIN_HARDWARE = {"limits.s_min": ("hardware.s_min", 1), "limits.s_max": ("har
                     "limits.accel_l_max": ("hardware.accel_l_max", -1)}
 
 
+def seconds_ns(seconds: float) -> int:
+    """A duration in s (a parameter) as integer ns, rounded to the nearest ns."""
+    return int(round(seconds * 1e9))
+
+
+def _coerce(spec: ParamSpec, value):
+    """``value`` as the type of the spec's default (an int where a float is declared is taken: rclpy refuses it
+    in a params file, a Python caller means the number), or a reason why not."""
+    want = type(spec.default)
+    if want is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value), None
+    if want is list:
+        if not isinstance(value, (list, tuple)) or not value:
+            return None, f"{spec.name} must be a non-empty list, got {value!r}"
+        kind = type(spec.default[0]) if spec.default else None
+        if kind is float:
+            if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value):
+                return None, f"{spec.name} must be a list of numbers, got {value!r}"
+            return [float(x) for x in value], None
+        return list(value), None
+    if type(value) is not want:
+        return None, f"{spec.name} must be of type {want.__name__}, got {value!r} ({type(value).__name__})"
+    return value, None
+
+
+def spec_values(specs, given: dict | None = None, where: str = "parameters", validate=None) -> dict:
+    """The values ``name -> value`` of ``specs`` without ROS: the defaults, replaced by ``given``, each checked as
+    the node checks it (type, range, choices, finite; ``validate(values)`` the node's cross-field rule). Unknown
+    names and refused values raise ConfigurationError naming ``where``."""
+    table = {s.name: s for s in specs}
+    values = {s.name: (list(s.default) if isinstance(s.default, list) else s.default) for s in specs}
+    for name, value in (given or {}).items():
+        spec = table.get(name)
+        if spec is None:
+            raise ConfigurationError(f"{where}: unknown parameter {name!r}")
+        value, reason = _coerce(spec, value)
+        if reason is None and spec.range is not None and not spec.range[0] <= value <= spec.range[1]:
+            reason = f"{name} = {value!r} is outside [{spec.range[0]}, {spec.range[1]}]"
+        reason = reason or spec.check(value)
+        if reason:
+            raise ConfigurationError(f"{where}: {reason}")
+        values[name] = value
+    if validate is not None:
+        try:
+            validate(values)
+        except ValueError as exc:
+            raise ConfigurationError(f"{where}: {exc}") from exc
+    return values
+
+
 def dt_ns(values: dict) -> int:
     """The period dt = 1/``rate_hz`` in integer ns (rounded): the exact grid of stamps and timers."""
     return int(round(1e9 / values["rate_hz"]))
@@ -284,7 +337,8 @@ class NodeParameters:
                 return str(exc)
         return None
 
-    def _on_set(self, params) -> SetParametersResult:
+    def _on_set(self, params):
+        from rcl_interfaces.msg import SetParametersResult
         for p in params:
             if p.name == "use_sim_time":
                 # the node's clock, every stamp grid and watchdog are set up for one time base (issue 10: a switch

@@ -14,34 +14,17 @@ import time
 
 from trajectory_msgs.msg import JointTrajectory
 
-from ..core.solvers import SolverError, make_solver
+from ..core.solvers import SolverError
 from .base import CraneNode
 from .conversions import MessageError, feedforward_msg, reference_from_msg, seconds_ns
 from .diagnostics import ERROR, OK, NodeDiagnostics, rejection_counters
 from .feedforward_stream import FAULT, ReferenceFollower, ReferenceRejected
-from .parameters import (CRANE_SPECS, DIAGNOSTICS_SPEC, REALTIME_SPECS, NodeParameters, ParamSpec, crane_params,
-                         dt_ns, topic_spec)
+from .feedforward_params import SPECS, solver_from_params, validate
+from .parameters import NodeParameters, dt_ns
 from .qos import publisher_qos, subscription_qos
 from .runner import run_node
 
 __all__ = ["ScFeedforward", "SPECS", "main"]
-
-SPECS = (
-    ParamSpec("rate_hz", 100.0, "reference rate in Hz; dt = 1/rate_hz must equal the trajectory generator's "
-              "(checked on every message)", (1.0, 1000.0), read_only=True),
-    ParamSpec("formulation", "gc3", "servo-constraint formulation: gc3 or rc3 (index 3, real-time, Sect. 3); "
-              "gc5 / rc5 (index 5) for experiments only", choices=("gc3", "rc3", "gc5", "rc5"), read_only=True),
-    ParamSpec("newton_max", 1, "Newton iterations per step; 1 = linear implicit Euler (the paper's real-time "
-              "scheme, Eq. 35)", (1, 100)),
-    ParamSpec("tol", 1e-9, "Newton tolerance on ||F||_max (Eq. 35), unit of the residual rows", (1e-15, 1e-3)),
-    ParamSpec("stamp_tolerance", 1e-6, "how far in s a reference stamp or time_from_start may lie off the dt grid",
-              (0.0, 0.1), read_only=True),
-    ParamSpec("reference_timeout", 0.05, "s without a reference before /diagnostics reports it stale",
-              (0.001, 60.0)),
-    DIAGNOSTICS_SPEC, *REALTIME_SPECS,
-    *CRANE_SPECS,
-    topic_spec("reference"), topic_spec("feedforward"), topic_spec("diagnostics"),
-)
 
 _DROP_KINDS = ("names", "size", "nonfinite", "timing", "stamp_duplicate", "stamp_backwards", "stamp_jump",
                "stamp_off_grid", "waiting_for_rest", "infeasible")
@@ -49,24 +32,17 @@ _COUNTERS = ("received", "published", "restarts", "discontinuities", "bridged", 
              *rejection_counters("dropped", _DROP_KINDS))
 
 
-def _validate(v: dict) -> None:
-    crane_params(v)
-    if not v["stamp_tolerance"] < 0.5 / v["rate_hz"]:
-        raise ValueError(f"stamp_tolerance = {v['stamp_tolerance']:g} s must be below dt/2 = "
-                         f"{0.5 / v['rate_hz']:g} s")
-
-
 class ScFeedforward(CraneNode):
     """/crane/reference -> /crane/feedforward, one solver step per message."""
 
     def __init__(self, **node_kwargs):
         super().__init__("sc_feedforward", **node_kwargs)
-        self.params = NodeParameters(self, SPECS, validate=_validate, on_change=self._on_params)
+        self.params = NodeParameters(self, SPECS, validate=validate, on_change=self._on_params)
         v = self.params.values
         self.dt_ns = dt_ns(v)
         self.dt = self.dt_ns * 1e-9
         self.tol_ns = seconds_ns(v["stamp_tolerance"])
-        self.solver = make_solver(v["formulation"], crane_params(v), self.dt, v["newton_max"], v["tol"])
+        self.solver = solver_from_params(v)
         self.stream = ReferenceFollower(self.solver, self.dt_ns, self.tol_ns)
         if v["formulation"] in ("gc5", "rc5"):
             self.get_logger().warn(f"formulation {v['formulation']} is index 5, for experiments only: GC5 diverges "

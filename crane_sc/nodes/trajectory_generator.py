@@ -45,70 +45,18 @@ from .base import CraneNode
 from .conversions import MessageError, estimate_from_msg, estimate_std_from_msg, point_from_msg, reference_msg
 from .diagnostics import ERROR, NodeDiagnostics
 from .limits_sync import LimitsBoard, limit_values
-from .parameters import (CRANE_SPECS, DIAGNOSTICS_SPEC, LIMIT_SPECS, REALTIME_SPECS, NodeParameters, ParamSpec,
-                         crane_params, dt_ns, limits, topic_spec)
+from .generator_params import SPECS, planning_options, validate
+from .parameters import NodeParameters, crane_params, dt_ns, limits
 from .planning_worker import PlannerCrashed, PlanningWorker
 from .qos import publisher_qos, subscription_qos
-from .reference_planner import PlanningOptions, ReferencePlanner, goal_range_reason, is_at_rest, plan_job
+from .reference_planner import ReferencePlanner, goal_range_reason, is_at_rest, plan_job
 from .runner import run_node
 
 __all__ = ["TrajectoryGenerator", "SPECS", "main"]
 
-SPECS = (
-    ParamSpec("rate_hz", 100.0, "reference rate in Hz; dt = 1/rate_hz is the servo-constraint step (Sect. 4)",
-              (1.0, 1000.0), read_only=True),
-    ParamSpec("initial_load.x", 15.0, "load position x2 in m held at rest until the first goal", (-100.0, 100.0),
-              read_only=True),
-    ParamSpec("initial_load.z", 4.0, "load position z2 in m (down) held at rest until the first goal",
-              (0.1, 100.0), read_only=True),
-    ParamSpec("planning.mode", "min_time", "transition time: 'min_time' (shortest feasible tf times "
-              "planning.time_margin) or 'mean_speed' (path length / planning.mean_speed)",
-              choices=("min_time", "mean_speed")),
-    ParamSpec("planning.mean_speed", 0.3, "mean load speed in m/s in 'mean_speed' mode", (0.01, 5.0)),
-    ParamSpec("planning.tf_min", 0.5, "shortest transition time of a plan in s", (0.05, 600.0)),
-    ParamSpec("planning.tf_max", 120.0, "longest transition time of a plan in s", (0.1, 3600.0)),
-    ParamSpec("planning.time_margin", 1.1, "factor (>= 1) on the minimum feasible transition time", (1.0, 10.0)),
-    ParamSpec("planning.check_dt", 0.05, "sampling step of the min-time search in s (the chosen plan is "
-              "checked again on the control grid dt)", (0.001, 1.0)),
-    ParamSpec("planning.lead_time", 0.3, "a re-plan while moving starts this many s ahead (planning budget)",
-              (0.0, 5.0)),
-    ParamSpec("max_catch_up", 10, "periods a late tick publishes the samples of (the stream keeps its stamps "
-              "contiguous); a longer stall leaves a gap that restarts the feedforward", (0, 1000)),
-    ParamSpec("planning.start_tolerance", 1e-3, "distance in m beyond which a paper trajectory gets an approach "
-              "line from the current load position", (1e-6, 1.0)),
-    ParamSpec("resync.max_speed", 0.02, "~/resync only when the estimated load speed and the peak speed of its "
-              "swing are below this, m/s", (1e-4, 1.0)),
-    ParamSpec("resync.estimate_timeout", 0.5, "~/resync needs a state estimate younger than this, s",
-              (0.01, 60.0)),
-    ParamSpec("resync.max_swing_std", 0.01, "~/resync only when the std of the estimated swing angle is below this, "
-              "rad (an unknown swing is no rest)", (1e-6, 10.0)),
-    ParamSpec("planning.goal_tolerance", 0.05, "m: a plan is reported finished when the estimated load is this "
-              "close to its goal at the end, else failed", (1e-4, 10.0)),
-    DIAGNOSTICS_SPEC, *REALTIME_SPECS,
-    *CRANE_SPECS, *LIMIT_SPECS,
-    topic_spec("reference"), topic_spec("goal"), topic_spec("trajectory_request"), topic_spec("plan_status"),
-    topic_spec("state_estimate"), topic_spec("limits"), topic_spec("diagnostics"),
-)
-
 _COUNTERS = ("published", "goals", "requests", "invalid_messages", "accepted", "refused", "superseded", "finished",
              "failed",
              "duplicate_ticks", "missed_ticks", "caught_up_ticks", "clock_jumps", "resyncs", "planner_crashes")
-
-
-def _options(v: dict) -> PlanningOptions:
-    return PlanningOptions(mode=v["planning.mode"], mean_speed=v["planning.mean_speed"],
-                           tf_min=v["planning.tf_min"], tf_max=v["planning.tf_max"],
-                           time_margin=v["planning.time_margin"], check_dt=v["planning.check_dt"],
-                           start_tolerance=v["planning.start_tolerance"])
-
-
-def _validate(v: dict) -> None:
-    crane_params(v)
-    lim = limits(v)
-    _options(v)
-    reason = goal_range_reason((v["initial_load.x"], v["initial_load.z"]), lim, margin=0.0)
-    if reason:
-        raise ValueError("initial_load: " + reason)
 
 
 class TrajectoryGenerator(CraneNode):
@@ -117,7 +65,7 @@ class TrajectoryGenerator(CraneNode):
     def __init__(self, **node_kwargs):
         super().__init__("trajectory_generator", **node_kwargs)
         self.board = None
-        self.params = NodeParameters(self, SPECS, validate=self._validate, on_change=self._on_params)
+        self.params = NodeParameters(self, SPECS, validate=self._check, on_change=self._on_params)
         v = self.params.values
         self.dt_ns = dt_ns(v)
         self.dt = self.dt_ns * 1e-9
@@ -151,8 +99,8 @@ class TrajectoryGenerator(CraneNode):
         self.get_logger().info(f"streaming {v['topics.reference']} every {self.dt * 1e3:g} ms, at rest at "
                                f"({v['initial_load.x']:g}, {v['initial_load.z']:g}) m")
 
-    def _validate(self, v: dict) -> None:
-        _validate(v)
+    def _check(self, v: dict) -> None:
+        validate(v)
         if self.board is not None:
             wider = self.board.wider_than_others(limit_values(v))
             if wider and wider != self.board.wider_than_others(limit_values(self.params.values)):
@@ -161,7 +109,7 @@ class TrajectoryGenerator(CraneNode):
 
     def _on_params(self, changed: dict) -> None:
         v = self.params.values
-        self.crane, self.limits, self.options = crane_params(v), limits(v), _options(v)
+        self.crane, self.limits, self.options = crane_params(v), limits(v), planning_options(v)
         self.lead_ticks = max(2, math.ceil(v["planning.lead_time"] / self.dt - 1e-9))
         if self.board is not None and any(k.startswith("limits.") for k in changed):
             self.board.publish(limit_values(v))
