@@ -18,7 +18,7 @@ setup(
         (os.path.join("share", package_name, "config"), glob("config/*.yaml")),
         (os.path.join("share", package_name, "launch"), glob("launch/*.py")),
     ],
-    install_requires=["setuptools", "numpy", "scipy", "control", "filterpy", "matplotlib", "rosbags"],
+    install_requires=["setuptools", "numpy", "scipy", "control", "filterpy", "matplotlib", "rosbags", "pyyaml"],
     zip_safe=True,
     maintainer="crane_sc maintainers",
     maintainer_email="maintainers@crane-sc.org",

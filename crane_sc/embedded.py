@@ -1,0 +1,366 @@
+"""The whole control graph of one period as one object, without ROS: for another simulator or a PLC gateway.
+
+``EmbeddedController`` runs, once per control period and in this order, what the four controller nodes run
+(trajectory generator, servo-constraint feedforward, swing estimator, feedback controller), with the same objects
+and the same parameters: the reference planner (crane_sc.nodes.reference_planner), the feedforward stream and its
+recovery rules (crane_sc.nodes.feedforward_stream), the UKF and its policy (crane_estimator.runtime) and the
+feedback law with its supervisor (watchdog, supervision, swing-aware stops; crane_sc.nodes.feedback_supervisor).
+Each is built from the node's own parameter table (the ``SPECS`` of the params modules in crane_sc.registry), so a
+value means here what it means in the node graph, and a params file of the graph configures it unchanged::
+
+    from crane_sc.embedded import EmbeddedController, Measurement
+
+    ctrl = EmbeddedController(params_file="config/industrial_crane.yaml", params={"mode": "smc"})
+    u = ctrl.step(0.0, Measurement(s=15.0, l=4.0, ds=0.0, dl=0.0, rope_force=126.5))  # first period: at rest
+    ok, why = ctrl.enable()            # tracking starts from a consistent state, as ~/enable
+    ctrl.goal(11.0, 7.0)               # or ctrl.request("paper1"); a refused plan raises PlanRefused
+    while True:                        # every dt = 1 / rate_hz, on the driver's clock
+        u = ctrl.step(t, read_driver())          # -> Command: u = (u_s, u_l) in m/s, held until the next step
+        write_driver(u.u)
+
+One ``step(t, measurement)`` is one period at time t (s, the driver's clock, on the dt grid):
+
+1. the generator's reference for the period (and, after missed periods, those missed first, as the node catches
+   up) -> one servo-constraint step -> the feedforward u_d, y_d, v_d, v_d' for [t, t + dt);
+2. the measurement (s, l, s', l', rope force, and the swing sensor's angle where the crane has one) -> the UKF,
+   predicted with the command the drives held since the previous step -> the state estimate;
+3. the feedback controller answers the estimate with the command for [t, t + dt) (tracking, a stop plan, the
+   ramp, the damped hold); with no estimate in a period (a rejected measurement) its timer coasts on the
+   feedforward, and after ``input_timeout`` the watchdog stops the crane, swing-aware where it can;
+4. the command goes back to the estimator as the drives' command for its next prediction.
+
+Bad input never raises from ``step``: a measurement that is not finite, a stamp that does not advance or a
+rejected reference is counted (``counts``), its reason kept (``rejections``), and the period goes on as the node
+graph would (coast, then a stop ending on an exact zero command). Wrong types and bad parameters raise at once
+(ConfigurationError, TypeError). Times are seconds in the API and integer ns inside (the nodes' stamps).
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import yaml
+
+from crane_estimator.params import SPECS as ESTIMATOR_SPECS
+from crane_estimator.params import estimator_from_params, settings_from_params
+from crane_estimator.params import validate as validate_estimator
+from crane_estimator.runtime import EstimatorRuntime, MeasurementRejected
+
+from .core.model import load_state, output
+from .core.solvers import SolverError
+from .nodes.feedback_params import SPECS as FEEDBACK_SPECS
+from .nodes.feedback_params import build_law, supervisor_settings
+from .nodes.feedback_supervisor import STOPPED, TRACKING, Command, FeedbackSupervisor, InputRejected
+from .nodes.feedforward_params import SPECS as FEEDFORWARD_SPECS
+from .nodes.feedforward_params import solver_from_params
+from .nodes.feedforward_params import validate as validate_feedforward
+from .nodes.feedforward_stream import ReferenceFollower, ReferenceRejected
+from .nodes.generator_params import SPECS as GENERATOR_SPECS
+from .nodes.generator_params import planning_options
+from .nodes.generator_params import validate as validate_generator
+from .nodes.parameters import ConfigurationError, crane_params, dt_ns, file_values, limits, seconds_ns, spec_values
+from .registry import NODES as REGISTRY
+from .nodes.reference_planner import PlanRefused, ReferencePlanner, goal_range_reason, is_at_rest, plan_job
+
+__all__ = ["EmbeddedController", "Measurement", "Command", "PlanRefused", "ConfigurationError", "NODES"]
+
+#: the nodes this object runs, each with its parameter table and cross-field rule
+NODES = {"trajectory_generator": (GENERATOR_SPECS, validate_generator),
+         "sc_feedforward": (FEEDFORWARD_SPECS, validate_feedforward),
+         "swing_estimator": (ESTIMATOR_SPECS, validate_estimator),
+         "feedback_controller": (FEEDBACK_SPECS, None)}
+#: parameters that must agree between the nodes (one crane, one period, one set of limits)
+_SHARED_PREFIXES = ("crane.", "limits.", "hardware.", "driver.")
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One sample of the crane at the step's time: trolley position s and rope length l in m, their velocities
+    ds, dl in m/s, the rope force in N (load cell), and the swing sensor's rope angle in rad (None: no sensor)."""
+
+    s: float
+    l: float
+    ds: float
+    dl: float
+    rope_force: float
+    swing: float | None = None
+
+
+def _problem(m) -> tuple | None:
+    """(kind, reason) if ``m`` is not a usable Measurement, else None."""
+    if not isinstance(m, Measurement):
+        raise TypeError(f"step() needs a crane_sc.embedded.Measurement, got {type(m).__name__}")
+    for name in ("s", "l", "ds", "dl"):
+        x = getattr(m, name)
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+            return "nonfinite", f"measurement {name} = {x!r} is not a finite number"
+    return None
+
+
+class EmbeddedController:
+    """The controller nodes' period in one object; see the module docstring.
+
+    ``params``: ``name -> value`` given to every node that declares the name (as the ``/**`` section of a params
+    file does), or ``node -> {name: value}`` for one node; ``params_file``: a params file of the node graph (its
+    ``/**`` and per-node sections). ``params`` win over the file. A name no node declares, or a value a node would
+    refuse, raises ConfigurationError with the reason; so does a shared parameter (crane.*, limits.*, driver.*,
+    rate_hz) that differs between the nodes.
+    """
+
+    def __init__(self, params: dict | None = None, params_file: str | None = None, history: int = 50):
+        self.values = self._values(params or {}, params_file)
+        self._history = int(history)
+        self.reset()
+
+    # ------------------------------------------------------------------------------------------ set-up
+    @staticmethod
+    def _values(params: dict, params_file: str | None) -> dict:
+        doc = {}
+        if params_file is not None:
+            with open(params_file) as f:
+                doc = yaml.safe_load(f) or {}
+        given = {node: file_values(doc, node) for node in NODES}
+        # (use_sim_time is rclpy's own: here the caller's clock is the time base)
+        everyone = {s.name for n in REGISTRY for s in n.specs()} | {"use_sim_time"}
+        unknown = sorted(set(file_values(doc, "/**")) - everyone)
+        for node in NODES:   # a typo in the file would be lost without a word (rclpy ignores undeclared names)
+            section = file_values({node: doc.get(node)}, node) if isinstance(doc, dict) else {}
+            unknown += [f"{node}.{k}" for k in section if k not in {s.name for s in NODES[node][0]}]
+        if unknown:
+            raise ConfigurationError(f"{params_file}: parameters no node declares: {', '.join(unknown)}")
+        for key, value in params.items():
+            if key in NODES and isinstance(value, dict):
+                given[key].update(value)
+                continue
+            takers = [n for n, (specs, _) in NODES.items() if any(s.name == key for s in specs)]
+            if not takers:
+                raise ConfigurationError(f"no node declares parameter {key!r}")
+            for n in takers:
+                given[n][key] = value
+        out = {}
+        for node, (specs, validate) in NODES.items():
+            declared = {s.name for s in specs}
+            # a params file's /** section holds the rows of every node: each node takes those it declares
+            mine = {k: v for k, v in given[node].items() if k in declared}
+            out[node] = spec_values(specs, mine, node, validate)
+        for node, v in out.items():
+            for other, w in out.items():
+                for key in v.keys() & w.keys():
+                    if (key == "rate_hz" or key.startswith(_SHARED_PREFIXES)) and v[key] != w[key]:
+                        raise ConfigurationError(f"{key} differs between {node} ({v[key]!r}) and {other} "
+                                                 f"({w[key]!r}); the nodes of one crane share it")
+        return out
+
+    def reset(self) -> None:
+        """Start afresh: new planner, solver, filter and controller from the parameters; the next ``step`` is the
+        first (its measurement initialises the filter, its load position the reference, at rest)."""
+        gen, ffv, est, fb = (self.values[n] for n in NODES)
+        self.dt_ns = dt_ns(fb)
+        self.dt = self.dt_ns * 1e-9
+        self.crane, self.limits, self.options = crane_params(gen), limits(gen), planning_options(gen)
+        self.follower = ReferenceFollower(solver_from_params(ffv), self.dt_ns, seconds_ns(ffv["stamp_tolerance"]))
+        self.estimator = EstimatorRuntime(estimator_from_params(est), settings_from_params(est))
+        # each step is one period of the caller's clock: periods without a command are judged on the stamps, as
+        # in the graph under sim time (Supervision.stamp_clock), so a rejected measurement coasts at once
+        self.supervisor = FeedbackSupervisor(build_law(fb), self.dt_ns, seconds_ns(fb["stamp_tolerance"]),
+                                             autostart=fb["autostart"], **supervisor_settings(fb, sim_time=True))
+        self.planner = None           # ReferencePlanner, from the first measurement
+        self.t_ns = None              # stamp of the last step
+        self._origin_ns = self._k_last = None
+        self.last_estimate = None     # crane_estimator.runtime.Estimate of the last fused period
+        self.last_command = None      # Command of the last step
+        self._plan_id = 0
+        self._goals = {}              # plan id -> goal (x, z) in m, until the plan ends
+        self.outcomes = deque(maxlen=self._history)     # (plan id, 'finished' | 'failed', text)
+        self.rejections = deque(maxlen=self._history)   # (t in s, input, kind, reason)
+        self.events = deque(maxlen=self._history)       # (level, text) of the estimator and the controller
+        self.counts = {"steps": 0, "missed_periods": 0, "caught_up_periods": 0}
+        self._reported = None
+
+    # ------------------------------------------------------------------------------------------ one period
+    def step(self, t: float, measurement: Measurement) -> Command:
+        """One control period at time ``t`` in s (module docstring); returns the command to hold until the next."""
+        problem = _problem(measurement)
+        now = int(round(float(t) * 1e9))
+        self.counts["steps"] += 1
+        if self.planner is None:
+            if problem is not None:   # nothing to start from: no command but zero
+                self._reject(now, "measurement", *problem)
+                return self._answer(now, None)
+            self.planner = ReferencePlanner((float(measurement.s), float(measurement.l)))
+            self._origin_ns = now
+        self.t_ns = now
+        cmd = self._references(now)
+        if problem is None:
+            cmd = self._measure(now, measurement) or cmd
+        else:
+            self._reject(now, "measurement", *problem)
+        tick = self.supervisor.tick(now)
+        return self._answer(now, cmd or tick)
+
+    def _references(self, now: int) -> Command | None:
+        """The generator's references of the periods up to ``now`` through the feedforward into the supervisor."""
+        k = (now - self._origin_ns + self.follower.tol_ns) // self.dt_ns
+        if self._k_last is not None and k <= self._k_last:
+            return None   # the same period again, or the clock went back: the supervisor judges the estimate
+        first = k if self._k_last is None else self._k_last + 1
+        caught = min(k - first, self.values["trajectory_generator"]["max_catch_up"])
+        self.counts["missed_periods"] += k - first - caught
+        self.counts["caught_up_periods"] += caught
+        self._k_last = k
+        cmd = None
+        for j in range(k - caught, k + 1):
+            t_j = self._origin_ns + j * self.dt_ns
+            for pid in self.planner.advance(t_j):
+                self._outcome(pid)
+            points = self.planner.samples(t_j, self.dt_ns, 3)[:, :3, :]
+            try:
+                ff = self.follower.process(t_j, points)
+            except (ReferenceRejected, SolverError) as exc:
+                self._reject(now, "reference", getattr(exc, "kind", "solver_error"), str(exc))
+                continue
+            cmd = self.supervisor.on_feedforward(now, ff) or cmd
+        return cmd
+
+    def _measure(self, now: int, m: Measurement) -> Command | None:
+        est_rt, sup = self.estimator, self.supervisor
+        try:
+            est_rt.on_rope_force(now, now, float(m.rope_force))
+        except (MeasurementRejected, TypeError, ValueError) as exc:
+            self._reject(now, "rope_force", getattr(exc, "kind", "nonfinite"), str(exc))
+        swing = None
+        if m.swing is not None and isinstance(m.swing, (int, float)) and math.isfinite(m.swing):
+            swing = float(m.swing)
+        try:
+            est = est_rt.on_joint_states(now, now, (float(m.s), float(m.l)), (float(m.ds), float(m.dl)), swing)
+        except MeasurementRejected as exc:
+            self._reject(now, "measurement", exc.kind, str(exc))
+            est = None
+        self.events.extend(est_rt.drain_events())
+        if est is None:
+            return None
+        self.last_estimate = est
+        fb, ukf = self.values["feedback_controller"], est_rt.ukf
+        sup.a_d = ukf.disturbance_accel if fb["disturbance.compensate"] else 0.0
+        if fb["drives.use_estimate"] and ukf.tracks_drives:
+            sup.law.set_drive_time_constants(*ukf.identified_time_constants())
+        try:
+            return sup.on_estimate(now, est.t_ns, est.y, est.v, est.std)
+        except InputRejected as exc:
+            self._reject(now, "estimate", exc.kind, str(exc))
+            return None
+
+    def _answer(self, now: int, cmd: Command | None) -> Command:
+        if cmd is None:   # nothing new this period: the drives hold the last command
+            cmd = Command(self.supervisor.previous, "hold", None, False)
+        if self.planner is not None:
+            self.estimator.on_command(now, cmd.u)
+        state = (self.supervisor.state, self.supervisor.reason)
+        if state != self._reported:
+            self._reported = state
+            self.events.append(("info" if state[0] == TRACKING else "warn", f"{state[0]}: {state[1]}"))
+        self.last_command = cmd
+        return cmd
+
+    def _reject(self, now: int, what: str, kind: str, reason: str) -> None:
+        key = f"rejected_{what}_{kind}"
+        self.counts[key] = self.counts.get(key, 0) + 1
+        self.rejections.append((now * 1e-9, what, kind, reason))
+
+    # ------------------------------------------------------------------------------------------ operator
+    def enable(self) -> tuple:
+        """Start tracking (the controller's ~/enable): (True, message) or (False, the reason)."""
+        if self.t_ns is None:
+            return False, "no step yet: nothing measured"
+        return self.supervisor.enable(self.t_ns)
+
+    def stop(self, reason: str = "stopped by the caller") -> None:
+        """A controlled stop (swing-aware where the inputs allow it), as ~/stop; enable() starts again."""
+        self.supervisor.stop(reason)
+
+    def goal(self, x: float, z: float) -> str:
+        """Plan the load to rest at (x, z) in m from the next period (re-planned smoothly while moving); returns the
+        plan's description. Raises PlanRefused with the reason (out of range, infeasible, not tracking)."""
+        return self._plan("goal", (float(x), float(z)))
+
+    def request(self, text: str) -> str:
+        """Plan a request of the generator's grammar (e.g. 'paper1', 'semicircle R TF DIR'), as /crane/
+        trajectory_request; returns the plan's description or raises PlanRefused."""
+        return self._plan("request", str(text))
+
+    def _plan(self, kind: str, what) -> str:
+        if self.planner is None:
+            raise PlanRefused("no step yet: the load position is unknown")
+        if self.supervisor.state != TRACKING:
+            raise PlanRefused(f"the controller is not tracking ({self.supervisor.state}: {self.supervisor.reason}); "
+                              "enable() first")
+        t_next = self._origin_ns + (self._k_last + 1) * self.dt_ns
+        t_start = t_next
+        if self.planner.busy(t_next):   # moving: the re-plan starts a planning budget ahead, as the node's
+            lead = self.values["trajectory_generator"]["planning.lead_time"]
+            t_start += int(math.ceil(lead / self.dt - 1e-9)) * self.dt_ns
+        initial = self.planner.sample(t_start)
+        if kind == "goal" and is_at_rest(initial) and math.dist(initial[0], what) < 1e-6:
+            return "already at rest at the goal ({:.3f}, {:.3f}) m".format(*what)
+        plan, reason, _ = plan_job(kind, what, initial, self.crane, self.limits, self.options, self.dt)
+        if plan is None:
+            raise PlanRefused(reason)
+        self._plan_id += 1
+        plan.plan_id = self._plan_id
+        self.planner.install(plan, t_start)
+        self._goals[plan.plan_id] = tuple(plan.segments[-1].sample(plan.segments[-1].tf)[0])
+        return plan.description
+
+    def _outcome(self, pid: int) -> None:
+        goal = self._goals.pop(pid, None)
+        est = self.last_estimate
+        if goal is None or est is None:
+            return
+        x2, z2 = output(est.y)
+        err = math.hypot(x2 - goal[0], z2 - goal[1])
+        tol = self.values["trajectory_generator"]["planning.goal_tolerance"]
+        verdict = "finished" if err <= tol else "failed"
+        self.outcomes.append((pid, verdict, f"reference at rest at ({goal[0]:.3f}, {goal[1]:.3f}) m, estimated "
+                                            f"load at ({x2:.3f}, {z2:.3f}) m ({err * 1e3:.1f} mm off)"))
+
+    def resync(self) -> tuple:
+        """Hold the reference where the load rests now (the generator's ~/resync, after a stop away from the
+        plan): (True, message) or (False, why not: the load moves or swings, its swing is unknown)."""
+        est, gen = self.last_estimate, self.values["trajectory_generator"]
+        if est is None or self.supervisor.state != STOPPED:
+            return False, "no state estimate yet" if est is None else f"the controller is {self.supervisor.state}"
+        x2, z2, dx2, dz2 = load_state(est.y, est.v)
+        swing = est.y[1] * math.hypot(math.sqrt(self.crane.g / est.y[1]) * est.y[2], est.v[2])
+        if math.hypot(dx2, dz2) > gen["resync.max_speed"] or swing > gen["resync.max_speed"]:
+            return False, f"the load moves or swings (peak speed {max(math.hypot(dx2, dz2), swing):.3f} m/s)"
+        if est.std[2] > gen["resync.max_swing_std"]:
+            return False, f"the swing is unknown (std {est.std[2]:.3g} rad)"
+        outside = goal_range_reason((x2, z2), self.limits)
+        if outside:
+            return False, "load outside the workspace: " + outside
+        self.planner.hold((x2, z2))
+        self._goals.clear()
+        return True, f"holding at ({x2:.3f}, {z2:.3f}) m"
+
+    # ------------------------------------------------------------------------------------------ state
+    @property
+    def state(self) -> str:
+        """The controller's state: tracking, stopping or stopped."""
+        return self.supervisor.state
+
+    @property
+    def reason(self) -> str:
+        return self.supervisor.reason
+
+    @property
+    def load_position(self) -> tuple | None:
+        """The estimated load position (x, z) in m (Eq. 50), None before the first estimate."""
+        return None if self.last_estimate is None else output(self.last_estimate.y)
+
+    def diagnostics(self) -> dict:
+        """Every counter: this object's, the estimator's (``estimator.``) and the controller's (``controller.``)."""
+        out = dict(self.counts)
+        out.update({f"estimator.{k}": v for k, v in self.estimator.counts.items()})
+        out.update({f"controller.{k}": v for k, v in self.supervisor.counts.items()})
+        return out
