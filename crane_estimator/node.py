@@ -35,7 +35,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from crane_sc.core.params import SWING_JOINT
-from crane_sc.interfaces import MEASURED_JOINTS
+from crane_sc.interfaces import MEASURED_JOINTS, rejection_kinds
 from crane_sc.nodes.base import CraneNode
 from crane_sc.nodes.conversions import (MessageError, command_from_msg, disturbance_msg, drive_msg, estimate_msg,
                                         joint_position, joint_state_from_msg, point_msg, rope_force_from_msg,
@@ -53,8 +53,8 @@ from .runtime import COUNTERS, EstimatorRuntime, MeasurementRejected
 __all__ = ["SwingEstimatorNode", "SPECS", "RETIRED", "main", "estimator_from_params", "measurement_noise",
            "settings_from_params"]
 
-_DROP_KINDS = ("names", "size", "nonfinite", "no_clock", "stamp_future", "stamp_duplicate", "stamp_backwards",
-               "stamp_off_grid")
+#: joint_states dropped: invalid messages, no clock yet (sim time), the runtime's stamp checks
+_DROP_KINDS = rejection_kinds(MessageError, "no_clock", MeasurementRejected)
 _COUNTERS = (*COUNTERS, *rejection_counters("dropped", _DROP_KINDS), "rope_force_invalid", "commands_invalid",
              "swing_readings", "swing_missing", "swing_invalid")
 

@@ -68,6 +68,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from crane_sc.core.params import CraneParams, Limits
+from crane_sc.interfaces import Rejected
 
 from .ukf import EstimatorDivergedError, SwingEstimator
 from .weighing import LoadWeigher, WeighingSettings
@@ -88,12 +89,10 @@ COUNTERS = ("received", "published", "predicts", "bridged_predicts", "predicted_
             "swing_mirrored", "rest_checks_failed", "weighings", "overloads")
 
 
-class MeasurementRejected(ValueError):
-    """An input dropped by the runtime; ``kind`` names the counter (stamp_future, stamp_off_grid, ...)."""
+class MeasurementRejected(Rejected):
+    """A measurement dropped by the runtime (stamps, a rope force the load cannot produce)."""
 
-    def __init__(self, kind: str, message: str):
-        super().__init__(message)
-        self.kind = kind
+    KINDS = ("stamp_future", "stamp_duplicate", "stamp_backwards", "stamp_off_grid", "implausible")
 
 
 def rope_force_range(params: CraneParams, limits: Limits, noise_std: float, margin: float = 0.2) -> tuple:
@@ -290,10 +289,11 @@ class EstimatorRuntime:
     def on_rope_force(self, now_ns: int, t_ns: int, force: float) -> None:
         cfg = self.cfg
         if self._last_force_stamp is not None and t_ns <= self._last_force_stamp:
-            raise MeasurementRejected("stamp", f"stamp {t_ns * 1e-9:.6f} s is not after the previous "
+            kind = "stamp_duplicate" if t_ns == self._last_force_stamp else "stamp_backwards"
+            raise MeasurementRejected(kind, f"stamp {t_ns * 1e-9:.6f} s is not after the previous "
                                                f"{self._last_force_stamp * 1e-9:.6f} s")
         if now_ns and t_ns - now_ns > cfg.future_ns:
-            raise MeasurementRejected("stamp", f"stamp {t_ns * 1e-9:.6f} s is ahead of the clock")
+            raise MeasurementRejected("stamp_future", f"stamp {t_ns * 1e-9:.6f} s is ahead of the clock")
         lo, hi = cfg.force_range
         if not lo <= force <= hi:
             self.counts["rope_force_implausible"] += 1

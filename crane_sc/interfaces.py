@@ -42,7 +42,7 @@ __all__ = [
     "REFERENCE_JOINTS", "REFERENCE_POINTS", "FEEDFORWARD_JOINTS", "FEEDFORWARD_EFFORT", "ESTIMATE_JOINTS",
     "COMMAND_JOINTS", "MEASURED_JOINTS", "STATUS_EVENTS", "REQUEST_GRAMMAR", "DIAGNOSTIC_HARDWARE_ID",
     "QOS_STREAM", "QOS_SENSOR_PUB", "QOS_SENSOR_SUB", "QOS_COMMAND_PUB", "QOS_COMMAND_SUB", "QOS_REQUEST",
-    "QOS_STATUS", "QOS_LIMITS", "QOS_LIMITS_SUB", "QOS_DIAGNOSTICS", "QOS_CLOCK",
+    "QOS_STATUS", "QOS_LIMITS", "QOS_LIMITS_SUB", "QOS_DIAGNOSTICS", "QOS_CLOCK", "Rejected", "rejection_kinds",
 ]
 
 # ------------------------------------------------------------------------------------------------ joints
@@ -212,3 +212,27 @@ def topic(key: str) -> TopicSpec:
         return TOPICS[key]
     except KeyError:
         raise KeyError(f"unknown topic key {key!r}; known: {sorted(TOPICS)}") from None
+
+
+class Rejected(ValueError):
+    """An input a node drops, with the reason as the message. ``kind`` names its counter on /diagnostics
+    (``<prefix>_<kind>``, crane_sc.nodes.diagnostics.rejection_counters). Each subclass lists every kind it is raised
+    with in ``KINDS`` (test_rejections checks every raise in the code against it), so a node's counters are derived
+    from the classes it handles (``rejection_kinds``) and cannot miss one; a kind nobody declared is still counted,
+    as ``<prefix>_other``, never raised."""
+
+    KINDS: tuple = ()
+
+    def __init__(self, kind: str, message: str):
+        super().__init__(message)
+        self.kind = kind
+
+
+def rejection_kinds(*classes) -> tuple:
+    """The kinds of the Rejected subclasses ``classes`` (and plain kind strings), in order, each once."""
+    out = []
+    for c in classes:
+        for k in ((c,) if isinstance(c, str) else c.KINDS):
+            if k not in out:
+                out.append(k)
+    return tuple(out)

@@ -58,7 +58,7 @@ __all__ = ["CraneSimNode", "SPECS", "main", "plant_params", "plant_config_from_p
            "wind_settings"]
 
 _COUNTERS = ("steps", "published", "commands_received",
-             *rejection_counters("invalid_commands", ("size", "nonfinite")),   # command_from_msg's kinds
+             *rejection_counters("invalid_commands", MessageError.KINDS),
              "watchdog_stops", "missed_steps", "catch_up_steps", "skipped_periods", "duplicate_ticks",
              "clock_backwards", "gusts", "foreign_commands", "stale_commands", "extra_commands",
              "foreign_publisher_events")

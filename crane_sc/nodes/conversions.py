@@ -17,6 +17,7 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from .parameters import seconds_ns  # noqa: F401 - re-exported: the nodes convert durations here
+from ..interfaces import Rejected
 from ..interfaces import COMMAND_JOINTS, ESTIMATE_JOINTS, FEEDFORWARD_JOINTS, REFERENCE_JOINTS, REFERENCE_POINTS
 
 __all__ = [
@@ -29,12 +30,10 @@ __all__ = [
 ]
 
 
-class MessageError(ValueError):
-    """An invalid message; ``kind`` is 'names', 'size', 'nonfinite' or 'timing'."""
+class MessageError(Rejected):
+    """An invalid message (joint names, sizes, values that are not finite or out of range, timing fields)."""
 
-    def __init__(self, kind: str, message: str):
-        super().__init__(message)
-        self.kind = kind
+    KINDS = ("names", "size", "nonfinite", "range", "timing")
 
 
 def _finite(values, what: str) -> np.ndarray:

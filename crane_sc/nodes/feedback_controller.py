@@ -36,6 +36,7 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from ..core.control import FeedbackLaw
+from ..interfaces import rejection_kinds
 from .base import CraneNode
 from .conversions import (MessageError, command_msg, disturbance_from_msg, drive_from_msg, estimate_from_msg,
                           estimate_std_from_msg, feedforward_from_msg, seconds_ns)
@@ -49,8 +50,7 @@ from .runner import run_node
 
 __all__ = ["FeedbackController", "SPECS", "build_law", "main"]
 
-_DROP_KINDS = ("names", "size", "nonfinite", "timing", "stamp_future", "stamp_duplicate", "stamp_backwards",
-               "stamp_stale")
+_DROP_KINDS = rejection_kinds(MessageError, InputRejected)
 _COUNTERS = ("estimates", "feedforwards", "disturbance_estimates", "disturbance_stale", "drive_estimates",
              *rejection_counters("dropped", _DROP_KINDS), "disturbance_invalid", "drive_invalid")
 

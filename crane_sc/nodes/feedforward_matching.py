@@ -24,17 +24,17 @@ from __future__ import annotations
 
 from collections import deque
 
+from ..interfaces import Rejected
+
 __all__ = ["FeedforwardBuffer", "InputRejected", "Desired", "advance", "MATCH", "WAIT", "NONE"]
 
 MATCH, WAIT, NONE = "match", "wait", "none"
 
 
-class InputRejected(ValueError):
-    """An input dropped by the supervisor; ``kind`` names the counter (stamp_future, stamp_duplicate, ...)."""
+class InputRejected(Rejected):
+    """An input dropped by the feedback supervisor (its stamp)."""
 
-    def __init__(self, kind: str, message: str):
-        super().__init__(message)
-        self.kind = kind
+    KINDS = ("stamp_future", "stamp_duplicate", "stamp_backwards", "stamp_stale")
 
 
 class Desired:

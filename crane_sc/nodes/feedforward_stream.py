@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.feedforward import FeedforwardStream
+from ..interfaces import Rejected
 from ..core.solvers import SolverError
 
 __all__ = ["ReferenceFollower", "FeedforwardOutput", "ReferenceRejected", "sample_from_points",
@@ -40,12 +41,11 @@ REST_TOL = 1e-12
 JUMP_TOL = 1e-6
 
 
-class ReferenceRejected(ValueError):
-    """A reference message that was dropped; ``kind`` names the counter."""
+class ReferenceRejected(Rejected):
+    """A reference message that was dropped (stamps, a reference the solver cannot start from or must not
+    resume)."""
 
-    def __init__(self, kind: str, message: str):
-        super().__init__(message)
-        self.kind = kind
+    KINDS = ("stamp_duplicate", "stamp_backwards", "stamp_jump", "stamp_off_grid", "waiting_for_rest", "infeasible")
 
 
 @dataclass

@@ -17,6 +17,7 @@ from trajectory_msgs.msg import JointTrajectory
 from ..core.solvers import SolverError
 from .base import CraneNode
 from .conversions import MessageError, feedforward_msg, reference_from_msg, seconds_ns
+from ..interfaces import rejection_kinds
 from .diagnostics import ERROR, OK, NodeDiagnostics, rejection_counters
 from .feedforward_stream import FAULT, ReferenceFollower, ReferenceRejected
 from .feedforward_params import SPECS, solver_from_params, validate
@@ -26,8 +27,7 @@ from .runner import run_node
 
 __all__ = ["ScFeedforward", "SPECS", "main"]
 
-_DROP_KINDS = ("names", "size", "nonfinite", "timing", "stamp_duplicate", "stamp_backwards", "stamp_jump",
-               "stamp_off_grid", "waiting_for_rest", "infeasible")
+_DROP_KINDS = rejection_kinds(MessageError, ReferenceRejected)
 _COUNTERS = ("received", "published", "restarts", "discontinuities", "bridged", "solver_errors",
              *rejection_counters("dropped", _DROP_KINDS))
 
