@@ -139,20 +139,21 @@ def test_lockstep_answer_is_the_controllers_next_command_not_any_command(ros, gc
     assert c["commands_received"] == n + 3
     # the next command of the answering writer, but published before the measurements it would answer (a
     # second command of the previous period, delivered late): ignored, not an answer
-    node = rig.node
-    late = {"publication_sequence_number": node._expect_seq, "source_timestamp": node._publish_sys - 1}
-    assert not node._answers(late) and c["stale_commands"] == 1 and not node._answered
-    on_time = {"publication_sequence_number": node._expect_seq, "source_timestamp": node._publish_sys + 1}
-    assert node._answers(on_time) and node._expect_seq == on_time["publication_sequence_number"] + 1
-    node._answered = True
-    again = {"publication_sequence_number": node._expect_seq + 2, "source_timestamp": node._publish_sys + 2}
-    assert not node._answers(again) and c["extra_commands"] == 1   # a gap in our own sequence is still ours
-    # an RMW without sequence numbers and source timestamps (UINT64_MAX, 0): the first command answers
-    node._answered = False
-    blind = {"publication_sequence_number": 2 ** 64 - 1, "source_timestamp": 0}
-    assert node._answers(blind)
-    node._answered = True
-    assert not node._answers(blind) and c["extra_commands"] == 2
+    # (the rule is crane_sim.runtime.PlantRuntime.answers; the node passes DDS's sequence number and source
+    # timestamp, None where the RMW has none)
+    rt = rig.node.runtime
+    sent = rt._publish_sys
+    assert not rt.answers(rt._expect_seq, sent - 1) and c["stale_commands"] == 1 and not rt.answered
+    seq = rt._expect_seq
+    assert rt.answers(seq, sent + 1) and rt._expect_seq == seq + 1
+    rt.on_command(0, (0.0, 0.0), True)
+    assert rt.answered
+    assert not rt.answers(rt._expect_seq + 2, sent + 2) and c["extra_commands"] == 1   # a gap is still ours
+    # an RMW without sequence numbers and source timestamps (UINT64_MAX, 0 -> None): the first command answers
+    rt.published(0, sent)
+    assert rt.answers(None, None)
+    rt.on_command(0, None, True)   # an invalid answer answers too
+    assert rt.answered and not rt.answers(None, None) and c["extra_commands"] == 2
 
 
 def test_lockstep_timeout_and_watchdog_stop_the_drives(ros):  # noqa: F811

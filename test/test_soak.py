@@ -98,7 +98,7 @@ def test_soak_ten_minutes_of_random_goals_gusts_and_noise(ros):  # noqa: F811
         assert_state_within_limits(y, v)
         swing_left = math.sqrt(y[-1, 2] ** 2 + v[-1, 2] ** 2 * y[-1, 1] / g.sim.plant.config.params.g)
         assert_commands_safe(g.cmds)
-        force_min = min(force_min, g.sim._m.rope_force)
+        force_min = min(force_min, g.sim.runtime.measurement.rope_force)
         g.truth.clear()
         g.ref.clear()
         del g.cmd_times[:-1]

@@ -1,0 +1,196 @@
+"""The simulated driver's policy without ROS: what crane_sim does around the plant (crane_sim.plant.CranePlant).
+
+- Zero-order hold of the latest valid command over each period dt; the driver's command watchdog: without a
+  valid command for ``command_timeout`` (judged at the start of each step) the drives are commanded to zero and
+  their acceleration limits bring them to rest.
+- Real time (``on_tick``): a timer steps the plant over [t_k-1, t_k), t_k = origin + k dt. The first state is
+  stamped on the timer's phase (the tick it was scheduled for, not the time a late first tick came), and an on-time
+  tick less than dt after the last state teaches the phase (the first tick was late). A tick late by whole
+  periods catches up, at most ``max_catch_up`` steps, the rest is skipped; one publication per tick.
+- Sim time (lockstep, ``begin_lockstep`` / ``on_command`` / ``on_poll``): this driver is the clock source. After
+  publishing the state at t_k it waits for the answer, the controller's next command: it must continue the DDS
+  publication sequence of the previous answer (up to SEQ_WINDOW ahead: a keep-last writer may replace a sample it
+  had not sent) and be published after the measurements (source timestamp), else it is a foreign, stale or extra
+  command and ignored; an invalid answer answers too (the drives hold, as after a lost one). Without an answer
+  for ``lockstep_timeout`` of wall time the plant steps with the held command (a missed step) and the sequence is
+  learnt again from the next command (a restarted controller is a new writer).
+- A plant error (crane_sim.plant.PlantError) stops the simulation for good (``state`` fault).
+
+Times are integer ns: ``now_ns`` on the node clock (sim time in lockstep), ``wall_ns`` steady, ``sys_ns`` the
+system clock DDS stamps source timestamps with. crane_sim.node is the ROS surface of this class.
+"""
+from __future__ import annotations
+
+from .plant import PlantError
+
+__all__ = ["PlantRuntime", "COUNTERS", "WAIT_GRAPH", "LOCKSTEP", "FAULT", "SEQ_WINDOW"]
+
+WAIT_GRAPH, LOCKSTEP, FAULT = "waiting for graph", "lockstep", "fault"
+#: how far the answering writer's sequence may jump in one step (samples replaced before they were sent)
+SEQ_WINDOW = 16
+COUNTERS = ("steps", "watchdog_stops", "missed_steps", "catch_up_steps", "skipped_periods", "duplicate_ticks",
+            "clock_backwards", "foreign_commands", "stale_commands", "extra_commands")
+
+
+class PlantRuntime:
+    """See the module docstring. ``t0_ns`` given: sim time (lockstep from t0, rounded up to the dt grid of the
+    others), else real time on the node clock."""
+
+    def __init__(self, plant, measurement, dt_ns: int, command_timeout_ns: int, max_catch_up: int,
+                 lockstep_timeout_ns: int = 0, t0_ns: int | None = None):
+        self.plant, self.measurement = plant, measurement   # the plant and its current measurement
+        self.dt_ns, self.max_catch_up = int(dt_ns), int(max_catch_up)
+        self.configure(command_timeout_ns, lockstep_timeout_ns)
+        self.sim_mode = t0_ns is not None
+        self.counts = dict.fromkeys(COUNTERS, 0)
+        self.events = []                # (level, text) for the node to log once
+        self.k = 0                      # steps taken
+        self.cmd, self.cmd_ns = None, None   # the latest valid command and when it came (node clock)
+        self.stopped = False            # the watchdog commands zero
+        self.fault = ""
+        self.missed_window = 0          # lockstep timeouts since the diagnostics last looked
+        self._answered, self._publish_wall, self._publish_sys = False, 0, 0
+        self._expect_seq = None         # publication sequence number of the next answer
+        if self.sim_mode:
+            self.state, self.origin = WAIT_GRAPH, None
+            self.t_ns = -(-int(t0_ns) // self.dt_ns) * self.dt_ns
+        else:
+            self.state, self.origin, self.t_ns = LOCKSTEP, None, None   # (real time: steps on every tick)
+
+    def configure(self, command_timeout_ns: int, lockstep_timeout_ns: int) -> None:
+        """The timeouts that may change at run time."""
+        self.cmd_timeout_ns, self.lockstep_timeout_ns = int(command_timeout_ns), int(lockstep_timeout_ns)
+
+    def now_ns(self, clock_ns: int) -> int:
+        """The node time of a command's arrival: the simulated time in lockstep, else the node clock."""
+        return self.t_ns if self.sim_mode else clock_ns
+
+    # ------------------------------------------------------------------------------------ commands
+    def answers(self, seq: int | None, src_ns: int | None) -> bool:
+        """Sim time: does a command with DDS publication sequence ``seq`` and source timestamp ``src_ns`` (None:
+        unknown) answer the measurements published last? (module docstring)"""
+        expect = self._expect_seq
+        if not (expect is None or seq is None or expect <= seq < expect + SEQ_WINDOW):
+            self.counts["foreign_commands"] += 1
+            return False
+        if seq is not None:
+            self._expect_seq = seq + 1
+        if self.state != LOCKSTEP:
+            return False
+        if self._answered:
+            self.counts["extra_commands"] += 1   # a second command of the controller for one step
+            return False
+        if src_ns is not None and src_ns < self._publish_sys:
+            self.counts["stale_commands"] += 1
+            return False
+        return True
+
+    def on_command(self, clock_ns: int, u, answers: bool = False) -> None:
+        """A command arrived: ``u`` the valid (u_s, u_l) in m/s or None for an invalid one; ``answers`` the
+        lockstep's verdict (``answers``). In lockstep the plant holds the answer only, in real time every valid
+        command (a ros2_control velocity controller obeys every writer)."""
+        if answers:
+            self._answered = True   # an invalid answer answers too
+        if u is not None and (answers or not self.sim_mode):
+            self.cmd, self.cmd_ns = (float(u[0]), float(u[1])), self.now_ns(clock_ns)
+
+    @property
+    def answered(self) -> bool:
+        return self._answered
+
+    def drive_command(self, now_ns: int) -> tuple:
+        """The latest valid command, or zero once it is older than command_timeout (watchdog)."""
+        if self.cmd is None:
+            return (0.0, 0.0)
+        if now_ns - self.cmd_ns > self.cmd_timeout_ns:
+            if not self.stopped:
+                self.stopped = True
+                self.counts["watchdog_stops"] += 1
+                self.events.append(("warn", f"no valid command for {(now_ns - self.cmd_ns) * 1e-9:.3f} s: drives "
+                                            "commanded to zero"))
+            return (0.0, 0.0)
+        self.stopped = False
+        return self.cmd
+
+    def _step(self, t_start_ns: int) -> bool:
+        """Hold the command over [t_start, t_start + dt): the answer to the measurement at t_start; the watchdog
+        judges its age at t_start in both time bases. False after a plant fault."""
+        try:
+            self.measurement = self.plant.step(self.drive_command(t_start_ns))
+        except PlantError as exc:
+            self.state, self.fault = FAULT, str(exc)
+            self.events.append(("error", f"plant fault, simulation stopped: {exc}"))
+            return False
+        self.k += 1
+        self.counts["steps"] += 1
+        return True
+
+    # ------------------------------------------------------------------------------------ sim time
+    def published(self, wall_ns: int, sys_ns: int) -> None:
+        """The state at t_ns was published at these times: wait for its answer."""
+        self._answered, self._publish_wall, self._publish_sys = False, int(wall_ns), int(sys_ns)
+
+    def begin_lockstep(self) -> None:
+        self.state = LOCKSTEP
+
+    def answer_wait_ns(self, wall_ns: int) -> int:
+        return wall_ns - self._publish_wall
+
+    def on_poll(self, wall_ns: int) -> bool:
+        """Steady timer in lockstep: step if answered, or after lockstep_timeout without an answer (a missed
+        step). True if the plant stepped (publish the new state)."""
+        if self.state != LOCKSTEP:
+            return False
+        if not self._answered:
+            if wall_ns - self._publish_wall <= self.lockstep_timeout_ns:
+                return False
+            self.counts["missed_steps"] += 1
+            self.missed_window += 1
+            self._expect_seq = None   # whoever answers next (a restarted controller: a new writer)
+            self.events.append(("warn_throttled", "no command within sim_time.command_timeout: stepping with the "
+                                                  "held command"))
+        return self.lockstep_step()
+
+    def lockstep_step(self) -> bool:
+        """One step of the simulated time; True if the plant stepped."""
+        if self._step(self.t_ns):
+            self.t_ns += self.dt_ns
+            return True
+        return False
+
+    # ----------------------------------------------------------------------------------- real time
+    def on_tick(self, now_ns: int, late_ns: int = 0) -> bool:
+        """Real-time timer at now_ns, ``late_ns`` after the tick it was scheduled for (first tick only matters);
+        True if there is a new state to publish (at ``t_ns``)."""
+        if self.state == FAULT:
+            return False
+        if self.origin is None:
+            # the state of the first tick is stamped on the timer's phase, not with the time it came: a first tick
+            # that came late would otherwise move the grid at the second and every consumer's stamp grid with it
+            self.origin = self.t_ns = now_ns - late_ns
+            return True
+        since = now_ns - (self.origin + self.k * self.dt_ns)
+        if since < self.dt_ns // 2:
+            self.counts["clock_backwards" if since < 0 else "duplicate_ticks"] += 1
+            return False
+        n = since // self.dt_ns
+        if n == 0:
+            # timers fire late, never early: an on-time tick less than dt after the last state means the first
+            # tick (the origin) was late; learn the timer's phase
+            self.origin -= self.dt_ns - since
+            n = 1
+        if n > self.max_catch_up:
+            skip = n - self.max_catch_up
+            self.counts["skipped_periods"] += skip
+            self.origin += skip * self.dt_ns
+            n -= skip
+        self.counts["catch_up_steps"] += n - 1
+        for _ in range(n):
+            if not self._step(self.origin + self.k * self.dt_ns):
+                return False
+        self.t_ns = self.origin + self.k * self.dt_ns
+        return True
+
+    def drain_events(self) -> list:
+        out, self.events = self.events, []
+        return out
