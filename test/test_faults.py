@@ -20,6 +20,7 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from crane_sc.core.feedforward import FeedforwardSample
 from crane_sc.core.model import output
 from crane_sc.core.params import Limits
 from crane_sc.interfaces import ESTIMATE_JOINTS, MEASURED_JOINTS, NODE_NAMES
@@ -277,7 +278,7 @@ def _est(t, names=ESTIMATE_JOINTS, pos=(15.0, 4.0, 0.0), vel=(0.0, 0.0, 0.0)):
 
 
 def _ff(t, names=("trolley", "hoist", "swing"), y=(15.0, 4.0, 0.0), u=(0.0, 0.0), tfs_ns=0):
-    msg = feedforward_msg(t, y, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), u, 126.5)
+    msg = feedforward_msg(FeedforwardSample(t, u, y, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 126.5))
     msg.joint_names = list(names)
     msg.points[0].time_from_start.nanosec = tfs_ns
     return msg

@@ -12,7 +12,7 @@ P, L, DT = CraneParams(), Limits(), 0.01
 
 
 def sample(y=(10.0, 5.0, 0.0), v=(0.0, 0.0, 0.0), u=(0.0, 0.0)):
-    return FeedforwardSample(0.0, u, y, v, (0.0, 0.0, 0.0), 126.5, 1, 0.0)
+    return FeedforwardSample(0, u, y, v, (0.0, 0.0, 0.0), 126.5, 1, 0.0)
 
 
 def test_sc_mode_passes_the_feedforward_through_the_limiter():

@@ -1,12 +1,13 @@
 """FeedbackSupervisor (crane_sc.nodes.feedback_supervisor) without ROS: the watchdog and the stop ramp after a gap,
 whichever input arrives first (a restarted driver or sim-time clock source: the clock jumps forward)."""
+import dataclasses
 import math
 
 import pytest
 
 from crane_sc.core.control import FeedbackLaw
 from crane_sc.core.params import CraneParams, Limits
-from crane_sc.nodes.conversions import FeedforwardMessage
+from crane_sc.core.feedforward import FeedforwardSample
 from crane_sc.nodes.feedback_supervisor import STOPPED, STOPPING, TRACKING, FeedbackSupervisor, Supervision
 
 DT_NS, TIMEOUT_NS = 10_000_000, 30_000_000
@@ -15,7 +16,7 @@ U0 = (0.8, -0.4)   # m/s, the command while tracking
 
 
 def ff(t_ns, s):
-    return FeedforwardMessage(t_ns, (s, 5.0, 0.0), (U0[0], U0[1], 0.0), (0.0, 0.0, 0.0), U0, 123.0)
+    return FeedforwardSample(t_ns, U0, (s, 5.0, 0.0), (U0[0], U0[1], 0.0), (0.0, 0.0, 0.0), 123.0)
 
 
 def tracking_at_speed(n=40, swing_aware=False):
@@ -147,8 +148,7 @@ def test_supervision_stops_on_tracking_error_foreign_limits_and_an_unknown_swing
     assert sup.counts["tracking_error_stops"] == 1 and sup.faulted
 
     def fast(sup, t1, s1):
-        msg = ff(t1, s1)
-        msg.u = (3.5, U0[1])              # more than this controller's limits.ds_max = 3 m/s
+        msg = dataclasses.replace(ff(t1, s1), u=(3.5, U0[1]))   # more than this controller's limits.ds_max = 3 m/s
         sup.on_feedforward(t1, msg)
         return sup.on_estimate(t1, t1, (s1, 5.0, 0.0), (U0[0], U0[1], 0.0))
     sup, cmd = one(fast)
@@ -176,8 +176,8 @@ def test_saturated_commands_for_longer_than_max_saturation_stop_the_crane():
     kinds = []
     for k in range(80):     # u_d jumps to 2.5 m/s: the rate limit (0.03 m/s per period) saturates for 0.83 s
         t = T0 + k * DT_NS
-        msg = FeedforwardMessage(t, (10.0, 5.0, 0.0), (0.0, 0.0, 0.0), (0.0,) * 3, (0.0, 0.0) if k < 2 else
-                                 (2.5, 0.0), 126.0)
+        msg = FeedforwardSample(t, (0.0, 0.0) if k < 2 else (2.5, 0.0), (10.0, 5.0, 0.0), (0.0, 0.0, 0.0),
+                                (0.0,) * 3, 126.0)
         sup.on_feedforward(t, msg)
         kinds.append(sup.on_estimate(t, t, (10.0, 5.0, 0.0), (0.0, 0.0, 0.0)).kind)
     assert sup.state == STOPPED and "saturated for 0.50 s" in sup.reason and sup.counts["saturation_stops"] == 1

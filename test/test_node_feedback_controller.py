@@ -12,7 +12,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from crane_sc.analysis.closed_loop import lab_plant_config
 from crane_sc.core.control import FeedbackLaw
-from crane_sc.core.feedforward import FeedforwardStream
+from crane_sc.core.feedforward import FeedforwardSample, FeedforwardStream
 from crane_sc.core.flatness import flat_state
 from crane_sc.core.params import CraneParams, Limits
 from crane_sc.core.solvers import make_solver
@@ -62,7 +62,7 @@ def offline_run(mode, n_steps, offset_ns=0, trolley_error=0.02, seed=1):
         u = law.command(y, v, desired)
         ff_prev = ff if offset_ns else None
         t_ns = T0_NS + k * DT_NS
-        steps.append((feedforward_msg(t_ns, ff.y, ff.v, ff.dv, ff.u, ff.rope_force),
+        steps.append((feedforward_msg(FeedforwardSample(t_ns, ff.u, ff.y, ff.v, ff.dv, ff.rope_force)),
                       joint_state_msg(t_ns + offset_ns, ESTIMATE_JOINTS, y, v), np.array(u)))
         plant.step(u)
     return steps
@@ -299,7 +299,8 @@ def test_invalid_inputs_are_dropped_and_counted(ros):  # noqa: F811
     bad_est = joint_state_msg(T0_NS + K0 * DT_NS, ESTIMATE_JOINTS, [math.nan, 4.0, 0.0], [0.0, 0.0, 0.0])
     wrong = joint_state_msg(T0_NS + K0 * DT_NS, ("trolley", "hoist"), [15.0, 4.0], [0.0, 0.0])
     future = joint_state_msg(T0_NS + (K0 + 100) * DT_NS, ESTIMATE_JOINTS, list(est.position), list(est.velocity))
-    bad_ff = feedforward_msg(T0_NS + K0 * DT_NS, [15.0, 4.0, math.inf], [0.0] * 3, [0.0] * 3, [0.0, 0.0], 126.0)
+    bad_ff = feedforward_msg(FeedforwardSample(T0_NS + K0 * DT_NS, (0.0, 0.0), (15.0, 4.0, math.inf), (0.0,) * 3,
+                                               (0.0,) * 3, 126.0))
     old = steps[K0 - 5][1]
     for msg, kind in ((bad_est, "est"), (wrong, "est"), (future, "est"), (old, "est"), (bad_ff, "ff")):
         rig.send(msg, kind)

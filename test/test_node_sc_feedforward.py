@@ -67,12 +67,12 @@ def test_feedforward_equals_core_solver_on_paper1(ros, formulation):  # noqa: F8
         r = core.step(traj.sample(ts[k + 1]))
         assert out.t_ns == T0_NS + k * DT_NS
         # u_{k+1} for [t_k, t_k+1) with the desired state at t_k and the acceleration over the interval (Eq. 49)
-        err_u = max(err_u, np.max(np.abs(out.u - r.u)))
-        err_y = max(err_y, np.max(np.abs(out.y - prev.y)), np.max(np.abs(out.v - prev.v)),
-                    np.max(np.abs(out.dv - (np.array(r.v) - prev.v) / DT)) * DT,
+        err_u = max(err_u, np.max(np.abs(np.subtract(out.u, r.u))))
+        err_y = max(err_y, np.max(np.abs(np.subtract(out.y, prev.y))), np.max(np.abs(np.subtract(out.v, prev.v))),
+                    np.max(np.abs(np.asarray(out.dv) - (np.array(r.v) - prev.v) / DT)) * DT,
                     abs(out.rope_force - r.rope_force) / 1e3)
         prev = r
-        e_flat = max(e_flat, np.max(np.abs(out.u - flat_input(traj.sample(ts[k + 1]), p))))
+        e_flat = max(e_flat, np.max(np.abs(np.subtract(out.u, flat_input(traj.sample(ts[k + 1]), p)))))
     # same samples, same solver code: only message float64 round trips separate them (exact in practice)
     assert err_u <= 1e-12 and err_y <= 1e-12, (err_u, err_y)
     # the paper-level accuracy (Fig. 2: e_max about 1.44e-3 m/s at dt = 10 ms for GC3 / RC3)
@@ -97,7 +97,7 @@ def test_lost_message_is_bridged_exactly(ros):  # noqa: F811
         if k == 300:   # lost in transport, mid-motion
             continue
         out = rig.send(ref(traj, ts, k))
-        assert np.max(np.abs(out.u - r.u)) <= 1e-12, k
+        assert np.max(np.abs(np.subtract(out.u, r.u))) <= 1e-12, k
     assert rig.node.diag.counters["bridged"] == 1 and rig.node.diag.counters["restarts"] == 1
 
 
@@ -164,7 +164,7 @@ def test_solver_fault_reports_error_and_restarts_only_at_rest(ros):  # noqa: F81
     rest = [np.vstack([traj.sample(ts[152])[:1], np.zeros((4, 2))])] * 3
     out = rig.send(reference_msg(T0_NS + 152 * DT_NS, DT_NS, rest))
     assert not rig.node.faulted and rig.node.diag.counters["restarts"] == 2
-    assert np.max(np.abs(out.u)) < 1e-9, "at rest the feedforward input is zero"
+    assert np.max(np.abs(np.asarray(out.u))) < 1e-9, "at rest the feedforward input is zero"
     # recovered: no longer ERROR (WARN is possible here: no further reference arrives, so it goes stale)
     assert ros.wait_for(lambda: rig.latest_status().level in (DiagnosticStatus.OK, DiagnosticStatus.WARN)
                         and "running" in rig.latest_status().message, 5.0)

@@ -15,6 +15,7 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from crane_estimator.node import SwingEstimatorNode
+from crane_sc.core.feedforward import FeedforwardSample
 from crane_sc.bringup.recorder import GraphRecorder
 from crane_sc.interfaces import TOPICS
 from crane_sc.nodes import conversions as cv
@@ -115,8 +116,9 @@ def test_joint_states_are_matched_by_name_and_other_messages_checked():
     assert cv.rope_force_from_msg(cv.wrench_msg(3, 126.5)) == (3, 126.5)
     with pytest.raises(cv.MessageError):
         cv.rope_force_from_msg(cv.wrench_msg(3, math.inf))
-    ff = cv.feedforward_from_msg(cv.feedforward_msg(7, (1, 2, 3), (4, 5, 6), (7, 8, 9), (0.1, 0.2), 120.0))
-    assert list(ff.u) == [0.1, 0.2] and ff.rope_force == 120.0 and list(ff.y) == [1, 2, 3]
+    sample = FeedforwardSample(7, (0.1, 0.2), (1.0, 2.0, 3.0), (4.0, 5.0, 6.0), (7.0, 8.0, 9.0), 120.0)
+    ff = cv.feedforward_from_msg(cv.feedforward_msg(sample))
+    assert ff == sample   # the one record of the interface, through the message and back
     assert cv.time_msg(cv.stamp_ns(cv.time_msg(3_000_000_001))).nanosec == 1
 
 

@@ -111,7 +111,7 @@ class FlatnessStream(_Stream):
         fs = self._flat(ref_next)
         prev = self._fs
         dv = tuple((b - a) / self._dt for a, b in zip(prev.v, fs.v))
-        out = FeedforwardSample(self._t, u, prev.y, prev.v, dv, fs.rope_force, 0, 0.0)
+        out = FeedforwardSample(int(round(self._t * 1e9)), u, prev.y, prev.v, dv, fs.rope_force, 0, 0.0)
         self._ref, self._fs, self._t = ref_next, fs, self._t + self._dt
         return out
 
@@ -195,6 +195,6 @@ class ShapedStream(_Stream):
         dv = tuple(((x1[3:] - x0[3:]) / self._dt).tolist())
         y0, v0 = tuple(x0[:3].tolist()), tuple(x0[3:].tolist())
         rope = model.rope_force(x1[:3], x1[3:], u, self.params)
-        out = FeedforwardSample(self._t, u, y0, v0, dv, rope, sol.nfev, 0.0)
+        out = FeedforwardSample(int(round(self._t * 1e9)), u, y0, v0, dv, rope, sol.nfev, 0.0)
         self._ref, self._x, self._t = ref_next, x1, self._t + self._dt
         return out

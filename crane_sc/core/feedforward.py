@@ -19,18 +19,25 @@ from .solvers import ServoConstraintSolver, SolverError
 __all__ = ["FeedforwardSample", "FeedforwardStream", "StreamBase"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class FeedforwardSample:
-    """Feedforward for the interval [t, t + dt) (SI units)."""
+    """Feedforward for the interval [t_k, t_k + dt) (SI units): the one record of this interface, from the solver's
+    step through sc_feedforward's message (crane_sc.nodes.conversions.feedforward_msg / feedforward_from_msg) to the
+    feedback controller's matching (advanced to an estimate's stamp: the same record at that stamp)."""
 
-    t: float            #: t_k in s
+    t_ns: int           #: t_k in integer ns (the node clock; offline: round(t_k * 1e9))
     u: tuple            #: u_d = (u_s, u_l) in m/s to hold over [t_k, t_k+1)
     y: tuple            #: y_d(t_k) = (s, l, phi)
     v: tuple            #: v_d(t_k)
     dv: tuple           #: (v_d,k+1 - v_d,k) / dt, Eq. 49
     rope_force: float   #: F_S(t_k+1) in N
-    iterations: int     #: Newton iterations of the step
-    residual: float     #: ||F||_max after the step (Eq. 35)
+    iterations: int = 0     #: Newton iterations of the step (0: not from a solver here, e.g. a decoded message)
+    residual: float = 0.0   #: ||F||_max after the step (Eq. 35)
+
+    @property
+    def t(self) -> float:
+        """t_k in s."""
+        return self.t_ns * 1e-9
 
 
 class StreamBase:
@@ -82,8 +89,10 @@ class FeedforwardStream(StreamBase):
         self._last = self.solver.reset(t0, ref0)
         self._t = self._last.t
 
-    def advance(self, ref_next) -> FeedforwardSample:
-        """Step to t_k + dt with ref_next = z_d(t_k + dt); returns the feedforward for [t_k, t_k + dt).
+    def advance(self, ref_next, t_ns: int | None = None) -> FeedforwardSample:
+        """Step to t_k + dt with ref_next = z_d(t_k + dt); returns the feedforward for [t_k, t_k + dt), stamped
+        ``t_ns`` (the caller's integer clock of t_k; default round(t_k * 1e9): far from zero, a float time in s
+        cannot carry every ns).
 
         On SolverError the stream stops (``running`` becomes False) and the error propagates: the caller must
         bring the crane to a safe stop and restart from a consistent reference.
@@ -101,4 +110,5 @@ class FeedforwardStream(StreamBase):
             self.stop()
             raise SolverError("non-finite desired acceleration")
         self._last, self._t = nxt, nxt.t
-        return FeedforwardSample(prev.t, nxt.u, prev.y, prev.v, dv, nxt.rope_force, nxt.iterations, nxt.residual)
+        return FeedforwardSample(int(round(prev.t * 1e9)) if t_ns is None else int(t_ns), nxt.u, prev.y, prev.v, dv,
+                                 nxt.rope_force, nxt.iterations, nxt.residual)

@@ -16,13 +16,14 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from ..core.feedforward import FeedforwardSample
 from .parameters import seconds_ns  # noqa: F401 - re-exported: the nodes convert durations here
 from ..interfaces import Rejected
 from ..interfaces import COMMAND_JOINTS, ESTIMATE_JOINTS, FEEDFORWARD_JOINTS, REFERENCE_JOINTS, REFERENCE_POINTS
 
 __all__ = [
     "MessageError", "seconds_ns", "stamp_ns", "time_msg", "duration_ns", "duration_msg",
-    "reference_msg", "reference_from_msg", "feedforward_msg", "feedforward_from_msg", "FeedforwardMessage",
+    "reference_msg", "reference_from_msg", "feedforward_msg", "feedforward_from_msg",
     "joint_state_msg", "joint_state_from_msg", "joint_position", "disturbance_msg", "disturbance_from_msg",
     "drive_msg", "drive_from_msg",
     "command_msg", "command_from_msg", "point_msg", "point_from_msg",
@@ -104,28 +105,23 @@ def reference_from_msg(msg: JointTrajectory, dt_ns: int, tol_ns: int = 0):
 
 
 # ----------------------------------------------------------------------------------------- feedforward
-class FeedforwardMessage:
-    """Decoded /crane/feedforward: desired y, v at t_ns; dv and u for [t_ns, t_ns + dt) (SI, y = (s, l, phi))."""
-
-    __slots__ = ("t_ns", "y", "v", "dv", "u", "rope_force")
-
-    def __init__(self, t_ns, y, v, dv, u, rope_force):
-        self.t_ns, self.y, self.v, self.dv, self.u, self.rope_force = t_ns, y, v, dv, u, rope_force
-
-
-def feedforward_msg(t_ns: int, y, v, dv, u, rope_force: float) -> JointTrajectory:
-    """/crane/feedforward message: one point at time_from_start 0 (the state at the stamp t_k), accelerations
-    (v_d,k+1 - v_d,k)/dt, effort = [u_s, u_l, F_S] (m/s, m/s, N) with u held over [t_k, t_k+1)."""
+def feedforward_msg(ff: FeedforwardSample) -> JointTrajectory:
+    """/crane/feedforward message of sample ``ff`` (crane_sc.core.feedforward.FeedforwardSample): one point at
+    time_from_start 0 (the state at the stamp t_k), accelerations (v_d,k+1 - v_d,k)/dt, effort = [u_s, u_l, F_S]
+    (m/s, m/s, N) with u held over [t_k, t_k+1)."""
     msg = JointTrajectory()
-    msg.header.stamp = time_msg(t_ns)
+    msg.header.stamp = time_msg(ff.t_ns)
     msg.joint_names = list(FEEDFORWARD_JOINTS)
+    u = ff.u
     msg.points.append(JointTrajectoryPoint(
-        positions=[float(c) for c in y], velocities=[float(c) for c in v], accelerations=[float(c) for c in dv],
-        effort=[float(u[0]), float(u[1]), float(rope_force)], time_from_start=duration_msg(0)))
+        positions=[float(c) for c in ff.y], velocities=[float(c) for c in ff.v],
+        accelerations=[float(c) for c in ff.dv], effort=[float(u[0]), float(u[1]), float(ff.rope_force)],
+        time_from_start=duration_msg(0)))
     return msg
 
 
-def feedforward_from_msg(msg: JointTrajectory) -> FeedforwardMessage:
+def feedforward_from_msg(msg: JointTrajectory) -> FeedforwardSample:
+    """The FeedforwardSample of a /crane/feedforward message (its solver iterations and residual are not sent)."""
     if list(msg.joint_names) != list(FEEDFORWARD_JOINTS):
         raise MessageError("names", f"feedforward joint_names must be {list(FEEDFORWARD_JOINTS)}, "
                                     f"got {list(msg.joint_names)}")
@@ -136,7 +132,8 @@ def feedforward_from_msg(msg: JointTrajectory) -> FeedforwardMessage:
     if duration_ns(pt.time_from_start) != 0:
         raise MessageError("timing", "feedforward time_from_start must be 0 (the desired state at the stamp)")
     y, v, dv, eff = arrs
-    return FeedforwardMessage(stamp_ns(msg.header.stamp), y, v, dv, eff[:2].copy(), float(eff[2]))
+    return FeedforwardSample(stamp_ns(msg.header.stamp), tuple(eff[:2].tolist()), tuple(y.tolist()), tuple(v.tolist()),
+                             tuple(dv.tolist()), float(eff[2]))
 
 
 # ------------------------------------------------------------------------------------- driver topics

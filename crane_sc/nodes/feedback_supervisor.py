@@ -60,10 +60,11 @@ import math
 from dataclasses import dataclass, field
 
 from ..core.control import ControllerError
+from ..core.feedforward import FeedforwardSample
 from ..core.model import output
 from ..core.solvers import SolverError
 from .feedback_stop import DampRequest, plan_stop_from, probe_planner, swing_peak_speed
-from .feedforward_matching import MATCH, WAIT, Desired, FeedforwardBuffer, InputRejected, advance
+from .feedforward_matching import MATCH, WAIT, FeedforwardBuffer, InputRejected, advance
 
 __all__ = ["FeedbackSupervisor", "EnableTolerances", "Supervision", "DampSettings", "Command", "InputRejected",
            "STOPPED", "TRACKING", "STOPPING"]
@@ -388,7 +389,7 @@ class FeedbackSupervisor:
             self.counts["advanced"] += 1
         if ff_now is not None:
             now = self._advance(ff_now, now_ns)
-            desired = Desired(t_ns, desired.y, desired.v, now.dv, now.u)
+            desired = FeedforwardSample(t_ns, now.u, desired.y, desired.v, now.dv, desired.rope_force)
             self.counts["late_estimates"] += 1
         if self.state == STOPPED and self._armed and self.consistency_reason(y, v, desired) is None:
             self._start()

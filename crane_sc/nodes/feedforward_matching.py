@@ -24,9 +24,10 @@ from __future__ import annotations
 
 from collections import deque
 
+from ..core.feedforward import FeedforwardSample
 from ..interfaces import Rejected
 
-__all__ = ["FeedforwardBuffer", "InputRejected", "Desired", "advance", "MATCH", "WAIT", "NONE"]
+__all__ = ["FeedforwardBuffer", "InputRejected", "advance", "MATCH", "WAIT", "NONE"]
 
 MATCH, WAIT, NONE = "match", "wait", "none"
 
@@ -37,18 +38,9 @@ class InputRejected(Rejected):
     KINDS = ("stamp_future", "stamp_duplicate", "stamp_backwards", "stamp_stale")
 
 
-class Desired:
-    """Feedforward advanced to the estimate time (the interface FeedbackLaw.command reads: y, v, dv, u)."""
-
-    __slots__ = ("t_ns", "y", "v", "dv", "u")
-
-    def __init__(self, t_ns, y, v, dv, u):
-        self.t_ns, self.y, self.v, self.dv, self.u = t_ns, y, v, dv, u
-
-
-def advance(ff, t_ns: int, prev=None, dt_ns: int | None = None):
-    """Desired state of sample ``ff`` (t_ns, y, v, dv, u) at t_ns >= ff.t_ns; u and dv shifted with the previous
-    sample ``prev`` (stamp ff.t_ns - dt_ns) when given (module docstring)."""
+def advance(ff: FeedforwardSample, t_ns: int, prev=None, dt_ns: int | None = None) -> FeedforwardSample:
+    """The sample ``ff`` advanced to t_ns >= ff.t_ns: the same record, stamped t_ns; u and dv shifted with the
+    previous sample ``prev`` (stamp ff.t_ns - dt_ns) when given (module docstring)."""
     tau = (t_ns - ff.t_ns) * 1e-9
     if tau == 0.0:
         return ff
@@ -59,7 +51,7 @@ def advance(ff, t_ns: int, prev=None, dt_ns: int | None = None):
         r = (t_ns - ff.t_ns) / dt_ns
         u = tuple(float(a + r * (a - b)) for a, b in zip(ff.u, prev.u))
         dv = tuple(float(a + r * (a - b)) for a, b in zip(ff.dv, prev.dv))
-    return Desired(t_ns, y, v, dv, u)
+    return FeedforwardSample(t_ns, u, y, v, dv, ff.rope_force)
 
 
 class FeedforwardBuffer:

@@ -23,15 +23,13 @@ unless stated above.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-
 import numpy as np
 
-from ..core.feedforward import FeedforwardStream
+from ..core.feedforward import FeedforwardSample, FeedforwardStream
 from ..interfaces import Rejected
 from ..core.solvers import SolverError
 
-__all__ = ["ReferenceFollower", "FeedforwardOutput", "ReferenceRejected", "sample_from_points",
+__all__ = ["ReferenceFollower", "ReferenceRejected", "sample_from_points",
            "START", "RUNNING", "FAULT"]
 
 START, RUNNING, FAULT = "start", "running", "fault"
@@ -46,23 +44,6 @@ class ReferenceRejected(Rejected):
     resume)."""
 
     KINDS = ("stamp_duplicate", "stamp_backwards", "stamp_jump", "stamp_off_grid", "waiting_for_rest", "infeasible")
-
-
-@dataclass
-class FeedforwardOutput:
-    """What sc_feedforward publishes for message t_k (SI; y = (s, l, phi))."""
-
-    t_ns: int            #: apply u from t_k (ns)
-    y: tuple             #: y_d(t_k)
-    v: tuple             #: v_d(t_k)
-    dv: tuple            #: (v_d,k+1 - v_d,k) / dt (Eq. 49), the desired acceleration over [t_k, t_{k+1})
-    u: tuple             #: u_d = u_{k+1} = (u_s, u_l) in m/s, held over [t_k, t_{k+1})
-    rope_force: float    #: F_S(t_{k+1}) in N
-    iterations: int      #: Newton iterations of the (last) step
-    residual: float      #: ||F||_max after the last step (Eq. 35)
-    steps: int           #: solver steps taken for this message (2 when a lost message was bridged)
-    restarted: bool      #: the solver was reset from point 0 for this message
-    discontinuity: bool = False  #: ... because the reference jumped (see JUMP_TOL)
 
 
 def sample_from_points(points, dt: float, j: int) -> np.ndarray:
@@ -100,9 +81,14 @@ class ReferenceFollower:
         self.last_ns = None
         self.fault_reason = ""
         self._ahead = None   # the previous message's points 1 and 2: z_d(t_k+1), z_d(t_k+2)
+        # how the last sample came about (sc_feedforward's counters)
+        self.steps = 0                # solver steps taken for it (2 when a lost message was bridged)
+        self.restarted = False        # the solver was reset from point 0 for it
+        self.discontinuity = False    # ... because the reference jumped (see JUMP_TOL)
 
-    def process(self, t_ns: int, points) -> FeedforwardOutput:
-        """Handle reference message t_k (ns) with ``points`` (3, 3, 2); raises ReferenceRejected or SolverError."""
+    def process(self, t_ns: int, points) -> FeedforwardSample:
+        """Handle reference message t_k (ns) with ``points`` (3, 3, 2): the feedforward sample for [t_k, t_k+1)
+        (SI; y = (s, l, phi)); raises ReferenceRejected or SolverError."""
         if self.state == RUNNING:
             n, off = divmod(t_ns - self.last_ns + self.dt_ns // 2, self.dt_ns)
             off -= self.dt_ns // 2
@@ -117,17 +103,18 @@ class ReferenceFollower:
                 return self._anomaly("stamp_jump", f"reference stamp jumped by {n} steps ({n - 1} lost)")
             if np.max(np.abs(np.asarray(points[0]) - self._ahead[n - 1])) > JUMP_TOL:
                 out = self._start(t_ns, points)   # restart from the new reference (at rest after a resync)
-                out.discontinuity = True
+                self.discontinuity = True
                 return out
             self.last_ns = t_ns
             self._ahead = np.array(points[1:3])
             try:
                 if n == 2:
-                    self._step(sample_from_points(points, self.dt, 0))
-                out = self._step(sample_from_points(points, self.dt, 1))
+                    self._step(sample_from_points(points, self.dt, 0), t_ns - self.dt_ns)
+                out = self._step(sample_from_points(points, self.dt, 1), t_ns)
             except SolverError as exc:
                 self._fault(exc)
-            return FeedforwardOutput(t_ns, *out, steps=n, restarted=False)
+            self.steps, self.restarted, self.discontinuity = n, False, False
+            return out
         if self.state == FAULT and not _at_rest(points):
             raise ReferenceRejected("waiting_for_rest", f"solver fault ({self.fault_reason}); waiting for a "
                                                         "reference at rest to restart")
@@ -142,22 +129,23 @@ class ReferenceFollower:
         self.state, self.fault_reason = FAULT, str(exc)
         raise exc
 
-    def _start(self, t_ns: int, points) -> FeedforwardOutput:
+    def _start(self, t_ns: int, points) -> FeedforwardSample:
         try:
             self.stream.start(t_ns * 1e-9, sample_from_points(points, self.dt, 0))
         except ValueError as exc:   # infeasible reference (slack rope), flat_state refuses it
             raise ReferenceRejected("infeasible", f"cannot start from this reference: {exc}") from exc
         try:
-            out = self._step(sample_from_points(points, self.dt, 1))
+            out = self._step(sample_from_points(points, self.dt, 1), t_ns)
         except SolverError as exc:
             self._fault(exc)
         self.state, self.last_ns = RUNNING, t_ns
         self._ahead = np.array(points[1:3])
-        return FeedforwardOutput(t_ns, *out, steps=1, restarted=True)
+        self.steps, self.restarted, self.discontinuity = 1, True, False
+        return out
 
-    def _step(self, ref):
-        f = self.stream.advance(ref)
+    def _step(self, ref, t_ns: int) -> FeedforwardSample:
+        f = self.stream.advance(ref, t_ns)
         if not math.isfinite(f.rope_force):
             self.stream.stop()
             raise SolverError(f"{self.solver.name}: non-finite rope force at t = {f.t + self.dt:.4f} s")
-        return f.y, f.v, f.dv, f.u, f.rope_force, f.iterations, f.residual
+        return f

@@ -92,18 +92,19 @@ class ScFeedforward(CraneNode):
             self.diag.status(ERROR, f"solver fault, no feedforward until a reference at rest: {exc}")
             self.get_logger().error(f"solver fault: {exc}", throttle_duration_sec=1.0)
             return
-        if out.discontinuity:
+        follower = self.stream
+        if follower.discontinuity:
             self.diag.count("discontinuities")
             self.get_logger().warn("reference jumped; solver restarted from the new reference",
                                    throttle_duration_sec=1.0)
-        if out.restarted:
+        if follower.restarted:
             self.diag.count("restarts")
             self.diag.status(OK, f"running ({self.solver.name})")
-        if out.steps == 2:
+        if follower.steps == 2:
             self.diag.count("bridged")
         self.iterations.add(out.iterations)
         self.residual.add(out.residual)
-        self.pub.publish(feedforward_msg(out.t_ns, out.y, out.v, out.dv, out.u, out.rope_force))
+        self.pub.publish(feedforward_msg(out))
         self.diag.count("published")
 
     @property
