@@ -61,7 +61,8 @@ from .nodes.generator_params import planning_options
 from .nodes.generator_params import validate as validate_generator
 from .nodes.parameters import ConfigurationError, crane_params, dt_ns, file_values, limits, seconds_ns, spec_values
 from .registry import NODES as REGISTRY
-from .nodes.reference_planner import PlanRefused, ReferencePlanner, goal_range_reason, is_at_rest, plan_job
+from .nodes.reference_planner import (Plan, PlanRefused, ReferencePlanner, check_plan, goal_range_reason, is_at_rest,
+                                     plan_job)
 
 __all__ = ["EmbeddedController", "Measurement", "Command", "PlanRefused", "ConfigurationError", "NODES"]
 
@@ -170,6 +171,8 @@ class EmbeddedController:
         self._origin_ns = self._k_last = None
         self.last_estimate = None     # crane_estimator.runtime.Estimate of the last fused period
         self.last_command = None      # Command of the last step
+        self.last_feedforward = None  # FeedforwardSample of the last period
+        self.plan_start = None        # start of the last plan installed, s
         self._plan_id = 0
         self._goals = {}              # plan id -> goal (x, z) in m, until the plan ends
         self.outcomes = deque(maxlen=self._history)     # (plan id, 'finished' | 'failed', text)
@@ -220,6 +223,7 @@ class EmbeddedController:
             except (ReferenceRejected, SolverError) as exc:
                 self._reject(now, "reference", getattr(exc, "kind", "solver_error"), str(exc))
                 continue
+            self.last_feedforward = ff
             cmd = self.supervisor.on_feedforward(now, ff) or cmd
         return cmd
 
@@ -289,26 +293,49 @@ class EmbeddedController:
         trajectory_request; returns the plan's description or raises PlanRefused."""
         return self._plan("request", str(text))
 
-    def _plan(self, kind: str, what) -> str:
+    def follow(self, trajectory, name: str = "trajectory") -> str:
+        """Run a load trajectory of one's own (crane_sc.core.trajectory: ``sample(t)`` -> (5, 2), ``tf``) from the
+        next period; it must start at rest where the reference rests (within planning.start_tolerance) and keep
+        every limit on the control grid, as the generator checks its plans. Returns the description (the start
+        time is ``plan_start``); PlanRefused with the reason."""
+        t_start = self._plan_start("follow")
+        initial = self.planner.sample(t_start)
+        start = trajectory.sample(0.0)
+        off = math.dist(initial[0], start[0])
+        if not is_at_rest(initial) or not is_at_rest(start) or off > self.options.start_tolerance:
+            raise PlanRefused(f"{name} does not start at rest where the load rests ({off:.4f} m away, or moving): "
+                              "goal() first")
+        check_plan(trajectory, self.crane, self.limits, self.dt)
+        return self._install(Plan([trajectory], f"{name} in {trajectory.tf:.2f} s"), t_start)
+
+    def _plan_start(self, what: str) -> int:
+        """The node-clock time a new plan starts (the next period; while moving a planning budget later)."""
         if self.planner is None:
             raise PlanRefused("no step yet: the load position is unknown")
         if self.supervisor.state != TRACKING:
             raise PlanRefused(f"the controller is not tracking ({self.supervisor.state}: {self.supervisor.reason}); "
                               "enable() first")
         t_next = self._origin_ns + (self._k_last + 1) * self.dt_ns
-        t_start = t_next
         if self.planner.busy(t_next):   # moving: the re-plan starts a planning budget ahead, as the node's
             lead = self.values["trajectory_generator"]["planning.lead_time"]
-            t_start += int(math.ceil(lead / self.dt - 1e-9)) * self.dt_ns
+            t_next += int(math.ceil(lead / self.dt - 1e-9)) * self.dt_ns
+        return t_next
+
+    def _plan(self, kind: str, what) -> str:
+        t_start = self._plan_start(kind)
         initial = self.planner.sample(t_start)
         if kind == "goal" and is_at_rest(initial) and math.dist(initial[0], what) < 1e-6:
             return "already at rest at the goal ({:.3f}, {:.3f}) m".format(*what)
         plan, reason, _ = plan_job(kind, what, initial, self.crane, self.limits, self.options, self.dt)
         if plan is None:
             raise PlanRefused(reason)
+        return self._install(plan, t_start)
+
+    def _install(self, plan, t_start: int) -> str:
         self._plan_id += 1
         plan.plan_id = self._plan_id
         self.planner.install(plan, t_start)
+        self.plan_start = t_start * 1e-9
         self._goals[plan.plan_id] = tuple(plan.segments[-1].sample(plan.segments[-1].tf)[0])
         return plan.description
 

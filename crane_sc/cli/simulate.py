@@ -58,6 +58,10 @@ def add_parser(sub) -> None:
     d.add_argument("--integral-gain", type=float, default=None, metavar="K",
                    help="integral action on the load position in 1/s (0: off; default: the crane file's "
                         "feedback_controller integral.gain)")
+    ap.add_argument("--graph", action="store_true",
+                    help="run the node graph's objects (crane_sc.embedded, crane_sim.runtime) with the crane file's node "
+                         "parameters: planner, feedforward recovery, the estimator's policy, the controller's "
+                         "supervisor and stops, as deployed (crane_sc.analysis.graph_loop); default: the paper's loop")
     ap.add_argument("--no-noise", action="store_true", help="ideal sensors")
     ap.add_argument("--settle", type=positive, default=5.0, help="time simulated after the motion in s")
     ap.add_argument("--out-dir", default="results/simulate", help="CSV, metrics JSON and PNG go here")
@@ -92,8 +96,74 @@ def _swing_sensor(args, crane) -> bool:
     return crane.swing_sensor if args.swing_sensor is None else args.swing_sensor == "on"
 
 
+#: --controller -> the feedback_controller's mode
+_MODE = {"sc": "sc", "sc+lqr": "lqr", "smc": "smc"}
+
+
+def _graph_overrides(args, crane) -> tuple:
+    """(node parameters, crane_sim parameters) of the arguments for the graph loop."""
+    for bad, what in ((args.estimator != "ukf", "--estimator truth (the graph estimates)"),
+                      (args.experiment != "tracking", "--experiment swing-damping"),
+                      (bool(args.gust), "--gust (crane_sim has force gusts, gust.*, not wind gusts)")):
+        if bad:
+            raise CLIError(f"{what} does not apply to --graph")
+    nodes = {"mode": _MODE[args.controller], "formulation": args.formulation, "rate_hz": 1.0 / args.dt}
+    sim = {"rate_hz": 1.0 / args.dt, "noise_seed": args.seed, "sensor_noise": not args.no_noise}
+    if args.rail is not None:
+        nodes.update({"limits.s_min": float(args.rail[0]), "limits.s_max": float(args.rail[1])})
+        sim.update({"limits.s_min": float(args.rail[0]), "limits.s_max": float(args.rail[1])})
+    if args.integral_gain is not None:
+        nodes["integral.gain"] = args.integral_gain
+    if args.disturbance_lean is not None:
+        nodes["disturbance.lean_std"] = args.disturbance_lean
+    if args.swing_sensor is not None:
+        nodes["swing_sensor"] = sim["swing_sensor"] = args.swing_sensor == "on"
+    p = crane.params
+    if args.tau_factor != 1.0:
+        sim.update({"plant.tau_s": args.tau_factor * p.tau_s, "plant.tau_l": args.tau_factor * p.tau_l})
+    if args.mass_factor != 1.0:
+        sim["plant.load_mass"] = args.mass_factor * p.load_mass
+    if args.wind_mean or args.wind_turbulence:
+        sim.update({"wind.enabled": True, "wind.mean": args.wind_mean, "wind.turbulence": args.wind_turbulence,
+                    "wind.seed": args.seed})
+        if args.drag_area is not None:
+            sim["wind.drag_area"] = args.drag_area
+    return nodes, sim
+
+
+def run_graph(args, crane, params, limits) -> int:
+    from ..analysis.graph_loop import run_graph_loop
+    from ..nodes.parameters import ConfigurationError
+    from ..nodes.reference_planner import PlanRefused
+
+    nodes, sim = _graph_overrides(args, crane)
+    traj = trajectory_from_args(args, params, limits, args.dt)
+    try:
+        res = run_graph_loop(traj, crane.path, nodes, sim, args.initial_trolley_error or 0.0, args.settle)
+    except (ConfigurationError, PlanRefused) as exc:
+        raise CLIError(f"the graph refuses it: {exc}") from exc
+    res.meta.update(crane=crane.name, controller_arg=args.controller, seed=args.seed, tau_factor=args.tau_factor,
+                    mass_factor=args.mass_factor, wind_mean=args.wind_mean, wind_turbulence=args.wind_turbulence)
+    stem = f"{args.trajectory}_{args.controller.replace('+', '-')}_graph"
+    out = ensure_dir(args.out_dir)
+    write_run(res, out, stem)
+    plot_runs({args.controller.upper() + " (graph)": res}, os.path.join(out, stem + ".png"),
+              f"{args.trajectory}, {args.controller.upper()}, node graph objects, {crane.name}")
+    print(format_metrics(res.metrics))
+    print(f"controller: {res.meta['controller']}; enable: {res.meta['enable']}")
+    for pid, verdict, text in res.meta["outcomes"]:
+        print(f"plan {pid} {verdict}: {text}")
+    print(f"wrote {os.path.join(out, stem)}.csv/.metrics.json/.png")
+    if not res.meta["outcomes"] or res.meta["outcomes"][-1][1] != "finished":
+        print("the plan did not finish (see the controller's state above)")
+        return 1
+    return 0
+
+
 def run(args) -> int:
     crane, params, limits = crane_from_args(args)
+    if args.graph:
+        return run_graph(args, crane, params, limits)
     # the crane file's disturbance estimate, with a swing sensor only (Crane.process_noise_for)
     process = crane.process_noise_for(_swing_sensor(args, crane))
     if args.disturbance_lean is not None:

@@ -190,7 +190,8 @@ def goal_range_reason(goal, limits, margin: float = TRAVEL_MARGIN) -> str | None
     return None
 
 
-def _check(traj, params, limits, dt) -> None:
+def check_plan(traj, params, limits, dt) -> None:
+    """PlanRefused with the feasibility report unless ``traj`` keeps every limit on the control grid ``dt``."""
     try:
         report = feasibility.check_trajectory(traj, params, limits, dt)
     except (feasibility.InfeasibleTrajectoryError, ValueError) as exc:
@@ -213,7 +214,7 @@ def _timed(make, length, params, limits, opts: PlanningOptions, dt):
     if tf > opts.tf_max:
         raise PlanRefused(f"needs tf = {tf:.2f} s > planning.tf_max = {opts.tf_max:g} s")
     traj = make(tf)
-    _check(traj, params, limits, dt)
+    check_plan(traj, params, limits, dt)
     return traj
 
 
@@ -263,7 +264,7 @@ def plan_request(text: str, initial, params, limits, opts: PlanningOptions, dt: 
             if len(tokens) > 2:
                 raise PlanRefused(f"'{kind} [TF]' takes at most one argument, got {tokens[1:]}")
             traj = paper_trajectory(kind, _number(tokens[1], "TF") if len(tokens) == 2 else None)
-            _check(traj, params, limits, dt)
+            check_plan(traj, params, limits, dt)
             segments = [traj]
             if math.hypot(traj.start[0] - start[0], traj.start[1] - start[1]) > opts.start_tolerance:
                 segments = plan_goal(initial, traj.start, params, limits, opts, dt).segments + segments
@@ -282,7 +283,7 @@ def plan_request(text: str, initial, params, limits, opts: PlanningOptions, dt: 
             reason = goal_range_reason(traj.goal, limits)
             if reason:
                 raise PlanRefused(reason)
-            _check(traj, params, limits, dt)
+            check_plan(traj, params, limits, dt)
             return Plan([traj], f"semicircle R = {radius:g} m, tf = {tf:g} s, direction {direction:+d}")
     except TrajectoryError as exc:
         raise PlanRefused(str(exc)) from exc

@@ -1,0 +1,57 @@
+"""crane_sc.analysis.graph_loop and `crane-sc simulate --graph`: the node graph's objects offline, from a crane's
+params file (no ROS)."""
+import json
+import os
+
+import pytest
+
+from crane_sc.analysis.graph_loop import run_graph_loop
+from crane_sc.cli.main import main
+from crane_sc.core.trajectory import line, paper_trajectory
+from crane_sc.nodes.reference_planner import PlanRefused
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+LAB = os.path.join(ROOT, "config", "crane_sc.yaml")
+INDUSTRIAL = os.path.join(ROOT, "config", "industrial_crane.yaml")
+
+
+def test_paper1_through_the_graph_objects_tracks_like_the_node_graph():
+    res = run_graph_loop(paper_trajectory("paper1"), LAB)
+    m = res.metrics
+    print(f"\ngraph loop paper1: max {1e3 * m['max_load_error_m']:.2f} mm, RMS {1e3 * m['rms_load_error_m']:.2f} mm")
+    # measured 1.53 / 0.97 mm (seed 0); the node graph in sim time: 1.5-2.8 / 1.0-1.4 mm (test_graph's bound 5 / 2.5)
+    assert m["max_load_error_m"] < 5e-3 and m["rms_load_error_m"] < 2.5e-3
+    assert res.meta["outcomes"][-1][1] == "finished" and res.meta["controller"] == "tracking: tracking"
+    assert m["graph"]["controller.watchdog_trips"] == 0 and m["graph"]["rejections"] == 0
+    assert abs(res.t[0]) < 1e-9 and res.t[-1] == pytest.approx(15.0, abs=0.02)   # from the plan's start
+
+
+def test_the_industrial_crane_from_its_file_with_drives_off_their_data_sheet():
+    traj = line((20.0, 10.0), (17.0, 9.0), 20.0)
+    res = run_graph_loop(traj, INDUSTRIAL, sim={"plant.tau_s": 0.3, "plant.tau_l": 0.225, "noise_seed": 2})
+    m = res.metrics
+    print(f"\ngraph loop industrial, drives x1.5: max {1e3 * m['max_load_error_m']:.2f} mm, residual swing "
+          f"{m['residual_swing_deg']:.3f} deg")
+    assert res.meta["outcomes"][-1][1] == "finished", res.meta
+    assert m["max_load_error_m"] < 0.02 and m["residual_swing_deg"] < 0.1
+
+
+def test_a_crane_that_is_not_where_the_plan_starts_is_refused_as_the_graph_refuses_it(tmp_path, capsys):
+    # the reference rests where the load was measured, 0.5 m from where paper2 starts (the paper's loop lets the
+    # feedback pull the trolley onto the plan; the graph refuses the plan: a goal() / request() plans an approach)
+    with pytest.raises(PlanRefused, match="0.500. m away"):
+        run_graph_loop(paper_trajectory("paper2"), LAB, initial_trolley_error=0.5, t_settle=0.5)
+    assert main(["simulate", "--graph", "--trajectory", "paper2", "--initial-trolley-error", "0.5",
+                 "--out-dir", str(tmp_path)]) == 2
+    assert "the graph refuses it" in capsys.readouterr().err
+
+
+def test_simulate_graph_cli(tmp_path, capsys):
+    rc = main(["simulate", "--graph", "--trajectory", "paper3", "--controller", "smc", "--out-dir", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert rc == 0 and "plan 1 finished" in out, out
+    with open(tmp_path / "paper3_smc_graph.metrics.json") as fh:
+        doc = json.load(fh)
+    assert doc["meta"]["loop"] == "graph" and doc["meta"]["mode"] == "smc" and doc["metrics"]["max_load_error_m"] < 0.01
+    assert main(["simulate", "--graph", "--estimator", "truth", "--out-dir", str(tmp_path)]) == 2
+    assert "does not apply to --graph" in capsys.readouterr().err
