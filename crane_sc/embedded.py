@@ -155,7 +155,7 @@ class EmbeddedController:
 
     def reset(self) -> None:
         """Start afresh: new planner, solver, filter and controller from the parameters; the next ``step`` is the
-        first (its measurement initialises the filter, its load position the reference, at rest)."""
+        first (its measurement initialises the filter; the reference rests at initial_load.x, z)."""
         gen, ffv, est, fb = (self.values[n] for n in NODES)
         self.dt_ns = dt_ns(fb)
         self.dt = self.dt_ns * 1e-9
@@ -166,7 +166,7 @@ class EmbeddedController:
         # in the graph under sim time (Supervision.stamp_clock), so a rejected measurement coasts at once
         self.supervisor = FeedbackSupervisor(build_law(fb), self.dt_ns, seconds_ns(fb["stamp_tolerance"]),
                                              autostart=fb["autostart"], **supervisor_settings(fb, sim_time=True))
-        self.planner = None           # ReferencePlanner, from the first measurement
+        self.planner = None           # ReferencePlanner, from the first step
         self.t_ns = None              # stamp of the last step
         self._origin_ns = self._k_last = None
         self.last_estimate = None     # crane_estimator.runtime.Estimate of the last fused period
@@ -191,7 +191,10 @@ class EmbeddedController:
             if problem is not None:   # nothing to start from: no command but zero
                 self._reject(now, "measurement", *problem)
                 return self._answer(now, None)
-            self.planner = ReferencePlanner((float(measurement.s), float(measurement.l)))
+            # the reference rests where the generator's initial_load says until the first plan, as the node's does
+            # (a crane elsewhere is refused by enable(); resync() holds the reference where the load rests)
+            gen = self.values["trajectory_generator"]
+            self.planner = ReferencePlanner((gen["initial_load.x"], gen["initial_load.z"]))
             self._origin_ns = now
         self.t_ns = now
         cmd = self._references(now)

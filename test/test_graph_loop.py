@@ -37,9 +37,9 @@ def test_the_industrial_crane_from_its_file_with_drives_off_their_data_sheet():
 
 
 def test_a_crane_that_is_not_where_the_plan_starts_is_refused_as_the_graph_refuses_it(tmp_path, capsys):
-    # the reference rests where the load was measured, 0.5 m from where paper2 starts (the paper's loop lets the
-    # feedback pull the trolley onto the plan; the graph refuses the plan: a goal() / request() plans an approach)
-    with pytest.raises(PlanRefused, match="0.500. m away"):
+    # the trolley stands 0.5 m from where paper2 starts (the paper's loop lets the feedback pull it onto the plan;
+    # the graph's controller does not start tracking from there, as ~/enable refuses it)
+    with pytest.raises(PlanRefused, match="refuses to track: inconsistent state: trolley position is \\+0.50"):
         run_graph_loop(paper_trajectory("paper2"), LAB, initial_trolley_error=0.5, t_settle=0.5)
     assert main(["simulate", "--graph", "--trajectory", "paper2", "--initial-trolley-error", "0.5",
                  "--out-dir", str(tmp_path)]) == 2

@@ -23,6 +23,7 @@ from crane_sim.runtime import PlantRuntime
 from ..core import model
 from ..embedded import EmbeddedController, Measurement
 from ..nodes.parameters import ConfigurationError, file_values, seconds_ns, spec_values
+from ..nodes.reference_planner import PlanRefused
 from .closed_loop import LoopResult, _result
 from .metrics import run_metrics
 
@@ -33,6 +34,7 @@ _LEAD = 2
 
 
 def _sim_values(params_file, sim: dict, start, trolley_error: float) -> dict:
+    """crane_sim's values: the file's section, the load at rest at ``start`` (the generator's initial_load too)."""
     with open(params_file) as f:
         doc = yaml.safe_load(f) or {}
     declared = {s.name for s in SIM_SPECS}
@@ -47,10 +49,13 @@ def run_graph_loop(traj, params_file, params: dict | None = None, sim: dict | No
                    initial_trolley_error: float = 0.0, t_settle: float = 5.0) -> LoopResult:
     """Track ``traj`` with the node graph's objects (module docstring). ``params``: node parameters for
     EmbeddedController (e.g. ``{"mode": "smc"}``); ``sim``: crane_sim parameters (e.g. ``{"noise_seed": 3,
-    "plant.tau_s": 0.06}``). ConfigurationError for bad parameters; PlanRefused if the graph refuses the plan;
+    "plant.tau_s": 0.06}``). ConfigurationError for bad parameters; PlanRefused if the graph refuses the plan or
+    the controller refuses to track (a crane not at rest where the plan starts, as ~/enable refuses it);
     a run in which the controller stops still returns its result (``meta["controller"]`` says why)."""
-    ctrl = EmbeddedController(params, params_file=str(params_file))
-    v = _sim_values(params_file, sim or {}, traj.sample(0.0)[0], initial_trolley_error)
+    start = traj.sample(0.0)[0]
+    ctrl = EmbeddedController({"initial_load.x": float(start[0]), "initial_load.z": float(start[1]), **(params or {})},
+                              params_file=str(params_file))
+    v = _sim_values(params_file, sim or {}, start, initial_trolley_error)
     if v["rate_hz"] != ctrl.values["feedback_controller"]["rate_hz"]:
         raise ConfigurationError(f"crane_sim rate_hz {v['rate_hz']:g} differs from the controller's "
                                  f"{ctrl.values['feedback_controller']['rate_hz']:g}")
@@ -68,8 +73,9 @@ def run_graph_loop(traj, params_file, params: dict | None = None, sim: dict | No
         cmd = ctrl.step(t, Measurement(m.s, m.l, m.ds, m.dl, m.rope_force, m.swing))
         if k == _LEAD - 1:
             enabled = ctrl.enable()
-            if enabled[0]:
-                ctrl.follow(traj, getattr(traj, "name", "trajectory") or "trajectory")
+            if not enabled[0]:   # as ~/enable refuses it: the crane is not where the plan starts
+                raise PlanRefused(f"the controller refuses to track: {enabled[1]}")
+            ctrl.follow(traj, getattr(traj, "name", "trajectory") or "trajectory")
         if k >= _LEAD:   # from the plan's first period (t = plan_start) on
             _, y, vel = plant.true_state
             est, ff = ctrl.last_estimate, ctrl.last_feedforward
