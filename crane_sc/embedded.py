@@ -47,22 +47,21 @@ from crane_estimator.params import estimator_from_params, settings_from_params
 from crane_estimator.params import validate as validate_estimator
 from crane_estimator.runtime import EstimatorRuntime, MeasurementRejected
 
-from .core.model import load_state, output
+from .core.model import output
 from .core.solvers import SolverError
 from .nodes.feedback_params import SPECS as FEEDBACK_SPECS
 from .nodes.feedback_params import build_law, supervisor_settings
-from .nodes.feedback_supervisor import STOPPED, TRACKING, Command, FeedbackSupervisor, InputRejected
+from .nodes.feedback_supervisor import TRACKING, Command, FeedbackSupervisor, InputRejected
 from .nodes.feedforward_params import SPECS as FEEDFORWARD_SPECS
 from .nodes.feedforward_params import solver_from_params
 from .nodes.feedforward_params import validate as validate_feedforward
 from .nodes.feedforward_stream import ReferenceFollower, ReferenceRejected
 from .nodes.generator_params import SPECS as GENERATOR_SPECS
-from .nodes.generator_params import planning_options
 from .nodes.generator_params import validate as validate_generator
+from .nodes.generator_runtime import GeneratorRuntime
 from .nodes.parameters import ConfigurationError, crane_params, dt_ns, file_values, limits, seconds_ns, spec_values
 from .registry import NODES as REGISTRY
-from .nodes.reference_planner import (Plan, PlanRefused, ReferencePlanner, check_plan, goal_range_reason, is_at_rest,
-                                     plan_job)
+from .nodes.reference_planner import Plan, PlanRefused, check_plan, is_at_rest, plan_job
 
 __all__ = ["EmbeddedController", "Measurement", "Command", "PlanRefused", "ConfigurationError", "NODES"]
 
@@ -159,26 +158,24 @@ class EmbeddedController:
         gen, ffv, est, fb = (self.values[n] for n in NODES)
         self.dt_ns = dt_ns(fb)
         self.dt = self.dt_ns * 1e-9
-        self.crane, self.limits, self.options = crane_params(gen), limits(gen), planning_options(gen)
+        self.crane, self.limits = crane_params(gen), limits(gen)
         self.follower = ReferenceFollower(solver_from_params(ffv), self.dt_ns, seconds_ns(ffv["stamp_tolerance"]))
         self.estimator = EstimatorRuntime(estimator_from_params(est), settings_from_params(est))
         # each step is one period of the caller's clock: periods without a command are judged on the stamps, as
         # in the graph under sim time (Supervision.stamp_clock), so a rejected measurement coasts at once
         self.supervisor = FeedbackSupervisor(build_law(fb), self.dt_ns, seconds_ns(fb["stamp_tolerance"]),
                                              autostart=fb["autostart"], **supervisor_settings(fb, sim_time=True))
-        self.planner = None           # ReferencePlanner, from the first step
+        self.generator = None         # GeneratorRuntime, from the first step (its grid's origin)
         self.t_ns = None              # stamp of the last step
-        self._origin_ns = self._k_last = None
         self.last_estimate = None     # crane_estimator.runtime.Estimate of the last fused period
         self.last_command = None      # Command of the last step
         self.last_feedforward = None  # FeedforwardSample of the last period
         self.plan_start = None        # start of the last plan installed, s
-        self._plan_id = 0
-        self._goals = {}              # plan id -> goal (x, z) in m, until the plan ends
+        self.plan_status = deque(maxlen=self._history)  # (event, plan id, text) as /crane/plan_status has them
         self.outcomes = deque(maxlen=self._history)     # (plan id, 'finished' | 'failed', text)
         self.rejections = deque(maxlen=self._history)   # (t in s, input, kind, reason)
         self.events = deque(maxlen=self._history)       # (level, text) of the estimator and the controller
-        self.counts = {"steps": 0, "missed_periods": 0, "caught_up_periods": 0}
+        self.counts = {"steps": 0}
         self._reported = None
 
     # ------------------------------------------------------------------------------------------ one period
@@ -187,15 +184,13 @@ class EmbeddedController:
         problem = _problem(measurement)
         now = int(round(float(t) * 1e9))
         self.counts["steps"] += 1
-        if self.planner is None:
+        if self.generator is None:
             if problem is not None:   # nothing to start from: no command but zero
                 self._reject(now, "measurement", *problem)
                 return self._answer(now, None)
-            # the reference rests where the generator's initial_load says until the first plan, as the node's does
-            # (a crane elsewhere is refused by enable(); resync() holds the reference where the load rests)
-            gen = self.values["trajectory_generator"]
-            self.planner = ReferencePlanner((gen["initial_load.x"], gen["initial_load.z"]))
-            self._origin_ns = now
+            # the grid starts here; the reference rests where the generator's initial_load says until the first
+            # plan, as the node's does (a crane elsewhere: enable() refuses, resync() holds it where the load rests)
+            self.generator = GeneratorRuntime(self.values["trajectory_generator"], self.dt_ns, now)
         self.t_ns = now
         cmd = self._references(now)
         if problem is None:
@@ -206,29 +201,27 @@ class EmbeddedController:
         return self._answer(now, cmd or tick)
 
     def _references(self, now: int) -> Command | None:
-        """The generator's references of the periods up to ``now`` through the feedforward into the supervisor."""
-        k = (now - self._origin_ns + self.follower.tol_ns) // self.dt_ns
-        if self._k_last is not None and k <= self._k_last:
-            return None   # the same period again, or the clock went back: the supervisor judges the estimate
-        first = k if self._k_last is None else self._k_last + 1
-        caught = min(k - first, self.values["trajectory_generator"]["max_catch_up"])
-        self.counts["missed_periods"] += k - first - caught
-        self.counts["caught_up_periods"] += caught
-        self._k_last = k
+        """The generator's references of the periods up to ``now`` (those missed first, as the node catches up)
+        through the feedforward into the supervisor."""
+        # (the caller's time is rounded to the nearest period of the grid: a clock that jitters stays on it)
+        refs = self.generator.on_tick(now + self.dt_ns // 2)
         cmd = None
-        for j in range(k - caught, k + 1):
-            t_j = self._origin_ns + j * self.dt_ns
-            for pid in self.planner.advance(t_j):
-                self._outcome(pid)
-            points = self.planner.samples(t_j, self.dt_ns, 3)[:, :3, :]
+        for t_j, samples in refs:
             try:
-                ff = self.follower.process(t_j, points)
+                ff = self.follower.process(t_j, samples[:, :3, :])
             except (ReferenceRejected, SolverError) as exc:
                 self._reject(now, "reference", getattr(exc, "kind", "solver_error"), str(exc))
                 continue
             self.last_feedforward = ff
             cmd = self.supervisor.on_feedforward(now, ff) or cmd
+        self._statuses()
         return cmd
+
+    def _statuses(self) -> None:
+        for event, pid, text in self.generator.drain_statuses():
+            self.plan_status.append((event, pid, text))
+            if event in ("finished", "failed"):
+                self.outcomes.append((pid, event, text))
 
     def _measure(self, now: int, m: Measurement) -> Command | None:
         est_rt, sup = self.estimator, self.supervisor
@@ -248,6 +241,7 @@ class EmbeddedController:
         if est is None:
             return None
         self.last_estimate = est
+        self.generator.on_estimate(now, est.t_ns, est.y, est.v, est.std)   # (the node subscribes to it too)
         fb, ukf = self.values["feedback_controller"], est_rt.ukf
         sup.a_d = ukf.disturbance_accel if fb["disturbance.compensate"] else 0.0
         if fb["drives.use_estimate"] and ukf.tracks_drives:
@@ -261,7 +255,7 @@ class EmbeddedController:
     def _answer(self, now: int, cmd: Command | None) -> Command:
         if cmd is None:   # nothing new this period: the drives hold the last command
             cmd = Command(self.supervisor.previous, "hold", None, False)
-        if self.planner is not None:
+        if self.generator is not None:
             self.estimator.on_command(now, cmd.u)
         state = (self.supervisor.state, self.supervisor.reason)
         if state != self._reported:
@@ -287,91 +281,96 @@ class EmbeddedController:
         self.supervisor.stop(reason)
 
     def goal(self, x: float, z: float) -> str:
-        """Plan the load to rest at (x, z) in m from the next period (re-planned smoothly while moving); returns the
-        plan's description. Raises PlanRefused with the reason (out of range, infeasible, not tracking)."""
-        return self._plan("goal", (float(x), float(z)))
+        """Plan the load to rest at (x, z) in m, as /crane/goal (at rest: from the period after the next; moving: a
+        smooth re-plan planning.lead_time ahead); returns the plan's description, the start is ``plan_start``.
+        Raises PlanRefused with the reason (out of range, infeasible, not tracking). A goal where the reference
+        rests is no move: its message says so."""
+        goal = (float(x), float(z))
+        self._require_tracking()
+        reason = self.generator.goal_reason(goal)
+        if reason:
+            raise PlanRefused(reason)
+        t_next = self.generator.origin_ns + self.generator.next_tick(self.t_ns) * self.dt_ns
+        rest = self.planner.sample(t_next)
+        if not self.planner.busy(t_next) and is_at_rest(rest) and math.dist(rest[0], goal) < 1e-6:
+            return "already at rest at the goal ({:.3f}, {:.3f}) m".format(*goal)
+        return self._plan(f"goal ({goal[0]:.3f}, {goal[1]:.3f}) m", ("goal", goal), need_rest=False)
 
     def request(self, text: str) -> str:
         """Plan a request of the generator's grammar (e.g. 'paper1', 'semicircle R TF DIR'), as /crane/
-        trajectory_request; returns the plan's description or raises PlanRefused."""
-        return self._plan("request", str(text))
+        trajectory_request (only at rest); returns the plan's description or raises PlanRefused."""
+        self._require_tracking()
+        return self._plan(f"request {str(text).strip()!r}", ("request", str(text)), need_rest=True)
 
     def follow(self, trajectory, name: str = "trajectory") -> str:
-        """Run a load trajectory of one's own (crane_sc.core.trajectory: ``sample(t)`` -> (5, 2), ``tf``) from the
-        next period; it must start at rest where the reference rests (within planning.start_tolerance) and keep
-        every limit on the control grid, as the generator checks its plans. Returns the description (the start
-        time is ``plan_start``); PlanRefused with the reason."""
-        t_start = self._plan_start("follow")
-        initial = self.planner.sample(t_start)
+        """Run a load trajectory of one's own (crane_sc.core.trajectory: ``sample(t)`` -> (5, 2), ``tf``) as a plan:
+        it must start at rest where the reference rests (within planning.start_tolerance) and keep every limit on
+        the control grid, as the generator checks its plans. Returns the description; PlanRefused with the
+        reason."""
+        self._require_tracking()
+        gen = self.generator
+        pid = gen.new_id()
+        prepared = gen.schedule(self.t_ns, pid, name, need_rest=True)
+        if prepared is None:
+            return self._refused()
+        initial, t_start, generation = prepared
         start = trajectory.sample(0.0)
         off = math.dist(initial[0], start[0])
-        if not is_at_rest(initial) or not is_at_rest(start) or off > self.options.start_tolerance:
-            raise PlanRefused(f"{name} does not start at rest where the load rests ({off:.4f} m away, or moving): "
-                              "goal() first")
-        check_plan(trajectory, self.crane, self.limits, self.dt)
-        return self._install(Plan([trajectory], f"{name} in {trajectory.tf:.2f} s"), t_start)
+        error = None
+        if not is_at_rest(start) or off > gen.options.start_tolerance:
+            error = f"it does not start at rest where the load rests ({off:.4f} m away, or moving): goal() first"
+        else:
+            try:
+                check_plan(trajectory, self.crane, self.limits, self.dt)
+            except PlanRefused as exc:
+                error = str(exc)
+        plan = Plan([trajectory], f"{name} in {trajectory.tf:.2f} s")
+        return self._installed(gen.install(self.t_ns, pid, name, plan, error, t_start, generation), plan)
 
-    def _plan_start(self, what: str) -> int:
-        """The node-clock time a new plan starts (the next period; while moving a planning budget later)."""
-        if self.planner is None:
+    def _require_tracking(self) -> None:
+        if self.generator is None:
             raise PlanRefused("no step yet: the load position is unknown")
         if self.supervisor.state != TRACKING:
             raise PlanRefused(f"the controller is not tracking ({self.supervisor.state}: {self.supervisor.reason}); "
                               "enable() first")
-        t_next = self._origin_ns + (self._k_last + 1) * self.dt_ns
-        if self.planner.busy(t_next):   # moving: the re-plan starts a planning budget ahead, as the node's
-            lead = self.values["trajectory_generator"]["planning.lead_time"]
-            t_next += int(math.ceil(lead / self.dt - 1e-9)) * self.dt_ns
-        return t_next
 
-    def _plan(self, kind: str, what) -> str:
-        t_start = self._plan_start(kind)
-        initial = self.planner.sample(t_start)
-        if kind == "goal" and is_at_rest(initial) and math.dist(initial[0], what) < 1e-6:
-            return "already at rest at the goal ({:.3f}, {:.3f}) m".format(*what)
-        plan, reason, _ = plan_job(kind, what, initial, self.crane, self.limits, self.options, self.dt)
-        if plan is None:
-            raise PlanRefused(reason)
-        return self._install(plan, t_start)
+    def _plan(self, what: str, job: tuple, need_rest: bool) -> str:
+        """The generator's scheduling and installation (GeneratorRuntime) around plan_job, run at once."""
+        gen = self.generator
+        pid = gen.new_id()
+        prepared = gen.schedule(self.t_ns, pid, what, need_rest)
+        if prepared is None:
+            return self._refused()
+        initial, t_start, generation = prepared
+        plan, error, _ = plan_job(job[0], job[1], initial, gen.crane, gen.limits, gen.options, self.dt)
+        return self._installed(gen.install(self.t_ns, pid, what, plan, error, t_start, generation), plan)
 
-    def _install(self, plan, t_start: int) -> str:
-        self._plan_id += 1
-        plan.plan_id = self._plan_id
-        self.planner.install(plan, t_start)
+    def _installed(self, t_start, plan) -> str:
+        if t_start is None:
+            return self._refused()
         self.plan_start = t_start * 1e-9
-        self._goals[plan.plan_id] = tuple(plan.segments[-1].sample(plan.segments[-1].tf)[0])
+        self._statuses()
         return plan.description
 
-    def _outcome(self, pid: int) -> None:
-        goal = self._goals.pop(pid, None)
-        est = self.last_estimate
-        if goal is None or est is None:
-            return
-        x2, z2 = output(est.y)
-        err = math.hypot(x2 - goal[0], z2 - goal[1])
-        tol = self.values["trajectory_generator"]["planning.goal_tolerance"]
-        verdict = "finished" if err <= tol else "failed"
-        self.outcomes.append((pid, verdict, f"reference at rest at ({goal[0]:.3f}, {goal[1]:.3f}) m, estimated "
-                                            f"load at ({x2:.3f}, {z2:.3f}) m ({err * 1e3:.1f} mm off)"))
+    def _refused(self):
+        last = self.generator.last_status
+        self._statuses()
+        raise PlanRefused(last.split(": ", 1)[1] if ": " in last else last)
 
     def resync(self) -> tuple:
         """Hold the reference where the load rests now (the generator's ~/resync, after a stop away from the
-        plan): (True, message) or (False, why not: the load moves or swings, its swing is unknown)."""
-        est, gen = self.last_estimate, self.values["trajectory_generator"]
-        if est is None or self.supervisor.state != STOPPED:
-            return False, "no state estimate yet" if est is None else f"the controller is {self.supervisor.state}"
-        x2, z2, dx2, dz2 = load_state(est.y, est.v)
-        swing = est.y[1] * math.hypot(math.sqrt(self.crane.g / est.y[1]) * est.y[2], est.v[2])
-        if math.hypot(dx2, dz2) > gen["resync.max_speed"] or swing > gen["resync.max_speed"]:
-            return False, f"the load moves or swings (peak speed {max(math.hypot(dx2, dz2), swing):.3f} m/s)"
-        if est.std[2] > gen["resync.max_swing_std"]:
-            return False, f"the swing is unknown (std {est.std[2]:.3g} rad)"
-        outside = goal_range_reason((x2, z2), self.limits)
-        if outside:
-            return False, "load outside the workspace: " + outside
-        self.planner.hold((x2, z2))
-        self._goals.clear()
-        return True, f"holding at ({x2:.3f}, {z2:.3f}) m"
+        plan): (True, message) or (False, why not: no recent estimate, the load moves or swings, its swing is
+        unknown, it is outside the workspace)."""
+        if self.generator is None:
+            return False, "no step yet"
+        ok, why = self.generator.resync(self.t_ns)
+        self._statuses()
+        return ok, why
+
+    @property
+    def planner(self):
+        """The generator's ReferencePlanner (the desired load trajectory on the step clock), None before a step."""
+        return None if self.generator is None else self.generator.planner
 
     # ------------------------------------------------------------------------------------------ state
     @property
@@ -389,8 +388,11 @@ class EmbeddedController:
         return None if self.last_estimate is None else output(self.last_estimate.y)
 
     def diagnostics(self) -> dict:
-        """Every counter: this object's, the estimator's (``estimator.``) and the controller's (``controller.``)."""
+        """Every counter: this object's, the generator's (``generator.``), the estimator's (``estimator.``) and the
+        controller's (``controller.``)."""
         out = dict(self.counts)
+        if self.generator is not None:
+            out.update({f"generator.{k}": v for k, v in self.generator.counts.items()})
         out.update({f"estimator.{k}": v for k, v in self.estimator.counts.items()})
         out.update({f"controller.{k}": v for k, v in self.supervisor.counts.items()})
         return out

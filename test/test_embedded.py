@@ -103,7 +103,7 @@ def test_one_bad_sample_and_missed_periods_do_not_stop_a_moving_crane():
                    skip={600, 601, 602})   # three periods the caller did not run: the drives held the command
     assert loop.ctrl.state == "tracking", loop.ctrl.reason
     d = loop.ctrl.diagnostics()
-    assert d["rejected_measurement_nonfinite"] == 1 and d["caught_up_periods"] == 3, d
+    assert d["rejected_measurement_nonfinite"] == 1 and d["generator.caught_up_ticks"] == 3, d
     # the filter predicted through the rejected period and the three skipped ones (one and three bridged)
     assert d["estimator.bridged_predicts"] == 4 and d["controller.watchdog_trips"] == 0, d
     err = np.hypot(log[:, 1] - log[:, 6], log[:, 2] - log[:, 7])

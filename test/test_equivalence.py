@@ -79,9 +79,9 @@ def _offline(t0_ns: int, plan_start_ns: int, track_from: int) -> np.ndarray:
         m = driver.measurement
         cmd = ctrl.step(driver.t_ns * 1e-9, Measurement(m.s, m.l, m.ds, m.dl, m.rope_force, m.swing))
         out.append(cmd.u)
-        if driver.t_ns == plan_start_ns - DT_NS:   # the generator installed it for its next period
+        if driver.t_ns == plan_start_ns - 2 * DT_NS:   # at rest a plan starts the period after the next
             ctrl.request("paper1")
-            assert ctrl.plan_start * 1e9 == plan_start_ns
+            assert round(ctrl.plan_start * 1e9) == plan_start_ns
         driver.on_command(0, cmd.u, driver.answers(None, None))
         driver.lockstep_step()
     return np.array(out)

@@ -279,12 +279,12 @@ def test_resync_holds_where_the_crane_stopped_and_refuses_when_unsafe(rig):
     rig.tick(300)                                              # moving
     y, v = (14.2, 4.3, 0.01), (-0.3, 0.2, 0.0)
     est_pub.publish(estimate_msg(rig.clock.now_ns, y, v))
-    assert rig.ros.wait_for(lambda: rig.gen._estimate is not None, 5.0)
+    assert rig.ros.wait_for(lambda: rig.gen.runtime.load_estimate() is not None, 5.0)
     r = call()
     assert not r.success and "moves" in r.message               # the load still moves
     y, v = (14.2, 4.3, 0.001), (0.0, 0.0, 0.0)
     est_pub.publish(estimate_msg(rig.clock.now_ns, y, v))
-    assert rig.ros.wait_for(lambda: rig.gen._estimate[2] == 0.0, 5.0)
+    assert rig.ros.wait_for(lambda: rig.gen.runtime.load_estimate()[2] == 0.0, 5.0)
     r = call()
     assert r.success, r.message
     rig.tick(2)
@@ -296,7 +296,7 @@ def test_resync_holds_where_the_crane_stopped_and_refuses_when_unsafe(rig):
     for bad_l in (0.0, -1.0):
         est_pub.publish(estimate_msg(rig.clock.now_ns, (14.2, bad_l, 0.0), (0.0, 0.0, 0.0)))
     assert rig.ros.wait_for(lambda: rig.gen.diag.counters["invalid_messages"] == invalid + 2, 5.0)
-    assert rig.gen._estimate[1] == pytest.approx((x, z)) and call().success
+    assert rig.gen.runtime.load_estimate()[1] == pytest.approx((x, z)) and call().success
 
 
 # ---------------------------------------------------------------------------------- planning off the tick

@@ -29,7 +29,7 @@ from .metrics import run_metrics
 
 __all__ = ["run_graph_loop"]
 
-#: periods before the plan: the first initialises the filter and the reference, the second feeds enable()
+#: periods before the request: the first initialises the filter and the reference, the second feeds enable()
 _LEAD = 2
 
 
@@ -65,7 +65,7 @@ def run_graph_loop(traj, params_file, params: dict | None = None, sim: dict | No
     driver.begin_lockstep()
     driver.published(0, 0)   # (offline the answer is the controller's next command by construction)
     dt, mass = ctrl.dt, plant.config.params.load_mass
-    n = _LEAD + 1 + int(round((traj.tf + t_settle) / dt))
+    n = _LEAD + 2 + int(round((traj.tf + t_settle) / dt))   # (at rest a plan starts the period after the next)
     rows, enabled = [], None
     for k in range(n):
         t = driver.t_ns * 1e-9
@@ -76,7 +76,7 @@ def run_graph_loop(traj, params_file, params: dict | None = None, sim: dict | No
             if not enabled[0]:   # as ~/enable refuses it: the crane is not where the plan starts
                 raise PlanRefused(f"the controller refuses to track: {enabled[1]}")
             ctrl.follow(traj, getattr(traj, "name", "trajectory") or "trajectory")
-        if k >= _LEAD:   # from the plan's first period (t = plan_start) on
+        if ctrl.plan_start is not None and driver.t_ns >= round(ctrl.plan_start * 1e9):   # from the plan's start
             _, y, vel = plant.true_state
             est, ff = ctrl.last_estimate, ctrl.last_feedforward
             yh = est.y if est is not None else (np.nan,) * 3
