@@ -6,6 +6,8 @@ FeedbackSupervisor settings of a set of values, so the node and every other user
 """
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 
 from ..core.control import (DAMP_Q, DAMP_R, MODES, ControllerConfigError, FeedbackLaw, LQRController,
@@ -16,6 +18,9 @@ from .parameters import (CRANE_SPECS, DIAGNOSTICS_SPEC, DRIVER_SPECS, LIMIT_SPEC
 
 __all__ = ["SPECS", "LAW_KEYS", "MAX_GAINS", "build_law", "damping_report", "tolerances", "supervisor_settings"]
 
+# the defaults are the runtime objects' own (one place for each): the supervisor's tolerances and bounds, the law's
+_TOL, _SUP, _DAMP = EnableTolerances(), Supervision(), DampSettings()
+_LAW = {k: p.default for k, p in inspect.signature(FeedbackLaw).parameters.items()}
 SPECS = (
     ParamSpec("rate_hz", 100.0, "control rate in Hz; dt = 1/rate_hz must equal the feedforward's (rate limit "
               "per period, watchdog tick)", (1.0, 1000.0), read_only=True),
@@ -37,31 +42,37 @@ SPECS = (
               "(t - dt - tol, t + tol] of an estimate stamped t)", (0.0, 0.1), read_only=True),
     ParamSpec("stamp_future_tolerance", 0.05, "s an input stamp may lie ahead of the node clock before it is "
               "dropped", (0.0, 10.0)),
-    ParamSpec("enable.max_position_error", 0.05, "largest |s - s_d|, |l - l_d| in m from which tracking may start",
+    ParamSpec("enable.max_position_error", _TOL.position,
+              "largest |s - s_d|, |l - l_d| in m from which tracking may start",
               (0.0, 100.0)),
-    ParamSpec("enable.max_angle_error", 0.05, "largest |phi - phi_d| in rad from which tracking may start",
+    ParamSpec("enable.max_angle_error", _TOL.angle, "largest |phi - phi_d| in rad from which tracking may start",
               (0.0, 3.2)),
-    ParamSpec("enable.max_velocity_error", 0.05, "largest |s' - s'_d|, |l' - l'_d| in m/s to start tracking",
+    ParamSpec("enable.max_velocity_error", _TOL.velocity, "largest |s' - s'_d|, |l' - l'_d| in m/s to start tracking",
               (0.0, 100.0)),
-    ParamSpec("enable.max_swing_rate_error", 0.1, "largest |phi' - phi'_d| in rad/s to start tracking",
+    ParamSpec("enable.max_swing_rate_error", _TOL.swing_rate, "largest |phi' - phi'_d| in rad/s to start tracking",
               (0.0, 100.0)),
-    ParamSpec("enable.max_swing_std", 0.01, "largest std of the estimated swing angle in rad (effort of "
+    ParamSpec("enable.max_swing_std", _TOL.swing_std, "largest std of the estimated swing angle in rad (effort of "
               "/crane/state_estimate) to start tracking, and to damp; beyond it while moving the crane stops (the "
               "swing is unknown: a re-initialised estimator, foreign commands, a load-cell fault)", (1e-6, 10.0)),
-    ParamSpec("supervision.max_tracking_error", 0.25, "m: the estimated load position further than this from "
+    ParamSpec("supervision.max_tracking_error", _SUP.max_tracking_error,
+              "m: the estimated load position further than this from "
               "the desired one stops the crane (ramp: the plan no longer describes it)", (0.001, 100.0)),
-    ParamSpec("supervision.max_saturation_time", 0.5, "s of saturated tracking commands in a row after which the "
+    ParamSpec("supervision.max_saturation_time", _SUP.max_saturation_ns * 1e-9,
+              "s of saturated tracking commands in a row after which the "
               "crane stops (it cannot follow the plan within the limits)", (0.01, 60.0)),
     ParamSpec("supervision.coast", True, "a period without a state estimate (a late or lost one): command the "
               "feedforward plus the last feedback correction (the driver never waits); false with a lockstep "
               "simulator as the clock source (crane_sim sim_time.publish_clock), which waits for every answer"),
-    ParamSpec("stop.swing_aware", True, "stop a moving crane along a stop trajectory of the load from its desired "
+    ParamSpec("stop.swing_aware", _SUP.swing_aware_stop,
+              "stop a moving crane along a stop trajectory of the load from its desired "
               "state (servo-constraint feedforward, within the limits; the load ends at rest) where the inputs "
               "allow it; false: always the velocity ramp (it leaves the load swinging)"),
-    ParamSpec("damp.probe_distance", 0.1, "m: ~/damp with the side of the swing unknown first moves the load this "
+    ParamSpec("damp.probe_distance", _DAMP.probe_distance,
+              "m: ~/damp with the side of the swing unknown first moves the load this "
               "far and back, swing-free (servo-constraint feedforward), so that the trolley's acceleration shows it",
               (0.005, 2.0)),
-    ParamSpec("damp.rest_speed", 0.01, "m/s: ~/damp reports the load at rest once the peak speed of its swing "
+    ParamSpec("damp.rest_speed", _DAMP.rest_speed,
+              "m/s: ~/damp reports the load at rest once the peak speed of its swing "
               "and its speed stay below this for 1 s (below trajectory_generator resync.max_speed)", (1e-4, 1.0)),
     ParamSpec("damp.q_diag", list(DAMP_Q), "state weights of the damping LQR (damped hold, ~/damp; Eq. 37) on "
               "[s, l, phi, s', l', phi'] errors in SI units, >= 0; default: swing damping ratio 0.5-0.75 over the "
@@ -78,11 +89,14 @@ SPECS = (
               "stale (drives.timeout): crane.tau_s, tau_l. Off by default: offline it removes most of a drive "
               "mismatch, but in the node graph one run in nine ended 0.1 m off (README, robustness)"),
     ParamSpec("drives.timeout", 0.5, "s: a drive estimate older than this is not used", (0.001, 60.0)),
-    ParamSpec("integral.gain", 0.0, "1/s: integral action on the estimated load position (lqr, smc): the trolley's "
+    ParamSpec("integral.gain", _LAW["integral_gain"],
+              "1/s: integral action on the estimated load position (lqr, smc): the trolley's "
               "reference moves by gain x the integral of the load's horizontal error; 0: off", (0.0, 10.0)),
-    ParamSpec("integral.limit", 0.5, "m: largest trolley reference shift of the integral action (anti-windup; it "
+    ParamSpec("integral.limit", _LAW["integral_limit"],
+              "m: largest trolley reference shift of the integral action (anti-windup; it "
               "does not integrate while the command is limited either)", (0.0, 100.0)),
-    ParamSpec("lqr.grid_step", 0.1, "rope-length spacing in m of the precomputed LQR gains (scheduled on the "
+    ParamSpec("lqr.grid_step", _LAW["grid_step"],
+              "rope-length spacing in m of the precomputed LQR gains (scheduled on the "
               "desired rope length)", (0.001, 10.0)),
     ParamSpec("smc.theta_a", [1.0, 0.0, 0.0, 1.0], "SMC Theta_a (Eq. 40), 2x2 row-major, dimensionless "
               "(Table 3: I2)"),

@@ -11,6 +11,7 @@ from .reference_planner import PlanningOptions, goal_range_reason
 
 __all__ = ["SPECS", "planning_options", "validate"]
 
+_PLAN = PlanningOptions()   # the defaults are the planner's own (one place for each)
 SPECS = (
     ParamSpec("rate_hz", 100.0, "reference rate in Hz; dt = 1/rate_hz is the servo-constraint step (Sect. 4)",
               (1.0, 1000.0), read_only=True),
@@ -18,20 +19,22 @@ SPECS = (
               read_only=True),
     ParamSpec("initial_load.z", 4.0, "load position z2 in m (down) held at rest until the first goal",
               (0.1, 100.0), read_only=True),
-    ParamSpec("planning.mode", "min_time", "transition time: 'min_time' (shortest feasible tf times "
+    ParamSpec("planning.mode", _PLAN.mode, "transition time: 'min_time' (shortest feasible tf times "
               "planning.time_margin) or 'mean_speed' (path length / planning.mean_speed)",
               choices=("min_time", "mean_speed")),
-    ParamSpec("planning.mean_speed", 0.3, "mean load speed in m/s in 'mean_speed' mode", (0.01, 5.0)),
-    ParamSpec("planning.tf_min", 0.5, "shortest transition time of a plan in s", (0.05, 600.0)),
-    ParamSpec("planning.tf_max", 120.0, "longest transition time of a plan in s", (0.1, 3600.0)),
-    ParamSpec("planning.time_margin", 1.1, "factor (>= 1) on the minimum feasible transition time", (1.0, 10.0)),
-    ParamSpec("planning.check_dt", 0.05, "sampling step of the min-time search in s (the chosen plan is "
+    ParamSpec("planning.mean_speed", _PLAN.mean_speed, "mean load speed in m/s in 'mean_speed' mode", (0.01, 5.0)),
+    ParamSpec("planning.tf_min", _PLAN.tf_min, "shortest transition time of a plan in s", (0.05, 600.0)),
+    ParamSpec("planning.tf_max", _PLAN.tf_max, "longest transition time of a plan in s", (0.1, 3600.0)),
+    ParamSpec("planning.time_margin", _PLAN.time_margin,
+              "factor (>= 1) on the minimum feasible transition time", (1.0, 10.0)),
+    ParamSpec("planning.check_dt", _PLAN.check_dt, "sampling step of the min-time search in s (the chosen plan is "
               "checked again on the control grid dt)", (0.001, 1.0)),
     ParamSpec("planning.lead_time", 0.3, "a re-plan while moving starts this many s ahead (planning budget)",
               (0.0, 5.0)),
     ParamSpec("max_catch_up", 10, "periods a late tick publishes the samples of (the stream keeps its stamps "
               "contiguous); a longer stall leaves a gap that restarts the feedforward", (0, 1000)),
-    ParamSpec("planning.start_tolerance", 1e-3, "distance in m beyond which a paper trajectory gets an approach "
+    ParamSpec("planning.start_tolerance", _PLAN.start_tolerance,
+              "distance in m beyond which a paper trajectory gets an approach "
               "line from the current load position", (1e-6, 1.0)),
     ParamSpec("resync.max_speed", 0.02, "~/resync only when the estimated load speed and the peak speed of its "
               "swing are below this, m/s", (1e-4, 1.0)),
