@@ -28,6 +28,7 @@ RETIRED = {"process_noise.s": "process_noise.drive_accel_s", "process_noise.l": 
 
 _UKF_DEFAULTS = {k: p.default for k, p in inspect.signature(SwingEstimator).parameters.items()}
 _RUNTIME_DEFAULTS = EstimatorSettings(dt_ns=10_000_000)
+_WEIGH_OVERLOAD = WeighingSettings(rated_mass=0.0).overload
 _PN = _UKF_DEFAULTS["process_noise"]
 SPECS = (
     ParamSpec("rate_hz", 100.0, "rate of /joint_states in Hz; dt = 1/rate_hz is the filter period (one predict "
@@ -37,7 +38,8 @@ SPECS = (
     ParamSpec("swing_sensor", False, "the crane has a swing sensor: fuse the rope angle phi (rad) of joint swing in "
               "/joint_states when a sample carries it (it removes the rope force's sign ambiguity and makes the "
               "disturbance force observable)", read_only=True),
-    ParamSpec("disturbance.lean_std", NODE_LEAN_STD, "rad: with swing_sensor, estimate the horizontal force on the load "
+    ParamSpec("disturbance.lean_std", NODE_LEAN_STD,
+              "rad: with swing_sensor, estimate the horizontal force on the load "
               "(wind) as a Gauss-Markov state whose stationary std is the lean it causes, a_d = g x this "
               "(crane_estimator.ukf; without the swing sensor it is not observable and not estimated); published on "
               "topics.disturbance_estimate. 0: not estimated", (0.0, 0.5), read_only=True),
@@ -79,23 +81,31 @@ SPECS = (
     ParamSpec("load.rated_mass", 0.0, "kg: the crane's rated load; a weighed load above load.overload times it is an "
               "overload (swing unverified: the controller does not move it); 0: no rating, no overload check",
               (0.0, 1e6), read_only=True),
-    ParamSpec("load.overload", 1.1, "fraction of load.rated_mass above which a weighed load is an overload (hoists' "
+    ParamSpec("load.overload", _WEIGH_OVERLOAD,
+              "fraction of load.rated_mass above which a weighed load is an overload (hoists' "
               "overload cut-outs: 1.1)", (1.0, 10.0), read_only=True),
     ParamSpec("load.min_mass", 0.0, "kg: a weighed mass below this is no load on the hook (the mass in use stays)",
               (0.0, 1e6), read_only=True),
-    ParamSpec("initial.at_rest", True, "the load hangs still at the first measurement: start at phi = 0 with the "
+    ParamSpec("initial.at_rest", _RUNTIME_DEFAULTS.at_rest_first,
+              "the load hangs still at the first measurement: start at phi = 0 with the "
               "filter's tight default uncertainty; false: phi = 0 with std initial.swing_std", read_only=True),
-    ParamSpec("initial.swing_std", 0.05, "initial std of phi in rad when the swing is unknown (initial.at_rest "
+    ParamSpec("initial.swing_std", _RUNTIME_DEFAULTS.unknown_std[2],
+              "initial std of phi in rad when the swing is unknown (initial.at_rest "
               "false, and every re-initialisation)", (1e-6, 1.0), read_only=True),
-    ParamSpec("initial.swing_rate_std", 0.05, "initial std of phi' in rad/s when the swing is unknown",
+    ParamSpec("initial.swing_rate_std", _RUNTIME_DEFAULTS.unknown_std[5],
+              "initial std of phi' in rad/s when the swing is unknown",
               (1e-6, 10.0), read_only=True),
-    ParamSpec("stamp_tolerance", 1e-3, "s: a /joint_states stamp gap must be n dt within this, else it is dropped "
+    ParamSpec("stamp_tolerance", _RUNTIME_DEFAULTS.stamp_tol_ns * 1e-9,
+              "s: a /joint_states stamp gap must be n dt within this, else it is dropped "
               "(off grid); covers the driver's update-loop jitter", (0.0, 0.1)),
-    ParamSpec("rope_force_tolerance", 2e-3, "s: a /rope_force is fused with the /joint_states whose stamp is this "
+    ParamSpec("rope_force_tolerance", _RUNTIME_DEFAULTS.force_tol_ns * 1e-9,
+              "s: a /rope_force is fused with the /joint_states whose stamp is this "
               "close, whichever arrives first", (0.0, 0.1)),
-    ParamSpec("future_tolerance", 0.05, "s: /joint_states stamped later than the node clock plus this are "
+    ParamSpec("future_tolerance", _RUNTIME_DEFAULTS.future_ns * 1e-9,
+              "s: /joint_states stamped later than the node clock plus this are "
               "dropped", (0.0, 10.0)),
-    ParamSpec("max_gap", 0.5, "s: a stamp gap up to this is bridged by repeated predicts; a longer one "
+    ParamSpec("max_gap", _RUNTIME_DEFAULTS.max_gap_ns * 1e-9,
+              "s: a stamp gap up to this is bridged by repeated predicts; a longer one "
               "re-initialises the filter", (0.0, 60.0)),
     ParamSpec("resync_time", _RUNTIME_DEFAULTS.resync_ns * 1e-9, "s with only off-grid or backward /joint_states "
               "(none on the grid) after which the next one re-initialises the filter (a restarted driver or "
