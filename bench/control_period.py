@@ -36,7 +36,8 @@ def _time_mode(mode, p, lim, traj, meas, cmds):
     stream = FeedforwardStream(make_solver("gc3", p, DT))
     stream.start(0.0, traj.sample(0.0))
     est = SwingEstimator(p, DT, measurement_noise=MeasurementNoise.from_sensors(SensorNoise()))
-    est.reset((meas[0].s, meas[0].l, 0.0))
+    y0 = traj.sample(0.0)[0]   # the load at rest at the start: s = x2, l = z2
+    est.reset((float(y0[0]), float(y0[1]), 0.0))
     law = FeedbackLaw(mode, p, lim, DT, schedule=True)
     refs = [traj.sample((k + 1) * DT) for k in range(len(meas))]
     out = {"total": np.empty(len(meas)), "feedforward": np.empty(len(meas)), "ukf": np.empty(len(meas)),
@@ -44,7 +45,7 @@ def _time_mode(mode, p, lim, traj, meas, cmds):
     clock = time.perf_counter_ns
     for k in range(len(meas)):
         t0 = clock()
-        est.predict(cmds[k - 1] if k else (0.0, 0.0))
+        est.predict(cmds[k])   # meas[k] is the state the plant reached holding cmds[k]
         est.update(meas[k])
         t1 = clock()
         ff = stream.advance(refs[k])

@@ -67,7 +67,9 @@ from typing import Optional
 
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
-from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter, unscented_transform
+from scipy.linalg.lapack import dgesv as _gesv
+from scipy.linalg.lapack import dpotrf as _potrf
 
 from crane_sc.core import model
 from crane_sc.core.params import STATE_NAMES, CraneParams, Limits, SensorNoise, check_vector
@@ -100,6 +102,25 @@ ROPE_FORCE_RELATIVE = 0.008
 NODE_TAU_RATE, NODE_LEAN_STD = 0.01, 0.02
 #: measurement channels in order; ds, dl only with ``use_velocity=True``, swing only with ``swing_sensor=True``
 MEASUREMENT_NAMES = ("s", "l", "rope_force", "ds", "dl", "swing")
+
+
+#: the state row of each measurement channel that is a state (the rope force is computed)
+_MEASURED_STATE = {"s": 0, "l": 1, "ds": 3, "dl": 4, "swing": _PHI}
+
+
+def _all_finite(a) -> bool:
+    """All entries of the array ``a`` finite. A finite sum of squares proves it (a NaN or an infinity makes it NaN or
+    infinite) at half the cost of np.isfinite; only a non-finite sum (or an overflow of it) needs the entry test."""
+    r = a.ravel()
+    return math.isfinite(np.dot(r, r)) or bool(np.isfinite(a).all())
+
+
+def _columns(values, k: int) -> np.ndarray:
+    """The (len(values), k) array with each value along its row: an operand of the sigma points' rows (see the
+    models, SwingEstimator._fx)."""
+    c = np.empty((len(values), k))
+    c.T[:] = values
+    return c
 
 
 class EstimatorError(ValueError):
@@ -184,18 +205,143 @@ class ProcessNoise:
         _pos(self.mass_std, "ProcessNoise.mass_std")
 
 
+def _unscented_transform(sigmas, Wm, Wc, noise_cov=None, mean_fn=None, residual_fn=None, weighted=None):
+    """filterpy.kalman.unscented_transform for plain means and residuals (the filter's): x = Wm sigmas,
+    P = y^T diag(Wc) y + noise_cov with y = sigmas - x. diag(Wc) y is applied as a row scaling, the same products
+    without building and multiplying the (2n+1)^2 diagonal matrix; ``weighted(Wc, y)`` may do it (_BatchUKF's, with
+    the weights broadcast once)."""
+    if mean_fn is not None or residual_fn not in (None, np.subtract):
+        return unscented_transform(sigmas, Wm, Wc, noise_cov, mean_fn, residual_fn)
+    x = np.dot(Wm, sigmas)
+    y = sigmas - x
+    P = np.dot(y.T, y * Wc[:, np.newaxis] if weighted is None else weighted(Wc, y))
+    if noise_cov is not None:
+        P += noise_cov
+    return x, P
+
+
+class _SigmaPoints(MerweScaledSigmaPoints):
+    """filterpy's Merwe scaled sigma points (its weights, order and square root U of (lambda + n) P) built with
+    three array operations: x, then x + U[k], then x - U[k] for all rows k at once. filterpy loops over the 2n
+    points in Python (x - (-U[k]), the same number); it draws sigma points twice a period, a fifth of the cost."""
+
+    def __init__(self, n, alpha, beta, kappa, sqrt_method):
+        super().__init__(n, alpha=alpha, beta=beta, kappa=kappa, sqrt_method=sqrt_method)
+        lambda_ = self.alpha ** 2 * (n + self.kappa) - n   # as filterpy's sigma_points computes it
+        self._scale = np.array(lambda_ + n)   # 0-d: numpy multiplies by it at 2/3 the cost of a Python float
+
+    def sigma_points(self, x, P):
+        """The (2n+1, n) sigma points of the mean x (n,) and covariance P (n, n)."""
+        n = self.n
+        if n != np.size(x):
+            raise ValueError(f"expected size(x) {n}, but size is {np.size(x)}")
+        U = self.sqrt(self._scale * P)
+        sigmas = np.empty((2 * n + 1, n))
+        sigmas[0] = x
+        np.add(x, U, out=sigmas[1:n + 1])
+        np.subtract(x, U, out=sigmas[n + 1:])
+        return sigmas
+
+
 class _BatchUKF(UnscentedKalmanFilter):
-    """filterpy's UKF with the process model evaluated for all sigma points in one call (``fx`` takes and
-    returns the (2n+1, n) array of sigma points) and the cross covariance as one matrix product; filterpy
-    loops over the sigma points in Python there (3x the cost of the whole filter step). Same equations;
-    residuals are plain differences. The measurement model is batched by SwingEstimator.update."""
+    """filterpy's UKF with the process and measurement models evaluated for all sigma points in one call (``fx``
+    and ``hx`` take the (2n+1, n) array of sigma points and return (2n+1, n) and (2n+1, dim z)) and the cross
+    covariance as one matrix product; filterpy loops over the sigma points in Python there (3x the cost of the
+    whole filter step). Same equations; residuals are plain differences. Also:
+
+    - the unscented transforms by _unscented_transform (filterpy's, without the diagonal weight matrix);
+    - the gain K = Pxz S^-1 and S^-1 y (for the NIS) by one LU solve with S instead of filterpy's inv(S) and
+      products (``SI`` = inv(S) is computed only if read);
+    - the prior, posterior and measurement are kept as references, not copies: x and P are only ever replaced
+      by new arrays (here and in SwingEstimator), never changed in place."""
+
+    _SI = None
+
+    def __init__(self, *args, **kwargs):
+        self._wc_rows = {}   # see _weighted
+        super().__init__(*args, **kwargs)
+
+    @property
+    def SI(self):
+        """inv(S) of the last update (filterpy's attribute; computed on demand, the filter uses a solve)."""
+        if self._SI is None:
+            self._SI = np.linalg.inv(self.S)
+        return self._SI
+
+    @SI.setter
+    def SI(self, value):
+        self._SI = value
 
     def compute_process_sigmas(self, dt, fx=None, **fx_args):
         sigmas = self.points_fn.sigma_points(self.x, self.P)
         self.sigmas_f = (self.fx if fx is None else fx)(sigmas, dt, **fx_args)
 
+    def _weighted(self, Wc, y):
+        """diag(Wc) y: each row of ``y`` times its weight, as an elementwise product with the weights broadcast to
+        the shape of ``y`` once (numpy broadcasts a column at twice the cost of a same-shape product)."""
+        rows = self._wc_rows.get(y.shape)
+        if rows is None or rows[0] is not Wc:
+            rows = self._wc_rows[y.shape] = (Wc, np.broadcast_to(Wc[:, np.newaxis], y.shape).copy())
+        return rows[1] * y
+
     def cross_variance(self, x, z, sigmas_f, sigmas_h):
-        return ((sigmas_f - x) * self.Wc[:, None]).T @ (sigmas_h - z)
+        return np.dot(self._weighted(self.Wc, sigmas_f - x).T, sigmas_h - z)
+
+    def predict(self, dt=None, UT=None, fx=None, **fx_args):
+        """filterpy's predict: sigma points of (x, P) through fx, their unscented transform plus Q, and the sigma
+        points of the prediction for the update."""
+        if dt is None:
+            dt = self._dt
+        self.compute_process_sigmas(dt, fx, **fx_args)
+        if UT is None:
+            self.x, self.P = _unscented_transform(self.sigmas_f, self.Wm, self.Wc, self.Q, self.x_mean, self.residual_x,
+                                                 self._weighted)
+        else:
+            self.x, self.P = UT(self.sigmas_f, self.Wm, self.Wc, self.Q, self.x_mean, self.residual_x)
+        self.sigmas_f = self.points_fn.sigma_points(self.x, self.P)
+        self.x_prior, self.P_prior = self.x, self.P
+
+    def update(self, z, R=None, UT=None, hx=None, **hx_args):
+        """filterpy's update with a batched ``hx``: S = Pzz + R, K = Pxz S^-1, x += K y, P -= K S K^T; also
+        ``SIy`` = S^-1 y for the normalised innovation squared y^T S^-1 y."""
+        if z is None:
+            self.z = np.array([[None] * self._dim_z]).T
+            self.x_post, self.P_post = self.x, self.P
+            return
+        if hx is None:
+            hx = self.hx
+        if R is None:
+            R = self.R
+        elif np.isscalar(R):
+            R = np.eye(self._dim_z) * R
+        self.sigmas_h = np.atleast_2d(hx(self.sigmas_f, **hx_args))
+        if UT is None:
+            zp, self.S = _unscented_transform(self.sigmas_h, self.Wm, self.Wc, R, self.z_mean, self.residual_z,
+                                              self._weighted)
+        else:
+            zp, self.S = UT(self.sigmas_h, self.Wm, self.Wc, R, self.z_mean, self.residual_z)
+        Pxz = self.cross_variance(self.x, zp, self.sigmas_f, self.sigmas_h)
+        self.y = y = self.residual_z(z, zp)
+        n = Pxz.shape[0]
+        rhs = np.empty((Pxz.shape[1], n + 1))
+        rhs[:, :n] = Pxz.T
+        rhs[:, n] = y
+        # S^-1 [Pxz^T | y] from one LU factorisation (LAPACK gesv, as numpy's inv; singular S fails as there)
+        _, _, sol, info = _gesv(self.S, rhs)
+        if info > 0:
+            raise np.linalg.LinAlgError("Singular matrix")
+        if info < 0:
+            raise ValueError(f"illegal value in argument {-info} of gesv")
+        self.SI = None
+        self.K = sol[:, :n].T   # Kalman gain
+        self.SIy = sol[:, n]
+        self.x = self.state_add(self.x, np.dot(self.K, y))
+        self.P = self.P - np.dot(self.K, np.dot(self.S, self.K.T))
+        self.z = z
+        self.x_post, self.P_post = self.x, self.P
+        self._log_likelihood = None
+        self._likelihood = None
+        self._mahalanobis = None
 
 
 class SwingEstimator:
@@ -254,9 +400,9 @@ class SwingEstimator:
         self.use_velocity, self.swing_sensor = bool(use_velocity), bool(swing_sensor)
         self._channels = MEASUREMENT_NAMES[:3] + (MEASUREMENT_NAMES[3:5] if self.use_velocity else ()) \
             + (("swing",) if self.swing_sensor else ())
-        self._model_row = tuple(MEASUREMENT_NAMES.index(c) for c in self._channels)   # channel -> row of _hx
         self._r = np.array([getattr(measurement_noise, n) for n in self._channels]) ** 2
         self._r_cache = {}
+        self._hx_plans, self._columns_cache = {}, {}   # see _measured_rows, _drive_columns
         if not isinstance(process_noise, ProcessNoise):
             raise EstimatorError("process_noise must be a ProcessNoise")
         self.process_noise = process_noise
@@ -287,8 +433,8 @@ class SwingEstimator:
             for i in (self._tau, self._tau + 1):
                 self._q_fixed[i, i] = process_noise.tau_rate ** 2 * self.dt
         self.recoveries = 0  #: how often a non-positive-definite covariance had to be repaired
-        points = MerweScaledSigmaPoints(_N, alpha=_pos(alpha, "alpha"), beta=float(beta), kappa=float(kappa),
-                                        sqrt_method=self._sqrt)
+        points = _SigmaPoints(_N, alpha=_pos(alpha, "alpha"), beta=float(beta), kappa=float(kappa),
+                              sqrt_method=self._sqrt)
         self._ukf = _BatchUKF(dim_x=_N, dim_z=len(self._channels), dt=self.dt, hx=self._hx, fx=self._fx,
                               points=points)
         self._set_q()
@@ -308,68 +454,113 @@ class SwingEstimator:
         self._ukf.Q = q
 
     # ------------------------------------------------------------------------------ model hooks
+    # Both models take all 2n + 1 sigma points at once, as the rows of the transposed (n, k) array: one numpy
+    # operation per term for all points. On 15 points an operation costs its call (about 0.5 us), not its
+    # arithmetic, so the constants that combine with whole rows are (2, k) arrays (_columns, _drive_columns):
+    # numpy broadcasts a (2, 1) column at twice the cost of a same-shape operand.
     def _fx(self, sigmas, dt, u):
-        """Eq. 7 over dt with u held, for all sigma points at once (rows of ``sigmas``): RK4 substeps on the
-        (6, n) transposed array, the drive accelerations clipped as the drives do."""
-        p, alim = self.p, self._alim
-        h = dt / self._substeps
-
-        dist, rate = self.disturbance, 1.0 / self.process_noise.disturbance_time
-
-        def f(x):
-            d = np.empty_like(x)
-            d[0:3] = x[3:6]
-            dds, ddl = self._drive_acc(x, u)
-            d[3], d[4], d[5] = dds, ddl, model.swing_rhs(x[0:3], x[3:6], dds, p)
-            d[6:] = 0.0   # mu and the time-constant ratios: random walks (process noise only)
-            if dist:      # the horizontal force on the load (crane_sim.plant) and its Gauss-Markov decay
-                d[5] += x[_AD] * np.cos(x[2]) / x[1]
-                d[_AD] = -rate * x[_AD]
-            return d
-
+        """Eq. 7 over dt with u held, for all sigma points at once (rows of ``sigmas``): classic RK4 substeps on
+        the (n, k) transposed array, the drive accelerations clipped as the drives do."""
         x = sigmas.T.copy()
+        # the command and the drives' time constants are constant over the period (the tracked ones random walks)
+        u, drives = _columns(u, x.shape[1]), self._drives(x)
+        h = dt / self._substeps
         for _ in range(self._substeps):
-            k1 = f(x)
-            k2 = f(x + (0.5 * h) * k1)
-            k3 = f(x + (0.5 * h) * k2)
-            k4 = f(x + h * k3)
+            k1 = self._rates(x, u, drives)
+            k2 = self._rates(x + (0.5 * h) * k1, u, drives)
+            k3 = self._rates(x + (0.5 * h) * k2, u, drives)
+            k4 = self._rates(x + h * k3, u, drives)
             x += (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
         return x.T
+
+    def _rates(self, x, u, drives):
+        """x' of the (n, k) state columns ``x`` for the (2, k) command ``u`` and the ``drives`` of _drives (Eq. 7):
+
+        s'', l'' = (u - v) / tau, clipped (Eq. 3, 4);  phi'' = (-g sin(phi) - 2 phi' l' - cos(phi) s'') / l
+        (model.swing_rhs), + a_d cos(phi) / l with the disturbance, whose Gauss-Markov decay is a_d' = -a_d / T."""
+        d = np.zeros(x.shape)   # mu and the time-constant ratios: random walks (process noise only)
+        d[0:3] = x[3:6]
+        d[3:5] = self._drive_acc(x[3:5], u, drives)
+        d[5] = model.swing_rhs(x[0:3], x[3:6], d[3], self.p)
+        if self.disturbance:   # the horizontal force on the load (crane_sim.plant) and its Gauss-Markov decay
+            d[5] += x[_AD] * np.cos(x[2]) / x[1]
+            d[_AD] = -(1.0 / self.process_noise.disturbance_time) * x[_AD]
+        return d
 
     def _hx(self, sigmas, u, idx=(0, 1, 2)):
         """Measurements of the channels ``idx`` (positions in the filter's channels) of all sigma points (rows of
         ``sigmas``) at once; the drive accelerations in F_S are clipped as in the process model."""
         x = sigmas.T
-        dds, ddl = self._drive_acc(x, u)
-        force = model.rope_force_from_accelerations(x[0:3], x[3:6], dds, ddl, self.p)
-        if self.disturbance:
-            force = force + self.p.load_mass * x[_AD] * np.sin(x[2])
-        full = (x[0], x[1], x[6] * force, x[3], x[4], x[2])   # in the order of MEASUREMENT_NAMES
-        rows = self._model_row
-        return np.stack([full[rows[i]] for i in idx], axis=1)
+        rows, j = self._measured_rows(idx)
+        z = x[rows]   # the channels that are states; the rope force's row is computed
+        if j is not None:
+            z[j] = self._rope_force(x, _columns(u, x.shape[1]))
+        return z.T
 
-    def _drive_acc(self, x, u):
-        """(s'', l'') of the drives (Eq. 3, 4, clipped as the drives do) for the (n, k) state columns ``x``: with the
-        model's time constants, or the tracked ones."""
-        if self._tau is None:
-            return model.drive_accelerations(x[3:5], u, self.p, self._alim)
-        # a sigma point's time constant no shorter than half an RK4 step (stable; a real drive is never that fast)
-        tau_s = np.maximum(self.p.tau_s * x[self._tau], self._tau_floor)
-        tau_l = np.maximum(self.p.tau_l * x[self._tau + 1], self._tau_floor)
-        dds, ddl = (u[0] - x[3]) / tau_s, (u[1] - x[4]) / tau_l
-        if self._alim is None:
-            return dds, ddl
-        a_s, a_l = self._alim
-        return np.clip(dds, -a_s, a_s), np.clip(ddl, -a_l, a_l)
+    def _rope_force(self, x, u):
+        """The rope force of the (n, k) state columns ``x`` for the (2, k) command ``u``:
+
+        F_S = mu m (g cos(phi) - s'' sin(phi) - l'' + l phi'^2) (+ mu m a_d sin(phi)),
+
+        the load's acceleration along the rope of model.rope_force_from_accelerations (Eq. 7, 8) without its terms
+        that cancel (sin^2 + cos^2, phi''): the same value to round-off in a third of the operations."""
+        m, g = self.p.load_mass, self.p.g
+        dds, ddl = self._drive_acc(x[3:5], u, self._drives(x))
+        sp, cp, l, dphi = np.sin(x[2]), np.cos(x[2]), x[1], x[5]
+        force = m * (g * cp - dds * sp - ddl + l * dphi * dphi)
+        if self.disturbance:   # the horizontal force m a_d on the load: its component along the rope
+            force += m * x[_AD] * sp
+        return x[6] * force
+
+    def _measured_rows(self, idx):
+        """(state rows of the channels ``idx``, the position of the rope force among them or None); cached."""
+        plan = self._hx_plans.get(idx)
+        if plan is None:
+            names = [self._channels[i] for i in idx]
+            rows = [_MEASURED_STATE.get(n, 0) for n in names]   # (row 0: a placeholder for the rope force)
+            plan = self._hx_plans[idx] = (rows, names.index("rope_force") if "rope_force" in names else None)
+        return plan
+
+    @staticmethod
+    def _drive_acc(v, u, drives):
+        """(s'', l'') = (u - v) / tau of the drives (Eq. 3, 4; model.drive_accelerations) for the (2, k) rows ``v``
+        of s', l' and the ``drives`` (tau, limits) of _drives, clipped to the limits as the drives do."""
+        tau, limits = drives
+        acc = (u - v) / tau
+        return acc if limits is None else np.minimum(np.maximum(acc, limits[0]), limits[1])
+
+    def _drives(self, x):
+        """The drives' (tau, limits) for the (n, k) state columns ``x``: tau = (tau_s, tau_l) as (2, k) rows, the
+        model's or the tracked ones; limits the (2, k) rows (-limit, +limit) of (s'', l''), or None (pure Eq. 7)."""
+        tau, limits = self._drive_columns(x.shape[1])
+        if self._tau is not None:
+            # a sigma point's time constant no shorter than half an RK4 step (stable; a real drive is never that fast)
+            tau = np.maximum(tau * x[self._tau:self._tau + 2], self._tau_floor)
+        return tau, limits
+
+    def _drive_columns(self, k):
+        """The model's (tau_s, tau_l) and the limits (-, +) as (2, k) rows for k sigma points, read-only: built
+        once per k and time constants rather than in every model call (4 us a period)."""
+        key = (k, self.p.tau_s, self.p.tau_l)
+        c = self._columns_cache.get(key)
+        if c is None:
+            tau = _columns((self.p.tau_s, self.p.tau_l), k)
+            limits = None if self._alim is None else (-_columns(self._alim, k), _columns(self._alim, k))
+            for a in (tau,) + (limits or ()):
+                a.flags.writeable = False
+            c = self._columns_cache[key] = (tau, limits)
+        return c
 
     def _sqrt(self, a):
         """Matrix square root for the sigma points; a non-PD covariance is repaired, never propagated."""
         a = 0.5 * (a + a.T)
-        if np.all(np.isfinite(a)):    # numpy's Cholesky does not check finiteness
-            try:
-                return np.linalg.cholesky(a).T   # the upper factor, as filterpy's sigma points expect
-            except np.linalg.LinAlgError:
-                pass
+        if _all_finite(a):    # Cholesky does not check finiteness
+            # LAPACK potrf directly: numpy's cholesky (the same lower factor) costs 5x its call overhead here
+            c, info = _potrf(a, lower=1, clean=1)
+            if info == 0:
+                return c.T   # the upper factor, as filterpy's sigma points expect
+            if info < 0:
+                raise ValueError(f"illegal value in argument {-info} of potrf")
         return np.linalg.cholesky(self._repair(a)).T
 
     def _repair(self, a):
@@ -417,7 +608,9 @@ class SwingEstimator:
         if not self._ready:
             raise EstimatorError("call reset() first")
         u = _vec(u, 2, "command u = (u_s, u_l) in m/s")
-        x0, p0 = self._ukf.x.copy(), self._ukf.P.copy()
+        # the last valid estimate for a failed step: references suffice, the filter's x and P are only ever replaced
+        # by new arrays (_BatchUKF, _check, reset, set_load_mass, forget_swing, assign), never changed in place
+        x0, p0 = self._ukf.x, self._ukf.P
         self._predicted = False  # a failed predict leaves no valid sigma points for update()
         self._set_q()
         self._guarded(x0, p0, lambda: self._ukf.predict(u=u))
@@ -450,7 +643,7 @@ class SwingEstimator:
             # a second update of the period: filterpy's update uses sigmas_f, which must describe the current
             # (corrected) estimate, not the prediction, or the first measurement would be counted twice
             self._ukf.sigmas_f = self._ukf.points_fn.sigma_points(self._ukf.x, self._ukf.P)
-        x0, p0 = self._ukf.x.copy(), self._ukf.P.copy()
+        x0, p0 = self._ukf.x, self._ukf.P   # (references: see predict)
         self._correct(idx, vals, x0, p0)
         if gate is None:
             return ()
@@ -468,13 +661,9 @@ class SwingEstimator:
         return rejected
 
     def _correct(self, idx, vals, x0, p0) -> None:
-        # filterpy calls hx once per sigma point, in the order of sigmas_f: hand it the rows of one batch call
-        def step():
-            rows = iter(self._hx(self._ukf.sigmas_f, self._u, idx))   # inside the guard: it may overflow too
-            self._ukf.update(vals, R=self._noise(idx), hx=lambda _s: next(rows))
-        self._guarded(x0, p0, step)
-        res = self._ukf.y
-        self._nis = float(res @ self._ukf.SI @ res)
+        u, hx = self._u, self._hx   # _BatchUKF.update evaluates hx for all sigma points at once, inside the guard
+        self._guarded(x0, p0, lambda: self._ukf.update(vals, R=self._noise(idx), hx=lambda s: hx(s, u, idx)))
+        self._nis = float(self._ukf.y @ self._ukf.SIy)   # y^T S^-1 y
         self._corrected, self._last_idx = True, idx
 
     def innovation(self, name: str) -> float | None:
@@ -576,7 +765,8 @@ class SwingEstimator:
         for i, val in enumerate(raw):
             if val is None:
                 continue
-            if isinstance(val, bool) or not isinstance(val, (int, float, np.floating, np.integer)) \
+            if (type(val) is not float and (isinstance(val, bool)
+                                            or not isinstance(val, (int, float, np.floating, np.integer)))) \
                     or not math.isfinite(val):
                 raise EstimatorError(f"measurement {self._channels[i]} must be a finite number, got {val!r}")
             idx.append(i)
@@ -601,9 +791,10 @@ class SwingEstimator:
         end of predict, the corrected one at the next predict), and _sqrt repairs it there."""
         f = self._ukf
         P = 0.5 * (f.P + f.P.T)
-        if not (np.all(np.isfinite(f.x)) and np.all(np.isfinite(P))) or not f.x[1] > 0.0 \
-                or not abs(f.x[_PHI]) < _MAX_SWING or not f.x[6] > 0.0 \
-                or (self._tau is not None and not np.all(f.x[self._tau:] > 0.0)):
+        x = f.x.tolist()
+        if not (_all_finite(f.x) and _all_finite(P)) or not x[1] > 0.0 \
+                or not abs(x[_PHI]) < _MAX_SWING or not x[6] > 0.0 \
+                or (self._tau is not None and not all(r > 0.0 for r in x[self._tau:])):
             bad, f.x, f.P = f.x, x0, p0
             raise EstimatorDivergedError(f"UKF diverged (state {bad!r}; the last valid estimate is kept)")
         f.P = P
