@@ -330,7 +330,7 @@ def test_reference_stamps_stay_contiguous_while_goals_are_planned(ros):  # noqa:
     pub = ros.publisher(PointStamped, "/crane/goal", publisher_qos("goal"))
     assert ros.wait_matched(pub) and gen.worker.wait_ready(30.0)
     ros.spin_for(0.5)
-    n0 = len(arrivals)
+    n0, missed0 = len(arrivals), gen.diag.counters["missed_ticks"]   # (waiting for the worker spins nothing)
     for goal in ((13.0, 5.0), (15.0, 4.0), (13.0, 5.0), (15.0, 4.0)):
         pub.publish(point_msg(0, *goal))
         ros.spin_for(1.5)
@@ -343,7 +343,7 @@ def test_reference_stamps_stay_contiguous_while_goals_are_planned(ros):  # noqa:
           f"late ticks")
     assert len(planned) == 4 and any(p.startswith("accepted") for p in planned), planned
     assert np.all(gaps == DT), sorted(set(gaps.tolist()))
-    assert gen.diag.counters["missed_ticks"] == 0
+    assert gen.diag.counters["missed_ticks"] == missed0
 
 
 def test_a_late_tick_publishes_the_periods_it_missed(rig):

@@ -82,6 +82,7 @@ def test_the_classes_share_one_base_and_the_counters_derive_from_them():
         assert issubclass(cls, Rejected) and cls.KINDS
         exc = cls(cls.KINDS[0], "why")
         assert exc.kind == cls.KINDS[0] and str(exc) == "why" and isinstance(exc, ValueError)
-    assert rejection_kinds(MessageError, "no_clock", MeasurementRejected)[:6] == (*MessageError.KINDS, "no_clock")
+    n = len(MessageError.KINDS)
+    assert rejection_kinds(MessageError, "no_clock", MeasurementRejected)[:n + 1] == (*MessageError.KINDS, "no_clock")
     assert len(set(rejection_kinds(MessageError, ReferenceRejected))) == len(rejection_kinds(MessageError,
                                                                                              ReferenceRejected))

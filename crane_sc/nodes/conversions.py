@@ -32,9 +32,9 @@ __all__ = [
 
 
 class MessageError(Rejected):
-    """An invalid message (joint names, sizes, values that are not finite or out of range, timing fields)."""
+    """An invalid message (joint names, sizes, values that are not finite, timing fields)."""
 
-    KINDS = ("names", "size", "nonfinite", "range", "timing")
+    KINDS = ("names", "size", "nonfinite", "timing")
 
 
 def _finite(values, what: str) -> np.ndarray:

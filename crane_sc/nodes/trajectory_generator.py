@@ -104,6 +104,11 @@ class TrajectoryGenerator(CraneNode):
     def last_status(self) -> str:
         return self.runtime.last_status
 
+    # the model, limits and planning options in force (the runtime's; they follow run-time parameter changes)
+    crane = property(lambda self: self.runtime.crane)
+    limits = property(lambda self: self.runtime.limits)
+    options = property(lambda self: self.runtime.options)
+
     def _check(self, v: dict) -> None:
         validate(v)
         if self.board is not None:
