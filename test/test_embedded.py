@@ -61,7 +61,7 @@ def test_tracks_paper1_like_the_graph_and_reports_where_the_load_is():
     loop = Loop()
     loop.start()
     assert loop.ctrl.request("paper1").startswith("paper1")
-    log = loop.run(16.0)
+    log = loop.run(13.5)
     err = np.hypot(log[:, 1] - log[:, 6], log[:, 2] - log[:, 7])
     print(f"\nembedded paper1: max {1e3 * err.max():.2f} mm, RMS {1e3 * np.sqrt(np.mean(err ** 2)):.2f} mm, "
           f"residual swing {math.degrees(np.abs(log[-300:, 3]).max()):.4f} deg")
@@ -73,7 +73,7 @@ def test_tracks_paper1_like_the_graph_and_reports_where_the_load_is():
     assert verdict == "finished" and "(11.000, 7.000)" in text, text
     assert loop.ctrl.state == "tracking" and not loop.ctrl.rejections
     d = loop.ctrl.diagnostics()
-    assert d["controller.tracking_commands"] >= 1590 and d["controller.watchdog_trips"] == 0, d
+    assert d["controller.tracking_commands"] >= 1340 and d["controller.watchdog_trips"] == 0, d
 
 
 def test_a_measurement_that_turns_to_garbage_stops_the_crane_swing_aware_on_an_exact_zero():
@@ -81,7 +81,7 @@ def test_a_measurement_that_turns_to_garbage_stops_the_crane_swing_aware_on_an_e
     loop.start()
     loop.ctrl.request("paper1")
     loop.run(4.0)   # at speed
-    log = loop.run(8.0, corrupt=lambda t: _meas(loop.m, s=math.nan))
+    log = loop.run(6.0, corrupt=lambda t: _meas(loop.m, s=math.nan))
     kinds = {k for _, what, k, _ in loop.ctrl.rejections}
     assert kinds == {"nonfinite"}, loop.ctrl.rejections
     assert loop.ctrl.state == "stopped" and "watchdog: state estimate older than 0.1 s" in loop.ctrl.reason
@@ -99,7 +99,7 @@ def test_one_bad_sample_and_missed_periods_do_not_stop_a_moving_crane():
     loop.start()
     loop.ctrl.request("paper1")
     loop.run(3.0)
-    log = loop.run(13.0, corrupt=lambda t: _meas(loop.m, dl=math.inf) if abs(t - 4.0) < 1e-6 else None,
+    log = loop.run(8.0, corrupt=lambda t: _meas(loop.m, dl=math.inf) if abs(t - 4.0) < 1e-6 else None,
                    skip={600, 601, 602})   # three periods the caller did not run: the drives held the command
     assert loop.ctrl.state == "tracking", loop.ctrl.reason
     d = loop.ctrl.diagnostics()
@@ -118,7 +118,7 @@ def test_stop_resync_and_go_again():
     loop.run(1.0)
     loop.ctrl.stop()
     assert loop.ctrl.state == "stopping"
-    log = loop.run(6.0)
+    log = loop.run(4.0)
     assert loop.ctrl.state == "stopped" and log[-1, 4:6].tolist() == [0.0, 0.0]
     ok, why = loop.ctrl.enable()
     # the reference went on to the goal, the load stopped 2.1 m before it
@@ -130,7 +130,7 @@ def test_stop_resync_and_go_again():
     x, z = loop.ctrl.planner.sample(loop.ctrl.t_ns)[0]           # where the reference holds the load
     assert loop.ctrl.goal(x, z).startswith("already at rest")   # a zero-length move is no error
     loop.ctrl.goal(x, z + 1.0)                                    # a pure hoist
-    loop.run(8.0)
+    loop.run(5.0)
     assert loop.ctrl.outcomes[-1][1] == "finished", loop.ctrl.outcomes
 
 

@@ -32,7 +32,7 @@ DT_NS = 10_000_000
 #: the controller as crane_bringup runs it in sim time: starts by itself, no coasting (the lockstep waits)
 CONTROLLER = {"mode": "lqr", "autostart": True, "supervision.coast": False}
 SIM = {"sim_time.publish_clock": True, "noise_seed": 3}
-PERIODS = 1300   # 13 s: the plan (10 s) starts a few tenths of a second in
+PERIODS = 1100   # 11 s: the plan (10 s) starts a few tenths of a second in
 
 
 def _moving(msg) -> bool:
@@ -92,6 +92,7 @@ def test_the_graph_in_sim_time_commands_what_its_objects_command_offline(ros):  
     assert t_js[:3] == [t_js[0], t_js[0] + DT_NS, t_js[0] + 2 * DT_NS]
     track_from = int(np.argmax(np.any(graph != 0.0, axis=1)))
     assert track_from <= 2, graph[:5]
+    assert plan_start + 10 * 10**9 <= t_js[0] + PERIODS * DT_NS, "the plan must end within the compared periods"
     offline = _offline(t_js[0], plan_start, track_from)
     diff = np.abs(graph - offline).max(axis=1)
     first = int(np.argmax(diff > 1e-12)) if (diff > 1e-12).any() else None

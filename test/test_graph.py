@@ -200,7 +200,8 @@ def test_under_wind_the_graph_holds_the_load_on_the_path_with_a_swing_sensor(bri
     path = tmp_path / "windy.yaml"
     path.write_text(yaml.safe_dump(doc))
     b = bringup(["--params-file", str(path), "--sim-time", "--trajectory", "paper1", "--controller", "sc+lqr",
-                 "--settle", "7", "--out-dir", str(tmp_path), "--no-plot", "--deadline", "150"], deadline_s=170.0)
+                 "--settle", "7", "--out-dir", str(tmp_path), "--no-plot", "--deadline", "150", "--one-process"],
+                deadline_s=170.0)
     assert b.wait(170.0) == 0, b.output
     res = json.loads((tmp_path / "graph_paper1_sc-lqr.json").read_text())
     m = res["metrics"]

@@ -15,20 +15,10 @@ LAB = os.path.join(ROOT, "config", "crane_sc.yaml")
 INDUSTRIAL = os.path.join(ROOT, "config", "industrial_crane.yaml")
 
 
-def test_paper1_through_the_graph_objects_tracks_like_the_node_graph():
-    res = run_graph_loop(paper_trajectory("paper1"), LAB)
-    m = res.metrics
-    print(f"\ngraph loop paper1: max {1e3 * m['max_load_error_m']:.2f} mm, RMS {1e3 * m['rms_load_error_m']:.2f} mm")
-    # measured 1.53 / 0.97 mm (seed 0); the node graph in sim time: 1.5-2.8 / 1.0-1.4 mm (test_graph's bound 5 / 2.5)
-    assert m["max_load_error_m"] < 5e-3 and m["rms_load_error_m"] < 2.5e-3
-    assert res.meta["outcomes"][-1][1] == "finished" and res.meta["controller"] == "tracking: tracking"
-    assert m["graph"]["controller.watchdog_trips"] == 0 and m["graph"]["rejections"] == 0
-    assert abs(res.t[0]) < 1e-9 and res.t[-1] == pytest.approx(15.0, abs=0.02)   # from the plan's start
-
-
 def test_the_industrial_crane_from_its_file_with_drives_off_their_data_sheet():
     traj = line((20.0, 10.0), (17.0, 9.0), 20.0)
-    res = run_graph_loop(traj, INDUSTRIAL, sim={"plant.tau_s": 0.3, "plant.tau_l": 0.225, "noise_seed": 2})
+    res = run_graph_loop(traj, INDUSTRIAL, sim={"plant.tau_s": 0.3, "plant.tau_l": 0.225, "noise_seed": 2},
+                         t_settle=3.0)
     m = res.metrics
     print(f"\ngraph loop industrial, drives x1.5: max {1e3 * m['max_load_error_m']:.2f} mm, residual swing "
           f"{m['residual_swing_deg']:.3f} deg")
@@ -47,7 +37,10 @@ def test_a_crane_that_is_not_where_the_plan_starts_is_refused_as_the_graph_refus
 
 
 def test_simulate_graph_cli(tmp_path, capsys):
-    rc = main(["simulate", "--graph", "--trajectory", "paper3", "--controller", "smc", "--out-dir", str(tmp_path)])
+    """The lab crane from its file through the CLI: trajectory 3 with SMC (the node graph in sim time and
+    test_embedded run trajectory 1 through the same objects)."""
+    rc = main(["simulate", "--graph", "--trajectory", "paper3", "--controller", "smc", "--settle", "1",
+               "--out-dir", str(tmp_path)])
     out = capsys.readouterr().out
     assert rc == 0 and "plan 1 finished" in out, out
     with open(tmp_path / "paper3_smc_graph.metrics.json") as fh:
