@@ -65,7 +65,7 @@ def test_tracks_paper1_like_the_graph_and_reports_where_the_load_is():
     err = np.hypot(log[:, 1] - log[:, 6], log[:, 2] - log[:, 7])
     print(f"\nembedded paper1: max {1e3 * err.max():.2f} mm, RMS {1e3 * np.sqrt(np.mean(err ** 2)):.2f} mm, "
           f"residual swing {math.degrees(np.abs(log[-300:, 3]).max()):.4f} deg")
-    # Measured 1.5 mm max, 0.9 mm RMS, 0.007 deg (seed 0): the graph's bound (test_graph: 5 mm / 2.5 mm) holds,
+    # Measured 1.51 mm max, 0.91 mm RMS, 0.008 deg (seed 0): the graph's bound (test_graph: 5 mm / 2.5 mm) holds,
     # as it must for the same objects with the same parameters.
     assert err.max() < 5e-3 and np.sqrt(np.mean(err ** 2)) < 2.5e-3
     assert np.abs(log[-300:, 3]).max() < math.radians(0.05)
