@@ -11,14 +11,15 @@ value means here what it means in the node graph, and a params file of the graph
     from crane_sc.embedded import EmbeddedController, Measurement
 
     ctrl = EmbeddedController(params_file="config/industrial_crane.yaml", params={"mode": "smc"})
-    u = ctrl.step(0.0, Measurement(s=15.0, l=4.0, ds=0.0, dl=0.0, rope_force=126.5))  # first period: at rest
-    ok, why = ctrl.enable()            # tracking starts from a consistent state, as ~/enable
-    ctrl.goal(11.0, 7.0)               # or ctrl.request("paper1"); a refused plan raises PlanRefused
-    while True:                        # every dt = 1 / rate_hz, on the driver's clock
-        u = ctrl.step(t, read_driver())          # -> Command: u = (u_s, u_l) in m/s, held until the next step
-        write_driver(u.u)
+    cmd = ctrl.step(t0, read_driver())   # a Measurement; the load at rest at initial_load (or resync() later)
+    ok, why = ctrl.enable()              # tracking starts from a consistent state, as ~/enable
+    ctrl.goal(25.0, 9.0)                 # or ctrl.request(...), ctrl.follow(trajectory); refused: PlanRefused
+    while True:                          # every dt = 1 / rate_hz, on the driver's clock
+        cmd = ctrl.step(t, read_driver())          # -> Command: u = (u_s, u_l) in m/s, held until the next step
+        write_driver(cmd.u)
 
-One ``step(t, measurement)`` is one period at time t (s, the driver's clock, on the dt grid):
+One ``step(t, measurement)`` is one period at time t (s, the driver's clock; rounded to the nearest period of the
+grid that starts at the first step):
 
 1. the generator's reference for the period (and, after missed periods, those missed first, as the node catches
    up) -> one servo-constraint step -> the feedforward u_d, y_d, v_d, v_d' for [t, t + dt);
@@ -30,7 +31,7 @@ One ``step(t, measurement)`` is one period at time t (s, the driver's clock, on 
 4. the command goes back to the estimator as the drives' command for its next prediction.
 
 Bad input never raises from ``step``: a measurement that is not finite, a stamp that does not advance or a
-rejected reference is counted (``counts``), its reason kept (``rejections``), and the period goes on as the node
+rejected reference is counted (``diagnostics()``), its reason kept (``rejections``), and the period goes on as the node
 graph would (coast, then a stop ending on an exact zero command). Wrong types and bad parameters raise at once
 (ConfigurationError, TypeError). Times are seconds in the API and integer ns inside (the nodes' stamps).
 """
