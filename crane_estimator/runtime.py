@@ -68,6 +68,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from crane_sc.core.params import CraneParams, Limits
+from crane_sc.core.records import Estimate  # noqa: F401 - what the runtime returns (re-exported)
 from crane_sc.interfaces import Rejected
 
 from .ukf import EstimatorDivergedError, SwingEstimator
@@ -129,17 +130,6 @@ class EstimatorSettings:
     unknown_std: tuple = (2e-3, 2e-3, 0.05, 1e-3, 1e-3, 0.05)   #: initial std when the swing is unknown
     decide_llr: float = 10.0
     weighing: WeighingSettings | None = None   #: weigh the load at rest (crane_estimator.weighing); None: off
-
-
-@dataclass(frozen=True)
-class Estimate:
-    """What the node publishes: the state at t_ns and the standard deviations (s, l, phi) in m, m, rad."""
-
-    t_ns: int
-    y: tuple
-    v: tuple
-    std: tuple
-    predicted: bool = False
 
 
 class RestCheck:

@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
 
 import yaml
 
@@ -52,7 +51,8 @@ from .core.model import output
 from .core.solvers import SolverError
 from .nodes.feedback_params import SPECS as FEEDBACK_SPECS
 from .nodes.feedback_params import build_law, supervisor_settings
-from .nodes.feedback_supervisor import TRACKING, Command, FeedbackSupervisor, InputRejected
+from .core.records import Command, Measurement
+from .nodes.feedback_supervisor import TRACKING, FeedbackSupervisor, InputRejected
 from .nodes.feedforward_params import SPECS as FEEDFORWARD_SPECS
 from .nodes.feedforward_params import solver_from_params
 from .nodes.feedforward_params import validate as validate_feedforward
@@ -75,23 +75,10 @@ NODES = {"trajectory_generator": (GENERATOR_SPECS, validate_generator),
 _SHARED_PREFIXES = ("crane.", "limits.", "hardware.", "driver.")
 
 
-@dataclass(frozen=True)
-class Measurement:
-    """One sample of the crane at the step's time: trolley position s and rope length l in m, their velocities
-    ds, dl in m/s, the rope force in N (load cell), and the swing sensor's rope angle in rad (None: no sensor)."""
-
-    s: float
-    l: float
-    ds: float
-    dl: float
-    rope_force: float
-    swing: float | None = None
-
-
 def _problem(m) -> tuple | None:
     """(kind, reason) if ``m`` is not a usable Measurement, else None."""
     if not isinstance(m, Measurement):
-        raise TypeError(f"step() needs a crane_sc.embedded.Measurement, got {type(m).__name__}")
+        raise TypeError(f"step() needs a crane_sc.core.records.Measurement, got {type(m).__name__}")
     for name in ("s", "l", "ds", "dl"):
         x = getattr(m, name)
         if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):

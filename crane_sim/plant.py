@@ -36,6 +36,7 @@ import numpy as np
 
 from crane_sc.core import model
 from crane_sc.core.params import CraneParams, Limits, SensorNoise, check_vector
+from crane_sc.core.records import Measurement  # noqa: F401 - what step() returns (re-exported)
 
 from .wind import Wind, WindSettings
 
@@ -179,19 +180,6 @@ class PlantConfig:
             ch["swing_sensor"] = SensorChannel(0.0 if sensors is None else sensors.swing)
         return cls(params=params or CraneParams(), dt=dt, velocity_limits=limits.velocity, accel_limits=limits.accel,
                    rail=limits.s, rope=limits.l, seed=seed, **ch, **kw)
-
-
-@dataclass(frozen=True)
-class Measurement:
-    """What the driver publishes at time t (noisy, quantised), SI units."""
-
-    t: float           #: s
-    s: float           #: trolley position, m
-    l: float           #: rope length, m
-    ds: float          #: trolley velocity, m/s
-    dl: float          #: rope velocity, m/s
-    rope_force: float  #: rope force F_S, N
-    swing: Optional[float] = None  #: rope angle phi of the swing sensor, rad (None: no swing sensor)
 
 
 class CranePlant:
@@ -357,7 +345,7 @@ class CranePlant:
         self._fd_now = self._force_x(t, x)
         self._force = (model.rope_force_from_accelerations(x[0:3], x[3:6], dds, ddl, c.params)
                        + self._fd_now * math.sin(x[2]))
-        return Measurement(t, c.s_sensor.measure(x[0], rng), c.l_sensor.measure(x[1], rng),
-                           c.ds_sensor.measure(x[3], rng), c.dl_sensor.measure(x[4], rng),
-                           c.force_sensor.measure(self._force, rng),
-                           None if c.swing_sensor is None else c.swing_sensor.measure(x[2], rng))
+        return Measurement(s=c.s_sensor.measure(x[0], rng), l=c.l_sensor.measure(x[1], rng),
+                           ds=c.ds_sensor.measure(x[3], rng), dl=c.dl_sensor.measure(x[4], rng),
+                           rope_force=c.force_sensor.measure(self._force, rng),
+                           swing=None if c.swing_sensor is None else c.swing_sensor.measure(x[2], rng), t=t)

@@ -14,7 +14,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from crane_estimator.node import SwingEstimatorNode
-from crane_sc.embedded import EmbeddedController, Measurement
+from crane_sc.embedded import EmbeddedController
 from crane_sc.nodes.conversions import stamp_ns
 from crane_sc.nodes.feedback_controller import FeedbackController
 from crane_sc.nodes.parameters import seconds_ns, spec_values
@@ -76,8 +76,7 @@ def _offline(t0_ns: int, plan_start_ns: int, track_from: int) -> np.ndarray:
         if k == track_from:
             assert ctrl.enable() == (True, "tracking")
         driver.published(0, 0)
-        m = driver.measurement
-        cmd = ctrl.step(driver.t_ns * 1e-9, Measurement(m.s, m.l, m.ds, m.dl, m.rope_force, m.swing))
+        cmd = ctrl.step(driver.t_ns * 1e-9, driver.measurement)
         out.append(cmd.u)
         if driver.t_ns == plan_start_ns - 2 * DT_NS:   # at rest a plan starts the period after the next
             ctrl.request("paper1")

@@ -21,7 +21,7 @@ from crane_sim.plant import CranePlant
 from crane_sim.runtime import PlantRuntime
 
 from ..core import model
-from ..embedded import EmbeddedController, Measurement
+from ..embedded import EmbeddedController
 from ..nodes.parameters import ConfigurationError, file_values, seconds_ns, spec_values
 from ..nodes.reference_planner import PlanRefused
 from .closed_loop import LoopResult, _result
@@ -69,8 +69,7 @@ def run_graph_loop(traj, params_file, params: dict | None = None, sim: dict | No
     rows, enabled = [], None
     for k in range(n):
         t = driver.t_ns * 1e-9
-        m = driver.measurement
-        cmd = ctrl.step(t, Measurement(m.s, m.l, m.ds, m.dl, m.rope_force, m.swing))
+        cmd = ctrl.step(t, driver.measurement)   # (the plant's sample is the core's Measurement record)
         if k == _LEAD - 1:
             enabled = ctrl.enable()
             if not enabled[0]:   # as ~/enable refuses it: the crane is not where the plan starts

@@ -60,7 +60,7 @@ import math
 from dataclasses import dataclass, field
 
 from ..core.control import ControllerError
-from ..core.feedforward import FeedforwardSample
+from ..core.records import Command, FeedforwardSample
 from ..core.model import output
 from ..core.solvers import SolverError
 from .feedback_stop import DampRequest, plan_stop_from, probe_planner, swing_peak_speed
@@ -110,17 +110,6 @@ class DampSettings:
     max_probes: int = 3
     rest_speed: float = 0.01      #: m/s, peak load speed of the swing below which the load is at rest
     rest_time_s: float = 1.0      #: s at rest before the request reports it
-
-
-@dataclass(frozen=True)
-class Command:
-    """A command to publish: u = (u_s, u_l) in m/s; ``kind`` one of track, stop, coast, ramp, damp, probe;
-    ``t_ns`` the estimate stamp it answers (None for a tick)."""
-
-    u: tuple
-    kind: str
-    t_ns: int | None
-    saturated: bool
 
 
 class _Rest:
