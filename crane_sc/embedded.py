@@ -218,8 +218,11 @@ class EmbeddedController:
         except (MeasurementRejected, TypeError, ValueError) as exc:
             self._reject(now, "rope_force", getattr(exc, "kind", "nonfinite"), str(exc))
         swing = None
-        if m.swing is not None and isinstance(m.swing, (int, float)) and math.isfinite(m.swing):
-            swing = float(m.swing)
+        if m.swing is not None:   # fused when valid, else the sample goes on without it (counted), as the node does
+            if isinstance(m.swing, (int, float)) and not isinstance(m.swing, bool) and math.isfinite(m.swing):
+                swing = float(m.swing)
+            else:
+                self._reject(now, "swing", "nonfinite", f"swing sensor reading {m.swing!r} is not a finite number")
         try:
             est = est_rt.on_joint_states(now, now, (float(m.s), float(m.l)), (float(m.ds), float(m.dl)), swing)
         except MeasurementRejected as exc:
