@@ -38,8 +38,8 @@ from crane_sc.core.params import SWING_JOINT
 from crane_sc.interfaces import MEASURED_JOINTS, rejection_kinds
 from crane_sc.nodes.base import CraneNode
 from crane_sc.nodes.conversions import (MessageError, command_from_msg, disturbance_msg, drive_msg, estimate_msg,
-                                        joint_position, joint_state_from_msg, point_msg, rope_force_from_msg,
-                                        seconds_ns)
+                                        joint_position, joint_state_from_msg, point_msg, publication_sequence,
+                                        rope_force_from_msg, seconds_ns)
 from crane_sc.nodes.diagnostics import ERROR, OK, WARN, NodeDiagnostics, rejection_counters
 from crane_sc.nodes.limits_sync import LimitsBoard, limit_values
 from crane_sc.nodes.parameters import ConfigurationError, NodeParameters, dt_ns
@@ -133,8 +133,7 @@ class SwingEstimatorNode(CraneNode):
             self.diag.count("commands_invalid")
             self.get_logger().warn(f"velocity command ignored: {exc}", throttle_duration_sec=1.0)
             return
-        seq = info.get("publication_sequence_number")
-        seq = None if seq is None or seq >= 2 ** 63 else int(seq)   # (UINT64_MAX: the RMW has none)
+        seq = publication_sequence(info)
         self.runtime.on_command(self.get_clock().now().nanoseconds, u, self.sub_cmd.get_publisher_count(), seq)
         self._events()
 

@@ -281,7 +281,7 @@ class EmbeddedController:
         reason = self.generator.goal_reason(goal)
         if reason:
             raise PlanRefused(reason)
-        t_next = self.generator.origin_ns + self.generator.next_tick(self.t_ns) * self.dt_ns
+        t_next = self.generator.next_period_ns(self.t_ns)
         rest = self.planner.sample(t_next)
         if not self.planner.busy(t_next) and is_at_rest(rest) and math.dist(rest[0], goal) < 1e-6:
             return "already at rest at the goal ({:.3f}, {:.3f}) m".format(*goal)

@@ -43,7 +43,7 @@ from crane_sc.core.params import SWING_JOINT
 from crane_sc.interfaces import MEASURED_JOINTS
 from crane_sc.nodes.base import CraneNode
 from crane_sc.nodes.conversions import (MessageError, clock_msg, command_from_msg, estimate_msg, joint_state_msg,
-                                        seconds_ns, wrench_msg)
+                                        publication_sequence, seconds_ns, wrench_msg)
 from crane_sc.nodes.diagnostics import ERROR, OK, WARN, NodeDiagnostics, rejection_counters
 from crane_sc.nodes.limits_sync import LimitsBoard, limit_values
 from crane_sc.nodes.parameters import ConfigurationError, NodeParameters, dt_ns
@@ -63,8 +63,6 @@ __all__ = ["CraneSimNode", "SPECS", "main", "plant_params", "plant_config_from_p
 
 _COUNTERS = ("published", "commands_received", *rejection_counters("invalid_commands", MessageError.KINDS),
              *COUNTERS, "gusts", "foreign_publisher_events")
-#: rmw_message_info_t's "sequence numbers unsupported" (UINT64_MAX); any value this large means the same
-_SEQ_UNSUPPORTED = 2 ** 63
 
 
 class CraneSimNode(CraneNode):
@@ -87,7 +85,6 @@ class CraneSimNode(CraneNode):
                                 seconds_ns(v["driver.command_timeout"]), v["max_catch_up"],
                                 seconds_ns(v["sim_time.command_timeout"]),
                                 t0_ns=seconds_ns(v["sim_time.start"]) if sim_mode else None)
-        self.plant = plant
         self._swing_prev = None   # (stamp, angle) of the swing sensor's last reading (its rate by difference)
         self._foreign_writers = False
         self.rtf = v["sim_time.real_time_factor"]
@@ -120,6 +117,7 @@ class CraneSimNode(CraneNode):
                                + f", start y0 = {tuple(round(c, 4) for c in initial_state(v)[0])}")
 
     # the runtime's state, for the tests and the diagnostics
+    plant = property(lambda self: self.runtime.plant)
     sim_mode = property(lambda self: self.runtime.sim_mode)
     state = property(lambda self: self.runtime.state)
     t_ns = property(lambda self: self.runtime.t_ns)
@@ -167,12 +165,11 @@ class CraneSimNode(CraneNode):
         if rt.sim_mode:
             # (an RMW without sequence numbers or source timestamps reports UINT64_MAX / 0: the rule is then
             # "first command after the measurements")
-            seq, src = info.get("publication_sequence_number"), info.get("source_timestamp")
-            answers = rt.answers(None if seq is None or seq >= _SEQ_UNSUPPORTED else int(seq), src or None)
+            answers = rt.answers(publication_sequence(info), info.get("source_timestamp") or None)
             if answers:
                 self.answer_time.add(rt.answer_wait_ns(time.monotonic_ns()) * 1e-6)
         try:
-            u = tuple(command_from_msg(msg).tolist())
+            u = command_from_msg(msg)
         except MessageError as exc:
             self.diag.reject("invalid_commands", exc.kind, f"command ignored: {exc}")
             u = None

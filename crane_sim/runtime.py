@@ -191,6 +191,17 @@ class PlantRuntime:
         self.t_ns = self.origin + self.k * self.dt_ns
         return True
 
-    def drain_events(self) -> list:
+    def drain_events(self):
+        """The events since the last call (asked every step: nothing allocated when there are none)."""
+        if not self.events:
+            return ()
         out, self.events = self.events, []
         return out
+
+    def answer(self, u) -> bool:
+        """Offline lockstep (crane_sc.analysis.graph_loop, the tests): ``u`` is the controller's answer to the state
+        published last; hold it over the next step and wait for the next answer. True if the plant stepped."""
+        self.on_command(0, u, self.answers(None, None))
+        stepped = self.lockstep_step()
+        self.published(0, 0)
+        return stepped

@@ -71,18 +71,17 @@ def _offline(t0_ns: int, plan_start_ns: int, track_from: int) -> np.ndarray:
                           v["max_catch_up"], 10**9, t0_ns=seconds_ns(v["sim_time.start"]))
     assert driver.t_ns == t0_ns
     driver.begin_lockstep()
+    driver.published(0, 0)
     out = []
     for k in range(PERIODS):
         if k == track_from:
             assert ctrl.enable() == (True, "tracking")
-        driver.published(0, 0)
         cmd = ctrl.step(driver.t_ns * 1e-9, driver.measurement)
         out.append(cmd.u)
         if driver.t_ns == plan_start_ns - 2 * DT_NS:   # at rest a plan starts the period after the next
             ctrl.request("paper1")
             assert round(ctrl.plan_start * 1e9) == plan_start_ns
-        driver.on_command(0, cmd.u, driver.answers(None, None))
-        driver.lockstep_step()
+        driver.answer(cmd.u)
     return np.array(out)
 
 

@@ -83,10 +83,8 @@ def run_graph_loop(traj, params_file, params: dict | None = None, sim: dict | No
             ukf = ctrl.estimator.ukf
             rows.append((t, *zd, *model.output(y), *model.output(yh), *y, *vel, *yh, *ff.y, *cmd.u, *ff.u,
                          plant.true_rope_force, plant.true_disturbance, ukf.disturbance_force[0]))
-        driver.on_command(0, cmd.u, driver.answers(None, None))
-        if not driver.lockstep_step():
+        if not driver.answer(cmd.u):
             break
-        driver.published(0, 0)
     tab = np.array(rows)
     t0 = ctrl.plan_start if ctrl.plan_start is not None else tab[0, 0]
     tab[:, 0] -= t0

@@ -22,7 +22,7 @@ from ..interfaces import Rejected
 from ..interfaces import COMMAND_JOINTS, ESTIMATE_JOINTS, FEEDFORWARD_JOINTS, REFERENCE_JOINTS, REFERENCE_POINTS
 
 __all__ = [
-    "MessageError", "seconds_ns", "stamp_ns", "time_msg", "duration_ns", "duration_msg",
+    "MessageError", "seconds_ns", "publication_sequence", "stamp_ns", "time_msg", "duration_ns", "duration_msg",
     "reference_msg", "reference_from_msg", "feedforward_msg", "feedforward_from_msg",
     "joint_state_msg", "joint_state_from_msg", "joint_position", "disturbance_msg", "disturbance_from_msg",
     "drive_msg", "drive_from_msg",
@@ -51,6 +51,13 @@ def _sized(values, n: int, what: str):
 
 
 # ------------------------------------------------------------------------------------------------ time
+def publication_sequence(info) -> int | None:
+    """The DDS publication sequence number of a message's ``info`` (rclpy's message info dict), or None where the RMW
+    has none (it reports rmw_message_info_t's "unsupported", UINT64_MAX)."""
+    seq = info.get("publication_sequence_number")
+    return None if seq is None or seq >= 2 ** 63 else int(seq)
+
+
 def stamp_ns(t: Time) -> int:
     return int(t.sec) * 1_000_000_000 + int(t.nanosec)
 

@@ -102,6 +102,10 @@ class GeneratorRuntime:
             return self.k_last + 1
         return (now_ns - self.origin_ns) // self.dt_ns + 1
 
+    def next_period_ns(self, now_ns: int) -> int:
+        """The node-clock time of the next period the grid will publish."""
+        return self.origin_ns + self.next_tick(now_ns) * self.dt_ns
+
     def _outcome(self, pid: int, goal, t_ns: int) -> None:
         """The reference reached the end of plan ``pid``: finished if the estimated load is at the goal, else
         failed (a plan used to be reported finished while the crane stood still)."""
@@ -145,15 +149,14 @@ class GeneratorRuntime:
     def schedule(self, now_ns: int, pid: int, what: str, need_rest: bool):
         """Prepare the planning of plan ``pid``: (reference state to plan from, t_start or None: when ready,
         generation) or None after a refusal status."""
-        k_next = self.next_tick(now_ns)
-        t_probe = self.origin_ns + k_next * self.dt_ns
+        t_probe = self.next_period_ns(now_ns)
         idle = not self.planner.busy(t_probe) and is_at_rest(self.planner.sample(t_probe))
         if need_rest and not idle:
             self.status("refused", pid, f"{what}: a plan is running; wait until it finishes or send a /crane/goal")
             return None
         # at rest the plan does not depend on its start time (start when ready); moving, it must start at a fixed
         # time from the state there
-        t_start = None if idle else self.origin_ns + (k_next + self.lead_ticks) * self.dt_ns
+        t_start = None if idle else t_probe + self.lead_ticks * self.dt_ns
         initial = self.planner.sample(t_probe if idle else t_start)
         self.generation += 1
         self.status("planning", pid, what)
@@ -169,7 +172,7 @@ class GeneratorRuntime:
         if error is not None:
             self.status("refused", pid, f"{what}: {error}")
             return None
-        first = self.origin_ns + (self.next_tick(now_ns) + 1) * self.dt_ns
+        first = self.next_period_ns(now_ns) + self.dt_ns
         if t_start is None:
             t_start = first
         elif first > t_start:
@@ -211,6 +214,9 @@ class GeneratorRuntime:
         self.status("accepted", self.new_id(), "resync: at rest at ({:.3f}, {:.3f}) m".format(*est[1]), count=False)
         return True, "holding at ({:.3f}, {:.3f}) m".format(*est[1])
 
-    def drain_statuses(self) -> list:
+    def drain_statuses(self):
+        """The statuses since the last call (the node asks every tick: nothing allocated when there are none)."""
+        if not self.statuses:
+            return ()
         out, self.statuses = self.statuses, []
         return out
