@@ -38,7 +38,7 @@ from crane_sc.core.params import SWING_JOINT
 from crane_sc.interfaces import MEASURED_JOINTS, rejection_kinds
 from crane_sc.nodes.base import CraneNode
 from crane_sc.nodes.conversions import (MessageError, command_from_msg, disturbance_msg, drive_msg, estimate_msg,
-                                        joint_position, joint_state_from_msg, point_msg, publication_sequence,
+                                        joint_position, joint_sample, point_msg, publication_sequence,
                                         rope_force_from_msg, seconds_ns)
 from crane_sc.nodes.diagnostics import ERROR, OK, WARN, NodeDiagnostics, rejection_counters
 from crane_sc.nodes.limits_sync import LimitsBoard, limit_values
@@ -117,8 +117,7 @@ class SwingEstimatorNode(CraneNode):
     def _on_rope_force(self, msg: WrenchStamped) -> None:
         now = self.get_clock().now().nanoseconds
         try:
-            t, f = rope_force_from_msg(msg)
-            self.runtime.on_rope_force(now, t, f)
+            self.runtime.on_rope_force(now, rope_force_from_msg(msg))
             self.force_watch.touch(now)
         except (MessageError, MeasurementRejected) as exc:   # an old, future or impossible force is not fused
             if getattr(exc, "kind", "") != "implausible":
@@ -146,9 +145,9 @@ class SwingEstimatorNode(CraneNode):
                                                         "/clock received)")
                 return
             try:
-                t, pos, vel = joint_state_from_msg(msg, MEASURED_JOINTS, need_velocity=self.estimator.use_velocity)
-                swing = self._swing_reading(msg) if self.estimator.swing_sensor else None
-                est = self.runtime.on_joint_states(now, t, pos, vel, swing)
+                sample = joint_sample(msg, MEASURED_JOINTS, self.estimator.use_velocity,
+                                      self._swing_reading if self.estimator.swing_sensor else None)
+                est = self.runtime.on_joint_states(now, sample)
             except (MessageError, MeasurementRejected) as exc:
                 if isinstance(exc, MessageError):   # (the runtime counts what reaches it)
                     self.diag.count("received")

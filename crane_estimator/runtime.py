@@ -2,7 +2,8 @@
 estimate is published, predicted, or withheld (the logic of crane_estimator.node; tested without rclpy).
 
 ``EstimatorRuntime`` wraps a SwingEstimator (crane_estimator.ukf). Times are integer ns on the node clock;
-physical values SI. Inputs, each validated by the caller's message conversion first:
+physical values SI. Inputs (the records of crane_sc.core.records), each validated by the caller's message
+conversion first:
 
 ``on_command(now_ns, u, writers)``
     The latest velocity command the drives hold (clipped to the velocity limits as the drives do); each period
@@ -10,13 +11,13 @@ physical values SI. Inputs, each validated by the caller's message conversion fi
     ``command_timeout`` (the driver's watchdog). ``writers`` is the number of publishers on the command topic:
     more than one means the drives may hold commands this filter never saw (a ros2_control controller obeys every
     writer), so the swing becomes *unverified* (below) while it lasts.
-``on_rope_force(now_ns, t_ns, force)``
+``on_rope_force(now_ns, ForceSample)``
     Kept in a short buffer by stamp and fused with the joint state of the same stamp (within ``force_tol``)
     whichever of the two arrives first; a force that arrives after its joint state is fused then, as a second
     (sequential) update of that period. A force the load cannot produce (outside ``force_range``, from Eq. 7 and
     the limits) is rejected: no plausible force for ``force_fault`` while joint states arrive makes the swing
     unverified (a broken or forged load cell) until plausible forces return.
-``on_joint_states(now_ns, t_ns, position, velocity)``
+``on_joint_states(now_ns, JointSample)``
     On the driver's stamp grid t_prev + n dt (within ``stamp_tol``; t_prev is the stamp of the last sample fused,
     so the grid follows a driver whose timer phase moves): n predicts, then the update; s and l pass an
     innovation gate (``gate`` sigma and ``gate_floor`` m: a forged or glitched sample is not fused;
@@ -26,7 +27,7 @@ physical values SI. Inputs, each validated by the caller's message conversion fi
     otherwise a repeated stamp is a duplicate. Off-grid and backward stamps are dropped; only when nothing fitted the grid for ``resync_time``
     while measurements kept arriving (a restarted driver on a new time base) does the filter re-initialise, so a
     flood of off-grid messages is dropped without restarting the filter. A gap above ``max_gap`` re-initialises.
-    ``swing`` (rad, optional): the rope angle of a swing sensor (joint ``swing``), fused when the filter has the
+    Its ``swing`` (rad, optional): the rope angle of a swing sensor (joint ``swing``), fused when the filter has the
     channel (SwingEstimator swing_sensor), through the same gate (``gate_floor`` read in rad); an initialisation
     with it starts from the measured swing, which is then known (no side to resolve).
 ``on_deadline(now_ns)``
@@ -68,7 +69,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from crane_sc.core.params import CraneParams, Limits
-from crane_sc.core.records import Estimate  # noqa: F401 - what the runtime returns (re-exported)
+from crane_sc.core.records import Estimate, ForceSample, JointSample  # noqa: F401 - Estimate re-exported
 from crane_sc.interfaces import Rejected
 
 from .ukf import EstimatorDivergedError, SwingEstimator
@@ -276,7 +277,9 @@ class EstimatorRuntime:
         return (0.0, 0.0) if stale else cmd[1]
 
     # ------------------------------------------------------------------------------------------ rope force
-    def on_rope_force(self, now_ns: int, t_ns: int, force: float) -> None:
+    def on_rope_force(self, now_ns: int, sample: ForceSample) -> None:
+        """A load-cell sample; raises MeasurementRejected for one that is not fused (stamp, implausible value)."""
+        t_ns, force = sample.t_ns, sample.force
         cfg = self.cfg
         if self._last_force_stamp is not None and t_ns <= self._last_force_stamp:
             kind = "stamp_duplicate" if t_ns == self._last_force_stamp else "stamp_backwards"
@@ -325,9 +328,10 @@ class EstimatorRuntime:
             self._event("error", f"load cell fault: {self.force_fault}; swing estimate unverified")
 
     # ------------------------------------------------------------------------------------------ measurements
-    def on_joint_states(self, now_ns: int, t: int, pos, vel, swing: float | None = None) -> Estimate | None:
-        """A /joint_states sample (``swing``: the swing sensor's angle in rad, if any); returns the estimate to
-        publish (None: nothing new to publish). Raises MeasurementRejected for a dropped sample."""
+    def on_joint_states(self, now_ns: int, sample: JointSample) -> Estimate | None:
+        """A /joint_states sample (its ``swing``: the swing sensor's valid angle in rad, or None); returns the
+        estimate to publish (None: nothing new to publish). Raises MeasurementRejected for a dropped sample."""
+        t, pos, vel, swing = sample.t_ns, sample.position, sample.velocity, sample.swing
         cfg = self.cfg
         self.counts["received"] += 1
         self._swing = swing if self.ukf.swing_sensor else None

@@ -51,7 +51,7 @@ from .core.model import output
 from .core.solvers import SolverError
 from .nodes.feedback_params import SPECS as FEEDBACK_SPECS
 from .nodes.feedback_params import build_law, supervisor_settings
-from .core.records import Command, Measurement
+from .core.records import Command, ForceSample, JointSample, Measurement
 from .nodes.feedback_supervisor import TRACKING, FeedbackSupervisor, InputRejected
 from .nodes.feedforward_params import SPECS as FEEDFORWARD_SPECS
 from .nodes.feedforward_params import solver_from_params
@@ -194,9 +194,9 @@ class EmbeddedController:
         # (the caller's time is rounded to the nearest period of the grid: a clock that jitters stays on it)
         refs = self.generator.on_tick(now + self.dt_ns // 2)
         cmd = None
-        for t_j, samples in refs:
+        for ref in refs:
             try:
-                ff = self.follower.process(t_j, samples[:, :3, :])
+                ff = self.follower.on_reference(ref)
             except (ReferenceRejected, SolverError) as exc:
                 self._reject(now, "reference", getattr(exc, "kind", "solver_error"), str(exc))
                 continue
@@ -214,7 +214,7 @@ class EmbeddedController:
     def _measure(self, now: int, m: Measurement) -> Command | None:
         est_rt, sup = self.estimator, self.supervisor
         try:
-            est_rt.on_rope_force(now, now, float(m.rope_force))
+            est_rt.on_rope_force(now, ForceSample(now, float(m.rope_force)))
         except (MeasurementRejected, TypeError, ValueError) as exc:
             self._reject(now, "rope_force", getattr(exc, "kind", "nonfinite"), str(exc))
         swing = None
@@ -224,7 +224,8 @@ class EmbeddedController:
             else:
                 self._reject(now, "swing", "nonfinite", f"swing sensor reading {m.swing!r} is not a finite number")
         try:
-            est = est_rt.on_joint_states(now, now, (float(m.s), float(m.l)), (float(m.ds), float(m.dl)), swing)
+            est = est_rt.on_joint_states(now, JointSample(now, (float(m.s), float(m.l)), (float(m.ds), float(m.dl)),
+                                                          swing))
         except MeasurementRejected as exc:
             self._reject(now, "measurement", exc.kind, str(exc))
             est = None
@@ -232,13 +233,13 @@ class EmbeddedController:
         if est is None:
             return None
         self.last_estimate = est
-        self.generator.on_estimate(now, est.t_ns, est.y, est.v, est.std)   # (the node subscribes to it too)
+        self.generator.on_estimate(now, est)   # (the node subscribes to it too)
         fb, ukf = self.values["feedback_controller"], est_rt.ukf
         sup.a_d = ukf.disturbance_accel if fb["disturbance.compensate"] else 0.0
         if fb["drives.use_estimate"] and ukf.tracks_drives:
             sup.law.set_drive_time_constants(*ukf.identified_time_constants())
         try:
-            return sup.on_estimate(now, est.t_ns, est.y, est.v, est.std)
+            return sup.on_estimate(now, est)
         except InputRejected as exc:
             self._reject(now, "estimate", exc.kind, str(exc))
             return None

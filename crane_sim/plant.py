@@ -348,4 +348,5 @@ class CranePlant:
         return Measurement(s=c.s_sensor.measure(x[0], rng), l=c.l_sensor.measure(x[1], rng),
                            ds=c.ds_sensor.measure(x[3], rng), dl=c.dl_sensor.measure(x[4], rng),
                            rope_force=c.force_sensor.measure(self._force, rng),
-                           swing=None if c.swing_sensor is None else c.swing_sensor.measure(x[2], rng), t=t)
+                           swing=None if c.swing_sensor is None else c.swing_sensor.measure(x[2], rng),
+                           t_ns=round(t * 1e9))

@@ -78,10 +78,16 @@ def test_bag_holds_every_crane_topic_with_jazzy_types(recorded):
     n = {k: info[TOPICS[k].name][1] for k in ("joint_states", "true_state", "rope_force", "state_estimate",
                                                  "commands", "reference", "feedforward", "clock")}
     assert min(n.values()) >= steps - 5, (n, steps)
-    # one step publishes /rope_force, truth and /joint_states together: equal counts up to the first match and
-    # the last step at shutdown (a few messages)
-    assert max(n["joint_states"], n["true_state"], n["rope_force"]) - \
-        min(n["joint_states"], n["true_state"], n["rope_force"]) <= 5, n
+    # one step publishes /rope_force, truth and /joint_states together, stamped alike: from the step all three
+    # were matched (discovery matches each subscription at its own time, tens of ms apart on a loaded machine) to
+    # the last step all three hold, the bag has the same stamps on each
+    names = [TOPICS[k].name for k in ("joint_states", "true_state", "rope_force")]
+    stamps = {name: [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in rows]
+              for name, rows in bagmod.read_bag(bag, names).items()}
+    lo, hi = max(v[0] for v in stamps.values()), min(v[-1] for v in stamps.values())
+    common = [[t for t in v if lo <= t <= hi] for v in stamps.values()]
+    assert len(common[0]) >= steps - 10 and all(c == common[0] for c in common), \
+        {k: (len(v), v[0], v[-1]) for k, v in stamps.items()}
     assert info["/crane/plan_status"][1] >= 2 and info["/crane/trajectory_request"][1] == 1   # accepted, finished
     assert info["/diagnostics"][1] > 0 and info["/crane/goal"][1] == 0
     # bag times are the DDS publish times of the run (system clock), in order after the reader's sort

@@ -10,6 +10,7 @@ from crane_estimator.runtime import (UNKNOWN_SWING_STD, EstimatorRuntime, Estima
 from crane_estimator.ukf import MeasurementNoise, SwingEstimator
 from crane_estimator.weighing import WeighingSettings
 from crane_sc.core.params import CraneParams, Limits, SensorNoise
+from crane_sc.core.records import ForceSample, JointSample
 from crane_sim.plant import CranePlant, PlantConfig
 
 P, L = CraneParams(), Limits()
@@ -33,17 +34,22 @@ class Run:
         self.rt = runtime(**kw)
         self.t = T0
         self.rt.on_command(self.t, (0.0, 0.0))
-        self.rt.on_rope_force(self.t, self.t, self.m.rope_force)
-        self.last = self.rt.on_joint_states(self.t, self.t, (self.m.s, self.m.l), (self.m.ds, self.m.dl))
+        self.rt.on_rope_force(self.t, ForceSample(self.t, self.m.rope_force))
+        self.last = self.rt.on_joint_states(self.t, self.sample())
+
+    def sample(self) -> JointSample:
+        """The joint state of the plant's last measurement, stamped now."""
+        return JointSample(self.t, (self.m.s, self.m.l), (self.m.ds, self.m.dl))
 
     def step(self, u=(0.0, 0.0), force=True, joint=True, force_value=None, writers=1):
         self.rt.on_command(self.t, u, writers)
         self.m = self.plant.step(u)
         self.t += DT_NS
         if force:
-            self.rt.on_rope_force(self.t, self.t, self.m.rope_force if force_value is None else force_value)
+            f = self.m.rope_force if force_value is None else force_value
+            self.rt.on_rope_force(self.t, ForceSample(self.t, f))
         if joint:
-            self.last = self.rt.on_joint_states(self.t, self.t, (self.m.s, self.m.l), (self.m.ds, self.m.dl))
+            self.last = self.rt.on_joint_states(self.t, self.sample())
         return self.last
 
     @property
@@ -69,7 +75,7 @@ def test_rope_force_the_load_cannot_produce_is_rejected_and_a_persistent_fault_u
     assert est.std[2] < 0.01
     for bad in (-126.5, 0.0, 3 * mg):
         with pytest.raises(MeasurementRejected) as info:
-            run.rt.on_rope_force(run.t + DT_NS, run.t + DT_NS, bad)
+            run.rt.on_rope_force(run.t + DT_NS, ForceSample(run.t + DT_NS, bad))
         assert info.value.kind == "implausible"
         run.rt._last_force_stamp = None   # (the next test sample may reuse the stamp)
     assert run.rt.counts["rope_force_implausible"] == 3
@@ -79,7 +85,7 @@ def test_rope_force_the_load_cannot_produce_is_rejected_and_a_persistent_fault_u
         try:
             est = run.step((0.3 if k < 50 else 0.0, 0.0), force_value=-126.5)
         except MeasurementRejected:
-            est = run.rt.on_joint_states(run.t, run.t, (run.m.s, run.m.l), None)
+            est = run.rt.on_joint_states(run.t, JointSample(run.t, (run.m.s, run.m.l), None))
         phi_err.append(abs(est.y[2] - run.phi))
         if t_fault is None and run.rt.force_fault:
             t_fault = k
@@ -99,7 +105,7 @@ def test_a_rope_force_after_its_joint_state_is_fused_as_a_second_update_of_that_
         u = (0.5 * math.sin(2 * math.pi * k / 200), 0.1)
         joint.step(u)
         late.step(u, force=False)
-        late.rt.on_rope_force(late.t, late.t, late.m.rope_force)
+        late.rt.on_rope_force(late.t, ForceSample(late.t, late.m.rope_force))
     c = late.rt.counts
     assert c["late_force_updates"] == 300 and c["updates_without_force"] == 0
     err = abs(late.rt.ukf.y[2] - late.phi)
@@ -121,10 +127,10 @@ def test_outliers_on_s_and_l_are_gated_and_the_real_sample_of_the_stamp_is_fused
         run.rt.on_command(run.t, (0.2, 0.0))
         run.m = run.plant.step((0.2, 0.0))
         run.t += DT_NS
-        run.rt.on_rope_force(run.t, run.t, run.m.rope_force)
-        forged = run.rt.on_joint_states(run.t, run.t, (run.m.s + 0.3, run.m.l), None)   # first: the forgery
+        run.rt.on_rope_force(run.t, ForceSample(run.t, run.m.rope_force))
+        forged = run.rt.on_joint_states(run.t, JointSample(run.t, (run.m.s + 0.3, run.m.l), None))   # the forgery
         assert forged is None
-        est = run.rt.on_joint_states(run.t, run.t, (run.m.s, run.m.l), None)   # then the real sample
+        est = run.rt.on_joint_states(run.t, JointSample(run.t, (run.m.s, run.m.l), None))   # then the real sample
         assert est is not None and est.t_ns == run.t
         errs.append(abs(est.y[0] - run.plant.true_state[1][0]))
     c = run.rt.counts
@@ -132,13 +138,13 @@ def test_outliers_on_s_and_l_are_gated_and_the_real_sample_of_the_stamp_is_fused
     assert c["late_measurements"] == 0
     assert max(errs) < 2e-3, max(errs)   # (was 58-72 mm)
     with pytest.raises(MeasurementRejected) as info:   # a third sample of the stamp is a duplicate
-        run.rt.on_joint_states(run.t, run.t, (run.m.s, run.m.l), None)
+        run.rt.on_joint_states(run.t, JointSample(run.t, (run.m.s, run.m.l), None))
     assert info.value.kind == "stamp_duplicate"
     # a glitch without a real sample of its stamp: the estimate comes at the deadline, predicted for the next period
     run.rt.on_command(run.t, (0.0, 0.0))
     run.m = run.plant.step((0.0, 0.0))
     run.t += DT_NS
-    assert run.rt.on_joint_states(run.t, run.t, (run.m.s + 0.3, run.m.l), None) is None
+    assert run.rt.on_joint_states(run.t, JointSample(run.t, (run.m.s + 0.3, run.m.l), None)) is None
     est = run.rt.on_deadline(run.t + DT_NS + 5_000_000)
     assert est is not None and est.predicted and est.t_ns == run.t + DT_NS
     # only outliers for outlier_limit periods: the model lost the crane; re-initialise with the swing unknown
@@ -146,7 +152,7 @@ def test_outliers_on_s_and_l_are_gated_and_the_real_sample_of_the_stamp_is_fused
         run.rt.on_command(run.t, (0.0, 0.0))
         run.m = run.plant.step((0.0, 0.0))
         run.t += DT_NS
-        est = run.rt.on_joint_states(run.t, run.t, (run.m.s + 0.3, run.m.l), None)
+        est = run.rt.on_joint_states(run.t, JointSample(run.t, (run.m.s + 0.3, run.m.l), None))
     assert c["outlier_reinits"] == 1 and run.rt.initialised == 2 and run.rt.ambiguous
     assert abs(est.y[0] - (run.m.s + 0.3)) < 1e-9
 
@@ -165,8 +171,8 @@ def test_a_late_or_lost_measurement_is_bridged_by_predicted_estimates_up_to_the_
     assert est.predicted and est.t_ns == t_last + DT_NS
     assert abs(est.y[0] - run.plant.true_state[1][0]) < 1e-3
     # then it arrives: fused, not published twice
-    run.rt.on_rope_force(run.t, run.t, run.m.rope_force)
-    assert run.rt.on_joint_states(run.t, run.t, (run.m.s, run.m.l), None) is None
+    run.rt.on_rope_force(run.t, ForceSample(run.t, run.m.rope_force))
+    assert run.rt.on_joint_states(run.t, JointSample(run.t, (run.m.s, run.m.l), None)) is None
     assert run.rt.counts["late_measurements"] == 1
     # lost for good: at most max_predictions (5) predicted estimates, then none
     out = [run.rt.on_deadline(run.t + k * DT_NS) for k in range(1, 9)]
@@ -177,7 +183,7 @@ def test_a_late_or_lost_measurement_is_bridged_by_predicted_estimates_up_to_the_
         run.rt.on_command(run.t, (0.5, 0.0))
         run.m = run.plant.step((0.5, 0.0))
         run.t += DT_NS
-    est = run.rt.on_joint_states(run.t, run.t, (run.m.s, run.m.l), None)
+    est = run.rt.on_joint_states(run.t, JointSample(run.t, (run.m.s, run.m.l), None))
     assert est is not None and not est.predicted and est.t_ns == run.t
     assert run.rt.counts["predicts"] == 20 + 1 + 5 + 2 and run.rt.counts["predicted_estimates"] == 6
 
@@ -316,7 +322,7 @@ def test_estimates_carry_the_stamps_of_a_driver_whose_timer_phase_moves():
         run.rt.on_command(t, (0.0, 0.0))
         run.m = run.plant.step((0.0, 0.0))
         t += DT_NS - (shift if k % 10 == 0 else 0)
-        rt.on_rope_force(t, t, run.m.rope_force)
-        est = rt.on_joint_states(t, t, (run.m.s, run.m.l), (run.m.ds, run.m.dl))
+        rt.on_rope_force(t, ForceSample(t, run.m.rope_force))
+        est = rt.on_joint_states(t, JointSample(t, (run.m.s, run.m.l), (run.m.ds, run.m.dl)))
         assert est is not None and est.t_ns == t, (k, None if est is None else est.t_ns - t)
     assert rt.counts.get("dropped_stamp_off_grid", 0) == 0

@@ -21,6 +21,7 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from crane_sc.core.feedforward import FeedforwardSample
+from crane_sc.core.records import ReferenceSample
 from crane_sc.core.model import output
 from crane_sc.core.params import Limits
 from crane_sc.interfaces import ESTIMATE_JOINTS, MEASURED_JOINTS, NODE_NAMES
@@ -151,8 +152,8 @@ class CraneGraph:
         pub.publish = tapped
 
     def _on_truth(self, msg):
-        t, y, v = estimate_from_msg(msg)
-        self.truth[t] = (y, v)
+        est = estimate_from_msg(msg)
+        self.truth[est.t_ns] = (est.y, est.v)
 
     def _on_ref(self, msg):
         self.ref[stamp_ns(msg.header.stamp)] = tuple(msg.points[0].positions)
@@ -285,7 +286,7 @@ def _ff(t, names=("trolley", "hoist", "swing"), y=(15.0, 4.0, 0.0), u=(0.0, 0.0)
 
 
 def _ref(t, names=("load_x", "load_z"), z=(15.0, 4.0), points=3, dt_ns=DT_NS):
-    msg = reference_msg(t, dt_ns, [((z[0], z[1]), (0.0, 0.0), (0.0, 0.0))] * 3)
+    msg = reference_msg(ReferenceSample(t, [((z[0], z[1]), (0.0, 0.0), (0.0, 0.0))] * 3), dt_ns)
     msg.joint_names = list(names)
     del msg.points[points:]
     return msg

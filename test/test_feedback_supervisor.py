@@ -8,6 +8,7 @@ import pytest
 from crane_sc.core.control import FeedbackLaw
 from crane_sc.core.params import CraneParams, Limits
 from crane_sc.core.feedforward import FeedforwardSample
+from crane_sc.core.records import Estimate
 from crane_sc.nodes.feedback_supervisor import STOPPED, STOPPING, TRACKING, FeedbackSupervisor, Supervision
 
 DT_NS, TIMEOUT_NS = 10_000_000, 30_000_000
@@ -30,7 +31,7 @@ def tracking_at_speed(n=40, swing_aware=False):
         t = T0 + k * DT_NS
         s = 10.0 + U0[0] * k * DT_NS * 1e-9
         sup.on_feedforward(t, ff(t, s))
-        cmd = sup.on_estimate(t, t, (s, 5.0, 0.0), (U0[0], U0[1], 0.0))
+        cmd = sup.on_estimate(t, Estimate(t, (s, 5.0, 0.0), (U0[0], U0[1], 0.0)))
         sup.tick(t + DT_NS // 2)
     assert sup.state == TRACKING and cmd.kind == "track" and cmd.u == pytest.approx(U0, abs=0.05)
     return sup, t
@@ -40,7 +41,7 @@ def tracking_at_speed(n=40, swing_aware=False):
 def test_after_a_clock_jump_the_watchdog_trips_and_the_ramp_starts_from_zero(first):
     sup, t = tracking_at_speed()
     t2 = t + 1_000_000_000   # 1 s later: the restarted crane stands at s = 12 m
-    calls = {"estimate": lambda: sup.on_estimate(t2, t2, (12.0, 5.0, 0.0), (0.0, 0.0, 0.0)),
+    calls = {"estimate": lambda: sup.on_estimate(t2, Estimate(t2, (12.0, 5.0, 0.0), (0.0, 0.0, 0.0))),
              "feedforward": lambda: sup.on_feedforward(t2, ff(t2, 30.0)),
              "tick": lambda: sup.tick(t2)}
     cmds = [calls[first]()] + [calls[k]() for k in calls if k != first]
@@ -49,7 +50,7 @@ def test_after_a_clock_jump_the_watchdog_trips_and_the_ramp_starts_from_zero(fir
     # every command from now on is zero: nothing sets the stopped drives moving again
     for k in range(1, 20):
         tk = t2 + k * DT_NS
-        cmds += [sup.on_feedforward(tk, ff(tk, 30.0)), sup.on_estimate(tk, tk, (12.0, 5.0, 0.0), (0.0,) * 3),
+        cmds += [sup.on_feedforward(tk, ff(tk, 30.0)), sup.on_estimate(tk, Estimate(tk, (12.0, 5.0, 0.0), (0.0,) * 3)),
                  sup.tick(tk + DT_NS // 2)]
     emitted = [c.u for c in cmds if c is not None]
     assert emitted and all(u == (0.0, 0.0) for u in emitted), emitted[:3]
@@ -60,7 +61,7 @@ def test_a_gap_shorter_than_the_driver_watchdog_keeps_the_ramp_within_the_rate_l
     sup.stop()
     t2 = t + 20_000_000     # 20 ms without a command: less than the driver's 30 ms, the drives still hold U0
     sup.on_feedforward(t2, ff(t2, 10.33))
-    cmd = sup.on_estimate(t2, t2, (10.33, 5.0, 0.0), (U0[0], U0[1], 0.0))
+    cmd = sup.on_estimate(t2, Estimate(t2, (10.33, 5.0, 0.0), (U0[0], U0[1], 0.0)))
     assert sup.counts["ramp_restarts"] == 0
     assert cmd.kind in ("ramp", "damp") and abs(cmd.u[0] - U0[0]) <= 3.0 * DT_NS * 1e-9 + 1e-12
 
@@ -88,12 +89,12 @@ def test_a_late_estimate_is_bridged_by_a_coast_command_and_answered_once():
     assert cmd is not None and cmd.kind == "coast" and cmd.u == pytest.approx(U0, abs=0.05)
     # the late estimate still gets its command (real time: the driver takes the newer one; in sim time, where the
     # lockstep steps on the first, it gets none: answered_by_watchdog)
-    assert sup.on_estimate(t1 + 7_000_000, t1, (s1, 5.0, 0.0), (U0[0], U0[1], 0.0)).kind == "track"
+    assert sup.on_estimate(t1 + 7_000_000, Estimate(t1, (s1, 5.0, 0.0), (U0[0], U0[1], 0.0))).kind == "track"
     assert sup.counts["answered_by_watchdog"] == 0 and sup.state == TRACKING
     t2 = t1 + DT_NS
     s2 = s1 + U0[0] * DT_NS * 1e-9
     sup.on_feedforward(t2, ff(t2, s2))
-    cmd = sup.on_estimate(t2, t2, (s2, 5.0, 0.0), (U0[0], U0[1], 0.0))
+    cmd = sup.on_estimate(t2, Estimate(t2, (s2, 5.0, 0.0), (U0[0], U0[1], 0.0)))
     assert cmd.kind == "track" and sup.counts["watchdog_trips"] == 0
     # estimates stop for good: the tick coasts each period, and input_timeout (30 ms here) after the last one
     # the watchdog trips
@@ -121,12 +122,12 @@ def test_stop_from_speed_follows_a_swing_aware_stop_plan_and_ends_on_an_exact_ze
         tk = t + k * DT_NS
         d = ps.desired(tk) if not ps.done(tk) else None
         y, v = (d.y, d.v) if d is not None else (cmds and (sup.last_estimate[1], (0.0, 0.0, 0.0)))
-        cmds.append(sup.on_estimate(tk, tk, y, v))   # the estimate on the stop plan (a perfect crane)
+        cmds.append(sup.on_estimate(tk, Estimate(tk, y, v)))   # the estimate on the stop plan (a perfect crane)
         k += 1
     assert sup.state == STOPPED and "stopped swing-aware at" in sup.reason and not sup.faulted
     for j in range(5):
         tk = t + (k + j) * DT_NS
-        cmds.append(sup.on_estimate(tk, tk, sup.last_estimate[1], (0.0, 0.0, 0.0)))
+        cmds.append(sup.on_estimate(tk, Estimate(tk, sup.last_estimate[1], (0.0, 0.0, 0.0))))
     u = [c.u for c in cmds if c is not None]
     du = [max(abs(a[0] - b[0]), abs(a[1] - b[1])) for a, b in zip(u, u[1:])]
     assert max(du) <= 3.0 * DT_NS * 1e-9 + 1e-9                       # within the rate limit
@@ -143,14 +144,15 @@ def test_supervision_stops_on_tracking_error_foreign_limits_and_an_unknown_swing
         s1 = 10.0 + U0[0] * (t1 - T0) * 1e-9
         return sup, make(sup, t1, s1)
     sup, cmd = one(lambda sup, t1, s1: (sup.on_feedforward(t1, ff(t1, s1)),
-                                        sup.on_estimate(t1, t1, (s1 + 0.3, 5.0, 0.0), (U0[0], U0[1], 0.0)))[1])
+                                        sup.on_estimate(t1, Estimate(t1, (s1 + 0.3, 5.0, 0.0),
+                                                                     (U0[0], U0[1], 0.0))))[1])
     assert sup.state == STOPPED and "0.300 m off the desired" in sup.reason and cmd.kind == "ramp"
     assert sup.counts["tracking_error_stops"] == 1 and sup.faulted
 
     def fast(sup, t1, s1):
         msg = dataclasses.replace(ff(t1, s1), u=(3.5, U0[1]))   # more than this controller's limits.ds_max = 3 m/s
         sup.on_feedforward(t1, msg)
-        return sup.on_estimate(t1, t1, (s1, 5.0, 0.0), (U0[0], U0[1], 0.0))
+        return sup.on_estimate(t1, Estimate(t1, (s1, 5.0, 0.0), (U0[0], U0[1], 0.0)))
     sup, cmd = one(fast)
     assert sup.state == STOPPING and "beyond this controller's limits.ds_max" in sup.reason
     sup, cmd = one(lambda sup, t1, s1: (sup.set_foreign(["/rogue"]), sup.tick(t1))[1])
@@ -158,8 +160,8 @@ def test_supervision_stops_on_tracking_error_foreign_limits_and_an_unknown_swing
     ok, why = sup.enable(t + 3 * DT_NS if (t := sup.last_estimate[0]) else 0)
     assert not ok
     sup, cmd = one(lambda sup, t1, s1: (sup.on_feedforward(t1, ff(t1, s1)),
-                                        sup.on_estimate(t1, t1, (s1, 5.0, 0.0), (U0[0], U0[1], 0.0),
-                                                        std=(1e-4, 1e-4, 1.0)))[1])
+                                        sup.on_estimate(t1, Estimate(t1, (s1, 5.0, 0.0), (U0[0], U0[1], 0.0),
+                                                        std=(1e-4, 1e-4, 1.0))))[1])
     assert sup.state == STOPPING and "swing estimate is unverified" in sup.reason
     # limits that conflict across nodes (a node restarted with others): a swing-aware stop while moving, no start
     sup, cmd = one(lambda sup, t1, s1: (sup.set_limits_conflict("limits inconsistent: x"), sup.tick(t1))[1])
@@ -179,7 +181,7 @@ def test_saturated_commands_for_longer_than_max_saturation_stop_the_crane():
         msg = FeedforwardSample(t, (0.0, 0.0) if k < 2 else (2.5, 0.0), (10.0, 5.0, 0.0), (0.0, 0.0, 0.0),
                                 (0.0,) * 3, 126.0)
         sup.on_feedforward(t, msg)
-        kinds.append(sup.on_estimate(t, t, (10.0, 5.0, 0.0), (0.0, 0.0, 0.0)).kind)
+        kinds.append(sup.on_estimate(t, Estimate(t, (10.0, 5.0, 0.0), (0.0, 0.0, 0.0))).kind)
     assert sup.state == STOPPED and "saturated for 0.50 s" in sup.reason and sup.counts["saturation_stops"] == 1
     assert kinds.index("ramp") == 52       # saturated from k = 2 on: 0.5 s later
 
@@ -192,7 +194,7 @@ def test_damp_request_probes_an_unknown_swing_then_damps_and_reports_rest():
     unknown, known = (1e-4, 1e-4, 0.05), (1e-4, 1e-4, 0.002)
     t = T0
     sup.on_feedforward(t, ff(t, 10.0))
-    sup.on_estimate(t, t, (10.0, 5.0, 0.0), (0.0, 0.0, 0.0), unknown)
+    sup.on_estimate(t, Estimate(t, (10.0, 5.0, 0.0), (0.0, 0.0, 0.0), unknown))
     ok, msg = sup.damp(t)
     assert ok and "a probe comes first" in msg
     kinds, u_s, s = [], [], 10.0
@@ -200,7 +202,7 @@ def test_damp_request_probes_an_unknown_swing_then_damps_and_reports_rest():
         t = T0 + k * DT_NS
         sup.on_feedforward(t, ff(t, 10.0))
         std = unknown if k < 150 else known            # the estimator resolves the swing after 1.5 s
-        cmd = sup.on_estimate(t, t, (s, 5.0, 0.0), (0.0, 0.0, 0.0), std)
+        cmd = sup.on_estimate(t, Estimate(t, (s, 5.0, 0.0), (0.0, 0.0, 0.0), std))
         s += cmd.u[0] * DT_NS * 1e-9                    # (a drive without lag, enough to follow the probe)
         kinds.append(cmd.kind)
         u_s.append(cmd.u[0])
@@ -223,7 +225,7 @@ def test_damp_request_reports_rest_for_a_swing_left_between_the_hold_and_the_res
     omega = (g / l) ** 0.5
     t = T0
     sup.on_feedforward(t, ff(t, 10.0))
-    sup.on_estimate(t, t, (10.0, l, 0.0), (0.0, 0.0, 0.0), known)
+    sup.on_estimate(t, Estimate(t, (10.0, l, 0.0), (0.0, 0.0, 0.0), known))
     ok, msg = sup.damp(t)
     assert ok, msg
     cmds = []
@@ -235,7 +237,7 @@ def test_damp_request_reports_rest_for_a_swing_left_between_the_hold_and_the_res
         phase = omega * k * DT_NS * 1e-9
         y, v = (10.0, l, phi0 * math.cos(phase)), (0.0, 0.0, -phi0 * omega * math.sin(phase))
         sup.on_feedforward(t, ff(t, 10.0))
-        cmds.append(sup.on_estimate(t, t, y, v, known))
+        cmds.append(sup.on_estimate(t, Estimate(t, y, v, known)))
         if "damped: the load is at rest" in sup.reason:
             break
     moved = [c for c in cmds if c.u != (0.0, 0.0)]

@@ -1,4 +1,5 @@
 """crane_sc.nodes.generator_runtime.GeneratorRuntime without ROS: the reference grid, plans in and out, outcomes."""
+from crane_sc.core.records import Estimate
 from crane_sc.nodes.generator_params import SPECS
 from crane_sc.nodes.generator_runtime import GeneratorRuntime
 from crane_sc.nodes.parameters import spec_values
@@ -25,13 +26,13 @@ def _plan(rt, now, kind, what, need_rest=True):
 
 def test_grid_catch_up_duplicates_and_a_clock_that_goes_back():
     rt = _runtime(max_catch_up=2)
-    assert [t for t, _ in rt.on_tick(T0 + 3 * MS)] == [T0]
+    assert [r.t_ns for r in rt.on_tick(T0 + 3 * MS)] == [T0]
     assert rt.on_tick(T0 + 5 * MS) == [] and rt.counts["duplicate_ticks"] == 1
-    assert [t for t, _ in rt.on_tick(T0 + 50 * MS)] == [T0 + 30 * MS, T0 + 40 * MS, T0 + 50 * MS]
+    assert [r.t_ns for r in rt.on_tick(T0 + 50 * MS)] == [T0 + 30 * MS, T0 + 40 * MS, T0 + 50 * MS]
     assert rt.counts["missed_ticks"] == 2 and rt.counts["caught_up_ticks"] == 2
-    _, samples = rt.on_tick(T0 + 60 * MS)[0]
+    samples = rt.on_tick(T0 + 60 * MS)[0].points
     assert samples.shape == (3, 5, 2) and is_at_rest(samples[0]) and tuple(samples[0][0]) == (15.0, 4.0)
-    assert [t for t, _ in rt.on_tick(T0 + 20 * MS)] == [T0 + 20 * MS] and rt.counts["clock_jumps"] == 1
+    assert [r.t_ns for r in rt.on_tick(T0 + 20 * MS)] == [T0 + 20 * MS] and rt.counts["clock_jumps"] == 1
 
 
 
@@ -74,7 +75,7 @@ def test_a_late_plan_a_superseded_one_and_the_outcomes():
     end = start + int(round(rt.planner._segments[-1].traj.tf * 1e9))
     for k in range(k_end + 2, (end - T0) // DT + 2):
         now = T0 + k * DT
-        rt.on_estimate(now, now, (13.0, 4.5, 0.0), (0.0, 0.0, 0.0), (1e-4, 1e-4, 1e-3))
+        rt.on_estimate(now, Estimate(now, (13.0, 4.5, 0.0), (0.0, 0.0, 0.0), (1e-4, 1e-4, 1e-3)))
         rt.on_tick(now)
     assert rt.drain_statuses()[-1][:2] == ("finished", pid) and rt.counts["finished"] == 1
 
@@ -83,11 +84,12 @@ def test_resync_only_at_rest_with_a_known_swing():
     rt = _runtime()
     rt.on_tick(T0)
     assert rt.resync(T0) == (False, "no recent state estimate: cannot tell where the load is")
-    rt.on_estimate(T0, T0, (12.0, 5.0, 0.0), (0.1, 0.0, 0.0), (1e-4, 1e-4, 1e-3))
+    rt.on_estimate(T0, Estimate(T0, (12.0, 5.0, 0.0), (0.1, 0.0, 0.0), (1e-4, 1e-4, 1e-3)))
     assert "still moves" in rt.resync(T0)[1]
-    rt.on_estimate(T0, T0, (12.0, 5.0, 0.0), (0.0, 0.0, 0.0), (1e-4, 1e-4, 0.05))
+    rt.on_estimate(T0, Estimate(T0, (12.0, 5.0, 0.0), (0.0, 0.0, 0.0), (1e-4, 1e-4, 0.05)))
     assert "swing is unknown" in rt.resync(T0)[1]
-    rt.on_estimate(T0, T0, (12.0, 5.0, 0.0), (0.0, 0.0, 0.0), (1e-4, 1e-4, 1e-3))
+    rt.on_estimate(T0, Estimate(T0, (12.0, 5.0, 0.0), (0.0, 0.0, 0.0), (1e-4, 1e-4, 1e-3)))
     assert rt.resync(T0) == (True, "holding at (12.000, 5.000) m") and rt.counts["resyncs"] == 1
     assert rt.counts["accepted"] == 0   # (a resync is no plan)
-    assert rt.on_estimate(T0 + 10**9, T0, (12.0, 5.0, 0.0), (0.0,) * 3, None) == "stamp too far from the clock"
+    stale = Estimate(T0, (12.0, 5.0, 0.0), (0.0,) * 3, None)
+    assert rt.on_estimate(T0 + 10**9, stale) == "stamp too far from the clock"

@@ -28,7 +28,7 @@ def step_record(tau: float, seed: int = 0, delay_steps: int = 0, step: float = 0
     u = np.repeat([0.0, step, 0.0, -step, 0.0], int(round(1.0 / DT)))
     t, v = [], []
     for k in range(len(u)):
-        t.append(m.t)
+        t.append(m.t_ns * 1e-9)
         v.append(m.ds if axis == 0 else m.dl)
         cmd = u[k - delay_steps] if k >= delay_steps else 0.0
         m = plant.step((cmd, 0.0) if axis == 0 else (0.0, cmd))

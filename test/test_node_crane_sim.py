@@ -60,8 +60,8 @@ class Rig:
                                and stamp_ns(self.truth.last.header.stamp) == t_ns, timeout)
         assert ok, f"no measurement at t = {t_ns * 1e-9:.3f} s"
         _, pos, vel = joint_state_from_msg(self.js.last, MEASURED_JOINTS)
-        _, y, v = estimate_from_msg(self.truth.last)
-        return np.r_[pos, vel], y, v
+        truth = estimate_from_msg(self.truth.last)
+        return np.r_[pos, vel], np.asarray(truth.y), np.asarray(truth.v)
 
     def answer(self, u):
         self.cmd.publish(Float64MultiArray(data=[float(c) for c in u]))

@@ -10,6 +10,7 @@ from crane_sc.core.flatness import flat_input
 from crane_sc.core.params import CraneParams
 from crane_sc.core.solvers import make_solver
 from crane_sc.core.trajectory import paper_trajectory
+from crane_sc.core.records import ReferenceSample
 from crane_sc.nodes.conversions import duration_msg, feedforward_from_msg, reference_msg
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
 from crane_sc.nodes.sc_feedforward import ScFeedforward
@@ -50,7 +51,7 @@ def times(n):
 
 
 def ref(traj, ts, k):
-    return reference_msg(T0_NS + k * DT_NS, DT_NS, [traj.sample(ts[k + j]) for j in range(3)])
+    return reference_msg(ReferenceSample(T0_NS + k * DT_NS, [traj.sample(ts[k + j]) for j in range(3)]), DT_NS)
 
 
 @pytest.mark.parametrize("formulation", ["gc3", "rc3"])
@@ -155,14 +156,14 @@ def test_solver_fault_reports_error_and_restarts_only_at_rest(ros):  # noqa: F81
     # the reference continues (point 0) but asks for 1 m within the next step: the solver's solution is
     # implausible (SolverDivergedError)
     jumped = [traj.sample(ts[150 + j]) + np.array([[float(j > 0), 0.0]] + [[0.0, 0.0]] * 4) for j in range(3)]
-    rig.send(reference_msg(T0_NS + 150 * DT_NS, DT_NS, jumped), expect_output=False)
+    rig.send(reference_msg(ReferenceSample(T0_NS + 150 * DT_NS, jumped), DT_NS), expect_output=False)
     assert rig.node.diag.counters["solver_errors"] == 1 and rig.node.faulted
     assert ros.wait_for(lambda: (rig.latest_status() is not None
                                  and rig.latest_status().level == DiagnosticStatus.ERROR), 5.0)
     rig.send(ref(traj, ts, 151), expect_output=False)    # still moving: no restart mid-way
     assert rig.node.diag.counters["dropped_waiting_for_rest"] == 1
     rest = [np.vstack([traj.sample(ts[152])[:1], np.zeros((4, 2))])] * 3
-    out = rig.send(reference_msg(T0_NS + 152 * DT_NS, DT_NS, rest))
+    out = rig.send(reference_msg(ReferenceSample(T0_NS + 152 * DT_NS, rest), DT_NS))
     assert not rig.node.faulted and rig.node.diag.counters["restarts"] == 2
     assert np.max(np.abs(np.asarray(out.u))) < 1e-9, "at rest the feedforward input is zero"
     # recovered: no longer ERROR (WARN is possible here: no further reference arrives, so it goes stale)
@@ -180,7 +181,7 @@ def test_reference_discontinuity_restarts_the_solver_from_the_new_reference(ros)
         rig.send(ref(traj, ts, k))
     here = traj.sample(ts[120])[0] + (0.05, 0.0)
     rest = [np.vstack([here, np.zeros((4, 2))])] * 3
-    out = rig.send(reference_msg(T0_NS + 200 * DT_NS, DT_NS, rest))
+    out = rig.send(reference_msg(ReferenceSample(T0_NS + 200 * DT_NS, rest), DT_NS))
     c = rig.node.diag.counters
     assert c["discontinuities"] == 1 and c["restarts"] == 2 and c["solver_errors"] == 0 and not rig.node.faulted
     assert np.allclose(out.u, 0.0, atol=1e-12) and np.allclose(out.y, (here[0], here[1], 0.0), atol=1e-12)

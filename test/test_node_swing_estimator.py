@@ -73,8 +73,9 @@ class Rig:
             assert len(self.est) == n_est, "no estimate expected for this measurement"
             return None
         assert self.ros.wait_for(lambda: len(self.est) > n_est and len(self.load) > n_est, 5.0)
-        t, y, v = estimate_from_msg(self.est.last)
-        assert t == t_ns and stamp_ns(self.load.last.header.stamp) == t_ns
+        est = estimate_from_msg(self.est.last)
+        y, v = np.asarray(est.y), np.asarray(est.v)
+        assert est.t_ns == t_ns and stamp_ns(self.load.last.header.stamp) == t_ns
         return y, v
 
     def statuses(self):
@@ -284,8 +285,8 @@ def test_estimator_on_crane_sim_in_sim_time(ros, gc3_paper1):  # noqa: F811
     cmd.append(ros.publisher(Float64MultiArray, "/velocity_controller/commands", publisher_qos("commands")))
     n = 1100
     assert ros.wait_for(lambda: len(estimate) > n, 30.0), (len(estimate), sim.k)
-    phi_true = {stamp_ns(m.header.stamp): estimate_from_msg(m)[1][2] for m in truth.msgs}
-    err = [estimate_from_msg(m)[1][2] - phi_true[stamp_ns(m.header.stamp)] for m in estimate.msgs[:n]]
+    phi_true = {stamp_ns(m.header.stamp): estimate_from_msg(m).y[2] for m in truth.msgs}
+    err = [estimate_from_msg(m).y[2] - phi_true[stamp_ns(m.header.stamp)] for m in estimate.msgs[:n]]
     rms = math.degrees(math.sqrt(np.mean(np.square(err))))
     print(f"\nestimator on crane_sim (sim time): phi RMS error {rms:.3f} deg over {n} steps")
     # the offline loop's estimator on this run (lab noise): 0.03-0.05 deg; bound 0.1 deg

@@ -74,7 +74,7 @@ def rig(ros):  # noqa: F811
 
 
 def points(msg):
-    return reference_from_msg(msg, DT)[1]
+    return reference_from_msg(msg, DT).points
 
 
 def assert_at_rest(msg, x, z):

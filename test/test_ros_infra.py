@@ -16,6 +16,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from crane_estimator.node import SwingEstimatorNode
 from crane_sc.core.feedforward import FeedforwardSample
+from crane_sc.core.records import ForceSample, ReferenceSample
 from crane_sc.bringup.recorder import GraphRecorder
 from crane_sc.interfaces import TOPICS
 from crane_sc.nodes import conversions as cv
@@ -86,14 +87,16 @@ def test_bad_configuration_refuses_to_construct(ros):  # noqa: F811
 # ----------------------------------------------------------------------------------------- conversions
 def test_reference_round_trip_and_validation():
     samples = np.arange(3 * 5 * 2, dtype=float).reshape(3, 5, 2)
-    msg = cv.reference_msg(1_234_000_000_007, 10_000_000, samples)
-    t, pts = cv.reference_from_msg(msg, 10_000_000)
-    assert t == 1_234_000_000_007 and np.array_equal(pts, samples[:, :3, :])
+    msg = cv.reference_msg(ReferenceSample(1_234_000_000_007, samples), 10_000_000)
+    ref = cv.reference_from_msg(msg, 10_000_000)
+    assert ref.t_ns == 1_234_000_000_007 and np.array_equal(ref.points, samples[:, :3, :])
+    with pytest.raises(ValueError):   # the record is immutable, its array too
+        ref.points[0, 0, 0] = 1.0
     msg.points[1].accelerations = [math.nan, 0.0]
     with pytest.raises(cv.MessageError) as e:
         cv.reference_from_msg(msg, 10_000_000)
     assert e.value.kind == "nonfinite"
-    msg = cv.reference_msg(0, 10_000_000, samples)
+    msg = cv.reference_msg(ReferenceSample(0, samples), 10_000_000)
     with pytest.raises(cv.MessageError) as e:
         cv.reference_from_msg(msg, 20_000_000)
     assert e.value.kind == "timing"
@@ -113,7 +116,7 @@ def test_joint_states_are_matched_by_name_and_other_messages_checked():
     with pytest.raises(cv.MessageError):
         cv.command_from_msg(Float64MultiArray(data=[0.1]))
     assert list(cv.command_from_msg(cv.command_msg((0.1, -0.2)))) == [0.1, -0.2]
-    assert cv.rope_force_from_msg(cv.wrench_msg(3, 126.5)) == (3, 126.5)
+    assert cv.rope_force_from_msg(cv.wrench_msg(3, 126.5)) == ForceSample(3, 126.5)
     with pytest.raises(cv.MessageError):
         cv.rope_force_from_msg(cv.wrench_msg(3, math.inf))
     sample = FeedforwardSample(7, (0.1, 0.2), (1.0, 2.0, 3.0), (4.0, 5.0, 6.0), (7.0, 8.0, 9.0), 120.0)
@@ -190,7 +193,7 @@ def test_runner_loads_params_file_and_stops_cleanly_on_signal(ros, launcher, sig
     cfg.write_text(text.replace("rate_hz: 100.0", "rate_hz: 50.0").replace("x: 15.0", "x: 12.5"))
     proc = launcher.start("crane_sc.nodes.trajectory_generator", ["--params-file", str(cfg)], deadline_s=60.0)
     rec = _wait_running(ros, proc)
-    t, pts = cv.reference_from_msg(rec.msgs[0], 20_000_000)   # raises unless dt = 20 ms (/** rate_hz applied)
+    pts = cv.reference_from_msg(rec.msgs[0], 20_000_000).points   # raises unless dt = 20 ms (/** rate_hz applied)
     assert pts[0, 0, 0] == 12.5 and pts[0, 0, 1] == 4.0       # node section applied, rest of it from the file
     proc.send(sig)
     code = proc.wait(5.0)   # orderly teardown takes < 1 s; the runner's own hard deadline is 5 s

@@ -18,6 +18,7 @@ from crane_estimator.ukf import ProcessNoise, SwingEstimator
 from crane_sc.analysis.closed_loop import estimator_noise, lab_plant_config, run_closed_loop
 from crane_sc.core.control import FeedbackLaw
 from crane_sc.core.params import CraneParams, Limits
+from crane_sc.core.records import ForceSample, JointSample
 from crane_sc.core.trajectory import paper_trajectory
 from crane_sim.plant import CranePlant
 from crane_sim.wind import WindSettings
@@ -182,7 +183,7 @@ def test_the_estimator_runtime_starts_from_a_measured_swing_and_fuses_the_sensor
         cfg = EstimatorSettings(dt_ns=dt_ns, force_range=rope_force_range(P, LIM, noise.rope_force),
                                 at_rest_first=False)
         rts[sensor] = EstimatorRuntime(SwingEstimator(P, DT, measurement_noise=noise, swing_sensor=sensor), cfg)
-        est = rts[sensor].on_joint_states(0, 0, (m.s, m.l), (m.ds, m.dl), m.swing)
+        est = rts[sensor].on_joint_states(0, JointSample(0, (m.s, m.l), (m.ds, m.dl), m.swing))
         assert rts[sensor].ambiguous != sensor
         if sensor:
             assert abs(est.y[2] - 0.04) < 0.005 and est.std[2] < 0.005
@@ -191,8 +192,8 @@ def test_the_estimator_runtime_starts_from_a_measured_swing_and_fuses_the_sensor
         m = plant.step((0.0, 0.0))
         t += dt_ns
         rt = rts[True]
-        rt.on_rope_force(t, t, m.rope_force)
-        est = rt.on_joint_states(t, t, (m.s, m.l), (m.ds, m.dl), None if k % 2 else m.swing)
+        rt.on_rope_force(t, ForceSample(t, m.rope_force))
+        est = rt.on_joint_states(t, JointSample(t, (m.s, m.l), (m.ds, m.dl), None if k % 2 else m.swing))
     assert abs(est.y[2] - plant.true_state[1][2]) < 0.003 and not rt.ambiguous
 
 
@@ -205,13 +206,13 @@ def test_a_glitched_swing_reading_is_gated_not_fused():
     m = plant.reset((10.0, 5.0, 0.04))
     cfg = EstimatorSettings(dt_ns=10_000_000, force_range=rope_force_range(P, LIM, noise.rope_force))
     rt = EstimatorRuntime(SwingEstimator(P, DT, measurement_noise=noise, swing_sensor=True), cfg)
-    rt.on_joint_states(0, 0, (m.s, m.l), (m.ds, m.dl), m.swing)
+    rt.on_joint_states(0, JointSample(0, (m.s, m.l), (m.ds, m.dl), m.swing))
     t = 0
     for k in range(60):
         m = plant.step((0.0, 0.0))
         t += 10_000_000
-        rt.on_rope_force(t, t, m.rope_force)
-        est = rt.on_joint_states(t, t, (m.s, m.l), (m.ds, m.dl), 0.3 if k == 50 else m.swing)
+        rt.on_rope_force(t, ForceSample(t, m.rope_force))
+        est = rt.on_joint_states(t, JointSample(t, (m.s, m.l), (m.ds, m.dl), 0.3 if k == 50 else m.swing))
         if k == 50:
             assert rt.counts["gated_swing"] == 1 and abs(est.y[2] - plant.true_state[1][2]) < 0.003
     assert rt.counts["gated_swing"] == 1 and rt.counts["outlier_reinits"] == 0

@@ -1,4 +1,7 @@
-"""Message <-> array conversions of the crane_sc interface contract (crane_sc.interfaces), validated.
+"""Message <-> record conversions of the crane_sc interface contract (crane_sc.interfaces), validated.
+
+The records are crane_sc.core.records (ReferenceSample, FeedforwardSample, JointSample, ForceSample, Estimate):
+what a node's runtime takes and returns, so a node adapter converts and hands on, nothing else.
 
 Every ``*_from_msg`` function checks joint names, sizes and finiteness and raises MessageError (a ValueError)
 whose ``kind`` names the counter to increment: 'names', 'size', 'nonfinite' or 'timing'. Times are integer
@@ -16,7 +19,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from ..core.feedforward import FeedforwardSample
+from ..core.records import Estimate, FeedforwardSample, ForceSample, JointSample, ReferenceSample
 from .parameters import seconds_ns  # noqa: F401 - re-exported: the nodes convert durations here
 from ..interfaces import Rejected
 from ..interfaces import COMMAND_JOINTS, ESTIMATE_JOINTS, FEEDFORWARD_JOINTS, REFERENCE_JOINTS, REFERENCE_POINTS
@@ -24,10 +27,11 @@ from ..interfaces import COMMAND_JOINTS, ESTIMATE_JOINTS, FEEDFORWARD_JOINTS, RE
 __all__ = [
     "MessageError", "seconds_ns", "publication_sequence", "stamp_ns", "time_msg", "duration_ns", "duration_msg",
     "reference_msg", "reference_from_msg", "feedforward_msg", "feedforward_from_msg",
-    "joint_state_msg", "joint_state_from_msg", "joint_position", "disturbance_msg", "disturbance_from_msg",
+    "joint_state_msg", "joint_state_from_msg", "joint_sample", "joint_position",
+    "disturbance_msg", "disturbance_from_msg",
     "drive_msg", "drive_from_msg",
     "command_msg", "command_from_msg", "point_msg", "point_from_msg",
-    "wrench_msg", "rope_force_from_msg", "estimate_msg", "estimate_from_msg", "estimate_std_from_msg", "clock_msg",
+    "wrench_msg", "rope_force_from_msg", "estimate_msg", "estimate_from_msg", "clock_msg",
 ]
 
 
@@ -77,21 +81,21 @@ def duration_msg(ns: int) -> Duration:
 
 
 # ------------------------------------------------------------------------------------------- reference
-def reference_msg(t_ns: int, dt_ns: int, samples) -> JointTrajectory:
-    """/crane/reference message: ``samples`` is (3, >=3, 2): point j -> rows z, z', z'' (m, m/s, m/s^2)."""
+def reference_msg(ref: ReferenceSample, dt_ns: int) -> JointTrajectory:
+    """/crane/reference message of ``ref``: its points 0..2, rows z, z', z'' (m, m/s, m/s^2) at j dt."""
     msg = JointTrajectory()
-    msg.header.stamp = time_msg(t_ns)
+    msg.header.stamp = time_msg(ref.t_ns)
     msg.joint_names = list(REFERENCE_JOINTS)
     for j in range(REFERENCE_POINTS):
-        s = samples[j]
+        s = ref.points[j]
         msg.points.append(JointTrajectoryPoint(
             positions=[float(s[0][0]), float(s[0][1])], velocities=[float(s[1][0]), float(s[1][1])],
             accelerations=[float(s[2][0]), float(s[2][1])], time_from_start=duration_msg(j * dt_ns)))
     return msg
 
 
-def reference_from_msg(msg: JointTrajectory, dt_ns: int, tol_ns: int = 0):
-    """(t_k in ns, (3, 3, 2) array [point, z/z'/z'', x/z]) from a /crane/reference message.
+def reference_from_msg(msg: JointTrajectory, dt_ns: int, tol_ns: int = 0) -> ReferenceSample:
+    """The ReferenceSample of a /crane/reference message: points (3, 3, 2) [point, z/z'/z'', x/z].
 
     time_from_start of point j must be j dt within ``tol_ns`` (else kind 'timing': the generator runs at another
     rate than this node's dt).
@@ -108,7 +112,7 @@ def reference_from_msg(msg: JointTrajectory, dt_ns: int, tol_ns: int = 0):
         if abs(off) > tol_ns:
             raise MessageError("timing", f"reference point {j} at {duration_ns(pt.time_from_start) * 1e-9:.6f} s, "
                                          f"expected {j * dt_ns * 1e-9:.6f} s (dt mismatch)")
-    return stamp_ns(msg.header.stamp), out
+    return ReferenceSample(stamp_ns(msg.header.stamp), out)
 
 
 # ----------------------------------------------------------------------------------------- feedforward
@@ -170,6 +174,15 @@ def joint_state_from_msg(msg: JointState, names, need_velocity: bool = True):
     return stamp_ns(msg.header.stamp), pos, vel
 
 
+def joint_sample(msg: JointState, names, need_velocity: bool, read_swing=None) -> JointSample:
+    """The JointSample of a /joint_states message: the joints ``names`` (s, l); its swing from
+    ``read_swing(msg)``, called once the joints are valid (the caller's reading of the swing sensor, which counts
+    what it finds), None: no swing sensor."""
+    t_ns, pos, vel = joint_state_from_msg(msg, names, need_velocity)
+    return JointSample(t_ns, tuple(pos.tolist()), None if vel is None else tuple(vel.tolist()),
+                       None if read_swing is None else read_swing(msg))
+
+
 def joint_position(msg: JointState, name: str) -> float | None:
     """The position of the optional joint ``name`` (e.g. the swing sensor's), None if the message has none; a
     non-finite or missing value raises MessageError (the caller drops that channel, not the sample)."""
@@ -215,12 +228,12 @@ def wrench_msg(t_ns: int, rope_force: float, frame_id: str = "") -> WrenchStampe
     return msg
 
 
-def rope_force_from_msg(msg: WrenchStamped):
-    """(t_ns, F_S in N) from wrench.force.z."""
+def rope_force_from_msg(msg: WrenchStamped) -> ForceSample:
+    """The ForceSample of a load-cell message: F_S in N from wrench.force.z."""
     f = float(msg.wrench.force.z)
     if not math.isfinite(f):
         raise MessageError("nonfinite", f"rope force is {f}")
-    return stamp_ns(msg.header.stamp), f
+    return ForceSample(stamp_ns(msg.header.stamp), f)
 
 
 def disturbance_msg(t_ns: int, force: float, weight: float, std: float) -> WrenchStamped:
@@ -265,9 +278,9 @@ def estimate_msg(t_ns: int, y, v, std=None) -> JointState:
     return joint_state_msg(t_ns, ESTIMATE_JOINTS, y, v, std)
 
 
-def estimate_std_from_msg(msg: JointState):
-    """The standard deviations (s, l, phi) of a /crane/state_estimate (ESTIMATE_JOINTS order), or None if the
-    publisher gives none (an estimator that does not report its uncertainty). Call after estimate_from_msg."""
+def _estimate_std(msg: JointState):
+    """The standard deviations (s, l, phi) in the effort field (ESTIMATE_JOINTS order), or None if the publisher
+    gives none (the simulator's truth, an estimator that does not report its uncertainty)."""
     if not len(msg.effort):
         return None
     _sized(msg.effort, len(msg.name), "state estimate effort (standard deviations)")
@@ -275,12 +288,14 @@ def estimate_std_from_msg(msg: JointState):
     std = _finite([msg.effort[index[n]] for n in ESTIMATE_JOINTS], "state estimate standard deviations")
     if not np.all(std >= 0.0):
         raise MessageError("nonfinite", f"standard deviations must be >= 0, got {std.tolist()}")
-    return std
+    return tuple(std.tolist())
 
 
-def estimate_from_msg(msg: JointState):
-    """(t_ns, y, v) from a /crane/state_estimate or /crane_sim/true_state message (joints matched by name)."""
-    return joint_state_from_msg(msg, ESTIMATE_JOINTS, need_velocity=True)
+def estimate_from_msg(msg: JointState) -> Estimate:
+    """The Estimate of a /crane/state_estimate or /crane_sim/true_state message (joints matched by name; std None
+    where the message has none)."""
+    t_ns, y, v = joint_state_from_msg(msg, ESTIMATE_JOINTS, need_velocity=True)
+    return Estimate(t_ns, tuple(y.tolist()), tuple(v.tolist()), _estimate_std(msg))
 
 
 def clock_msg(t_ns: int) -> Clock:

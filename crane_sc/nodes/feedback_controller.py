@@ -39,7 +39,7 @@ from ..core.control import FeedbackLaw
 from ..interfaces import rejection_kinds
 from .base import CraneNode
 from .conversions import (MessageError, command_msg, disturbance_from_msg, drive_from_msg, estimate_from_msg,
-                          estimate_std_from_msg, feedforward_from_msg, seconds_ns)
+                          feedforward_from_msg, seconds_ns)
 from .diagnostics import ERROR, OK, WARN, NodeDiagnostics, rejection_counters
 from .limits_sync import DRIVE_NODES, LimitsBoard, limit_values
 from .feedback_params import LAW_KEYS, SPECS, build_law, damping_report, supervisor_settings
@@ -150,10 +150,10 @@ class FeedbackController(CraneNode):
         with self.monitor.at(now):
             self.diag.count("estimates")
             try:
-                t_ns, y, v = estimate_from_msg(msg)
+                est = estimate_from_msg(msg)
                 self.supervisor.a_d = self._disturbance_now(now)
                 self._drive_model(now)
-                cmd = self.supervisor.on_estimate(now, t_ns, y, v, estimate_std_from_msg(msg))
+                cmd = self.supervisor.on_estimate(now, est)
                 self.watch_est.touch(now)
                 self._publish(cmd, now)
             except (MessageError, InputRejected) as exc:

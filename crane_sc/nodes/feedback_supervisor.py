@@ -60,7 +60,7 @@ import math
 from dataclasses import dataclass, field
 
 from ..core.control import ControllerError
-from ..core.records import Command, FeedforwardSample
+from ..core.records import Command, Estimate, FeedforwardSample
 from ..core.model import output
 from ..core.solvers import SolverError
 from .feedback_stop import DampRequest, plan_stop_from, probe_planner, swing_peak_speed
@@ -245,7 +245,7 @@ class FeedbackSupervisor:
             raise InputRejected("stamp_future", f"{what} stamp {t_ns * 1e-9:.6f} s is ahead of the clock "
                                                 f"{now_ns * 1e-9:.6f} s")
 
-    def on_feedforward(self, now_ns: int, ff) -> Command | None:
+    def on_feedforward(self, now_ns: int, ff: FeedforwardSample) -> Command | None:
         """A feedforward sample (t_ns, y, v, dv, u) arrived; returns the command it completes, if any."""
         self._clock(now_ns)
         self._check_future(ff.t_ns, now_ns, "feedforward")
@@ -253,9 +253,10 @@ class FeedbackSupervisor:
         self.ff_arrival = min(now_ns, ff.t_ns)
         return self._try(now_ns) if self.pending is not None else None
 
-    def on_estimate(self, now_ns: int, t_ns: int, y, v, std=None) -> Command | None:
-        """A state estimate (y, v; ``std`` the standard deviations of y, or None) stamped t_ns arrived; returns
-        its command, or None while it waits."""
+    def on_estimate(self, now_ns: int, est: Estimate) -> Command | None:
+        """A state estimate arrived (its ``std`` None: the estimator reports no uncertainty); returns its command,
+        or None while it waits."""
+        t_ns, y, v, std = est.t_ns, est.y, est.v, est.std
         self._clock(now_ns)
         self._check_future(t_ns, now_ns, "estimate")
         if self.last_estimate is not None and t_ns <= self.last_estimate[0]:

@@ -26,6 +26,7 @@ import math
 import numpy as np
 
 from ..core.feedforward import FeedforwardSample, FeedforwardStream
+from ..core.records import ReferenceSample
 from ..interfaces import Rejected
 from ..core.solvers import SolverError
 
@@ -86,9 +87,11 @@ class ReferenceFollower:
         self.restarted = False        # the solver was reset from point 0 for it
         self.discontinuity = False    # ... because the reference jumped (see JUMP_TOL)
 
-    def process(self, t_ns: int, points) -> FeedforwardSample:
-        """Handle reference message t_k (ns) with ``points`` (3, 3, 2): the feedforward sample for [t_k, t_k+1)
+    def on_reference(self, ref: ReferenceSample) -> FeedforwardSample:
+        """Handle the reference of period t_k = ref.t_ns (its rows z, z', z'' of points 0..2; the generator's
+        higher derivatives are not used, as they are not on the wire): the feedforward sample for [t_k, t_k+1)
         (SI; y = (s, l, phi)); raises ReferenceRejected or SolverError."""
+        t_ns, points = ref.t_ns, ref.points[:, :3]
         if self.state == RUNNING:
             n, off = divmod(t_ns - self.last_ns + self.dt_ns // 2, self.dt_ns)
             off -= self.dt_ns // 2

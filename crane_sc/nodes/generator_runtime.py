@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 
 from ..core.model import load_state, output
+from ..core.records import Estimate, ReferenceSample
 from .generator_params import planning_options
 from .parameters import crane_params, limits
 from .reference_planner import ReferencePlanner, goal_range_reason, is_at_rest
@@ -43,7 +44,7 @@ class GeneratorRuntime:
         self.k_last = None
         self.generation = 0          # bumped by every plan or resync: a plan computed before is superseded
         self.plan_id = 0
-        self.latest_estimate = None  # (arrival ns, y, v, std) of the latest valid state estimate
+        self.latest_estimate = None  # (arrival ns, Estimate) of the latest valid state estimate
         self.counts = dict.fromkeys(COUNTERS, 0)
         self.statuses = []           # (event, plan id, text), drained by the node
         self.last_status = ""
@@ -67,7 +68,8 @@ class GeneratorRuntime:
 
     # ------------------------------------------------------------------------------------------ grid
     def on_tick(self, now_ns: int) -> list:
-        """The references to publish for a tick at now_ns: [(t_ns, (3, 5, 2) samples at t, t + dt, t + 2 dt)]."""
+        """The references to publish for a tick at now_ns: [ReferenceSample] (points (3, 5, 2): z_d and four
+        derivatives at t, t + dt, t + 2 dt), the periods missed first."""
         k = (now_ns - self.origin_ns) // self.dt_ns
         out = []
         if self.k_last is not None:
@@ -88,14 +90,14 @@ class GeneratorRuntime:
         out.append(self._period(k))
         return out
 
-    def _period(self, k: int) -> tuple:
+    def _period(self, k: int) -> ReferenceSample:
         t_ns = self.origin_ns + k * self.dt_ns
         finished = self.planner.advance(t_ns)
-        samples = self.planner.samples(t_ns, self.dt_ns, 3)
+        ref = ReferenceSample(t_ns, self.planner.samples(t_ns, self.dt_ns, 3))
         for pid in finished:
-            self._outcome(pid, samples[0][0], t_ns)
+            self._outcome(pid, ref.points[0][0], t_ns)
         self.counts["published"] += 1
-        return t_ns, samples
+        return ref
 
     def next_tick(self, now_ns: int) -> int:
         if self.k_last is not None:
@@ -110,12 +112,12 @@ class GeneratorRuntime:
         """The reference reached the end of plan ``pid``: finished if the estimated load is at the goal, else
         failed (a plan used to be reported finished while the crane stood still)."""
         goal_text = "({:.3f}, {:.3f}) m".format(*goal)
-        est = self.latest_estimate
-        if est is None or t_ns - est[0] > self.values["resync.estimate_timeout"] * 1e9:
+        latest = self.latest_estimate
+        if latest is None or t_ns - latest[0] > self.values["resync.estimate_timeout"] * 1e9:
             self.status("failed", pid, f"the reference is at rest at {goal_text}, but there is no recent state "
                                        "estimate to tell where the load is")
             return
-        x2, z2 = output(est[1])
+        x2, z2 = output(latest[1].y)
         off = math.hypot(x2 - goal[0], z2 - goal[1])
         where = f"load at ({x2:.3f}, {z2:.3f}) m, {1e3 * off:.0f} mm from the goal {goal_text} (estimate)"
         if off <= self.values["planning.goal_tolerance"]:
@@ -124,13 +126,13 @@ class GeneratorRuntime:
             self.status("failed", pid, f"the reference reached {goal_text} but the crane did not follow: {where}")
 
     # ------------------------------------------------------------------------------------------ estimates
-    def on_estimate(self, now_ns: int, t_ns: int, y, v, std) -> str | None:
+    def on_estimate(self, now_ns: int, est: Estimate) -> str | None:
         """A state estimate; the reason it is not kept (stale or future stamp, no rope), or None."""
-        if abs(now_ns - t_ns) > self.values["resync.estimate_timeout"] * 1e9:
+        if abs(now_ns - est.t_ns) > self.values["resync.estimate_timeout"] * 1e9:
             return "stamp too far from the clock"
-        if not y[1] > 0.0:   # the resync's load position and swing need a rope
-            return f"rope length {y[1]!r} m is not positive"
-        self.latest_estimate = (min(now_ns, t_ns), y, v, std)
+        if not est.y[1] > 0.0:   # the resync's load position and swing need a rope
+            return f"rope length {est.y[1]!r} m is not positive"
+        self.latest_estimate = (min(now_ns, est.t_ns), est)
         return None
 
     def load_estimate(self):
@@ -138,7 +140,8 @@ class GeneratorRuntime:
         latest valid estimate, or None."""
         if self.latest_estimate is None:
             return None
-        arrival, y, v, _ = self.latest_estimate
+        arrival, est = self.latest_estimate
+        y, v = est.y, est.v
         x2, z2, dx2, dz2 = load_state(y, v)
         # peak load speed of the swing (pendulum of length l, omega = sqrt(g / l)): at a turning point of the
         # swing the load stands still for an instant, far from where it will hang at rest
@@ -202,7 +205,7 @@ class GeneratorRuntime:
         if est[3] > v["resync.max_speed"]:
             return False, (f"the load swings (peak speed {est[3]:.3f} m/s); wait until the swing is damped "
                            "(feedback_controller stop.damp_swing)")
-        std = self.latest_estimate[3]
+        std = self.latest_estimate[1].std
         if std is not None and std[2] > v["resync.max_swing_std"]:
             return False, (f"the swing is unknown (estimate std {std[2]:.3g} rad): feedback_controller ~/damp "
                            "resolves it with a small trolley motion")

@@ -79,10 +79,10 @@ class ScFeedforward(CraneNode):
 
     def _handle(self, msg: JointTrajectory, now: int) -> None:
         try:
-            t_ns, points = reference_from_msg(msg, self.dt_ns, self.tol_ns)
-            self.latency.add((now - t_ns) * 1e-6)
+            ref = reference_from_msg(msg, self.dt_ns, self.tol_ns)
+            self.latency.add((now - ref.t_ns) * 1e-6)
             ts = time.perf_counter_ns()
-            out = self.stream.process(t_ns, points)
+            out = self.stream.on_reference(ref)
             self.solve_time.add((time.perf_counter_ns() - ts) * 1e-6)
         except (MessageError, ReferenceRejected) as exc:
             self.diag.reject("dropped", exc.kind, f"reference dropped ({exc.kind}): {exc}")

@@ -44,7 +44,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from .base import CraneNode
-from .conversions import MessageError, estimate_from_msg, estimate_std_from_msg, point_from_msg, reference_msg
+from .conversions import MessageError, estimate_from_msg, point_from_msg, reference_msg
 from .diagnostics import ERROR, NodeDiagnostics
 from .generator_params import SPECS, validate
 from .generator_runtime import COUNTERS, GeneratorRuntime
@@ -131,8 +131,8 @@ class TrajectoryGenerator(CraneNode):
         with self.tick_monitor.at(now):
             with self._lock:
                 jumps = self.runtime.counts["clock_jumps"]
-                for t_ns, samples in self.runtime.on_tick(now):
-                    self.pub_ref.publish(reference_msg(t_ns, self.dt_ns, samples))
+                for ref in self.runtime.on_tick(now):
+                    self.pub_ref.publish(reference_msg(ref, self.dt_ns))
                 self._flush()
             if self.runtime.counts["clock_jumps"] != jumps:
                 self.get_logger().warn("clock jumped back; plan shifted to continue smoothly",
@@ -176,12 +176,11 @@ class TrajectoryGenerator(CraneNode):
     def _on_estimate(self, msg: JointState) -> None:
         now = self.get_clock().now().nanoseconds
         try:
-            t, y, v = estimate_from_msg(msg)
-            std = estimate_std_from_msg(msg)
+            est = estimate_from_msg(msg)
         except MessageError:
             self.diag.count("invalid_messages")
             return
-        if self.runtime.on_estimate(now, t, y, v, std) is not None:   # a stale or future estimate must not
+        if self.runtime.on_estimate(now, est) is not None:   # a stale or future estimate must not
             self.diag.count("invalid_messages")                       # decide where to resync
 
     def _on_resync(self, _request, response):
