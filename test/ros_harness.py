@@ -29,13 +29,13 @@ from pathlib import Path
 import pytest
 import rclpy
 from rclpy.context import Context
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
 from crane_sc.bringup.processes import node_env
+from crane_sc.nodes.base import CraneNode
 from crane_sc.nodes.runner import make_executor
 from crane_sc.interfaces import DIAGNOSTIC_HARDWARE_ID
 
@@ -76,7 +76,9 @@ class RosHarness:
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         # the executor the nodes run on in their processes (crane_sc.nodes.runner), so the tests exercise it too
         self.executor = make_executor(self.context)
-        self.helper = Node("test_helper", context=self.context)
+        # a CraneNode, as the nodes under test: a plain Node's QoS event handlers would make the executor wait the
+        # slow rclpy way for every node (crane_sc.nodes.executor)
+        self.helper = CraneNode("test_helper", context=self.context)
         self.executor.add_node(self.helper)
         self._nodes = [self.helper]
 

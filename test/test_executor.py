@@ -12,6 +12,7 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from crane_sc.nodes.base import CraneNode
 from crane_sc.nodes.executor import LeanExecutor
 
 
@@ -32,8 +33,8 @@ def _spin_until(ex, predicate, timeout=10.0) -> bool:
     return predicate()
 
 
-def _scenario(ex, ctx, tag: str) -> dict:
-    a, b = Node(f"lean_a_{tag}", context=ctx), Node(f"lean_b_{tag}", context=ctx)
+def _scenario(ex, ctx, tag: str, node_cls=CraneNode) -> dict:
+    a, b = node_cls(f"lean_a_{tag}", context=ctx), node_cls(f"lean_b_{tag}", context=ctx)
     got, late, ticks = [], [], []
     pub = a.create_publisher(String, f"/lean_{tag}", 10)
     sub = b.create_subscription(String, f"/lean_{tag}", lambda m: got.append(m.data), 10)
@@ -52,6 +53,7 @@ def _scenario(ex, ctx, tag: str) -> dict:
             pub.publish(String(data=str(i)))
             ex.spin_once(timeout_sec=0.01)
         assert _spin_until(ex, lambda: len(got) == 20)
+        gathered = getattr(ex, "_plan", None) is not None   # LeanExecutor waited with its own wait set
         fut = cli.call_async(Trigger.Request())
         assert _spin_until(ex, fut.done)
         reply = fut.result().message
@@ -75,7 +77,8 @@ def _scenario(ex, ctx, tag: str) -> dict:
         idle = time.monotonic() - t0
         stopped = len(ticks) == n_ticks
         timer.cancel()
-        return dict(got=list(got), reply=reply, late=list(late), ticks=n_ticks, stopped=stopped, idle=idle)
+        return dict(got=list(got), reply=reply, late=list(late), ticks=n_ticks, stopped=stopped, idle=idle,
+                    gathered=gathered)
     finally:
         ex.shutdown()
         a.destroy_node()
@@ -83,11 +86,15 @@ def _scenario(ex, ctx, tag: str) -> dict:
 
 
 def test_the_lean_executor_delivers_what_rclpys_executor_delivers(context):
+    """On crane_sc's nodes (CraneNode: no QoS event waitables) the lean wait set is used; a plain rclpy Node's
+    default event handlers are waitables, for which the executor waits the rclpy way: both deliver alike."""
     lean = _scenario(LeanExecutor(context=context), context, "lean")
+    fallback = _scenario(LeanExecutor(context=context), context, "fallback", Node)
     ref = _scenario(SingleThreadedExecutor(context=context), context, "rclpy")
     print(f"\nlean: {lean['ticks']} timer ticks, idle spin {lean['idle']:.3f} s; rclpy: {ref['ticks']} ticks, "
           f"{ref['idle']:.3f} s")
-    for r in (lean, ref):
+    assert lean["gathered"] and not fallback["gathered"]
+    for r in (lean, fallback, ref):
         assert r["got"] == [str(i) for i in range(20)] and "after" not in r["got"]
         assert r["reply"] == "served" and r["late"] == ["late"] and r["stopped"] and r["ticks"] > 10
         assert 0.15 < r["idle"] < 1.0, r["idle"]

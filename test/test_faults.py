@@ -14,7 +14,6 @@ from collections import deque
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, WrenchStamped
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
@@ -25,6 +24,7 @@ from crane_sc.core.records import ReferenceSample
 from crane_sc.core.model import output
 from crane_sc.core.params import Limits
 from crane_sc.interfaces import ESTIMATE_JOINTS, MEASURED_JOINTS, NODE_NAMES
+from crane_sc.nodes.base import CraneNode
 from crane_sc.nodes.conversions import (estimate_from_msg, feedforward_msg, joint_state_msg,
                                         point_msg, reference_msg, stamp_ns, wrench_msg)
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
@@ -41,7 +41,7 @@ assert sorted(GRAPH.values()) == sorted(NODE_NAMES)
 RELIABLE = subscription_qos("commands")   # reliable, depth 10: the test's own recorders lose nothing
 
 
-class Relay(Node):
+class Relay(CraneNode):
     """Sits on a link of the graph: forwards ``topics`` {in: out} (same type), dropping each message with
     probability ``drop`` (seeded), delaying by ``delay`` messages, or replacing the next message with ``corrupt``
     (a callable msg -> msg). ``delay`` and ``drop`` may change at run time (a delay change releases nothing at

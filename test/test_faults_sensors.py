@@ -16,7 +16,6 @@ import math
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
-from rclpy.node import Node
 from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -24,6 +23,7 @@ from std_srvs.srv import SetBool
 
 from crane_sc.interfaces import MEASURED_JOINTS
 
+from crane_sc.nodes.base import CraneNode
 from crane_sc.nodes.conversions import joint_state_from_msg, joint_state_msg, stamp_ns, wrench_msg
 from crane_sc.nodes.qos import publisher_qos
 from ros_harness import ros  # noqa: F401 - fixture
@@ -31,7 +31,7 @@ from test_faults import DT_NS, LIM, RELIABLE, S_NS, CraneGraph, assert_commands_
 from test_faults_recovery import FAST_TIMEOUT, recover
 
 
-class Forger(Node):
+class Forger(CraneNode):
     """Sits between crane_sim and swing_estimator (/joint_states -> /forged/joint_states, /rope_force ->
     /forged/rope_force), as a hostile or broken link would. For every real sample (at t) it sends a forged one
     stamped t with s off by ``forge``, before the real sample in every other period and after it in the others
@@ -175,7 +175,7 @@ def test_a_second_command_publisher_is_a_fault_everywhere_and_the_crane_stops(ro
     g = CraneGraph(ros, crane_sim=FAST_TIMEOUT)
     t0 = g.start("paper1")
     g.run(2.5)
-    rogue = Node("rogue_teleop", context=ros.context)
+    rogue = CraneNode("rogue_teleop", context=ros.context)
     pub = rogue.create_publisher(Float64MultiArray, "/velocity_controller/commands", publisher_qos("commands"))
     ros.adopt(rogue)
     sup, est = g.ctl.supervisor, g.est.runtime

@@ -125,15 +125,36 @@ def _weight(M, n: int, name: str, definite: bool) -> np.ndarray:
     return M
 
 
+#: gains already designed in this process, by the bytes of (A, B, Q, R): a gain schedule is one Riccati solve per
+#: grid point (about 0.16 s for the node's grid), designed again whenever a law is validated or rebuilt (a
+#: parameter change in the controller's callback, every graph a test builds); the design is deterministic
+_GAINS: dict = {}
+_GAINS_MAX = 2048
+
+
 def lqr_gain(A, B, Q, R) -> np.ndarray:
-    """Gain K (2, 6) of ``control.lqr`` for u = -K x, after checking Q (PSD) and R (PD).
+    """Gain K (2, 6) of ``control.lqr`` for u = -K x, after checking Q (PSD) and R (PD); read-only (it may be
+    shared: designs are remembered per process).
 
     Raises :class:`ControllerConfigError` if the weights are unusable, the Riccati equation has no
     stabilising solution, or A - B K is not Hurwitz.
     """
+    A, B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
     n, m = B.shape
     Q = _weight(Q, n, "Q", definite=False)
     R = _weight(R, m, "R", definite=True)
+    key = (A.shape, B.shape, A.tobytes(), B.tobytes(), Q.tobytes(), R.tobytes())
+    K = _GAINS.get(key)
+    if K is None:
+        K = _design_gain(A, B, Q, R)
+        K.flags.writeable = False
+        if len(_GAINS) >= _GAINS_MAX:
+            _GAINS.clear()
+        _GAINS[key] = K
+    return K
+
+
+def _design_gain(A, B, Q, R) -> np.ndarray:
     # imported here: python-control pulls in matplotlib and scipy.signal (about 2 s), which every process that
     # only imports the core (the CLI's argument errors, the nodes without a LQR law) would otherwise pay
     import control
@@ -219,9 +240,7 @@ class LQRController:
         if not (math.isfinite(step) and step > 0.0):
             raise ControllerConfigError(f"gain grid step must be a positive length in m, got {step!r}")
         n = max(int(math.ceil((l_hi - l_lo) / step)), 1)
-        self._table = [self._design(l_lo + (l_hi - l_lo) * i / n) for i in range(n + 1)]
-        for _, K, _ in self._table:
-            K.flags.writeable = False  # shared with self.K after select: keep the table intact
+        self._table = [self._design(l_lo + (l_hi - l_lo) * i / n) for i in range(n + 1)]   # (K read-only)
         self._grid = (l_lo, (l_hi - l_lo) / n)
 
     def select(self, l: float) -> None:
