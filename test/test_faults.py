@@ -123,6 +123,7 @@ class CraneGraph:
             ros.adopt(r)
         self.node_params = {attr: p[name] for attr, name in GRAPH.items()}   #: attribute -> parameters
         self.truth, self.ref, self.cmd_times, self.diag = {}, {}, [], {}
+        self.latest = None   # (t_ns, y, v) of the newest true state (a predicate evaluated at every spin reads it)
         for attr in GRAPH:
             self._create(attr)
         h = ros.helper
@@ -154,6 +155,8 @@ class CraneGraph:
     def _on_truth(self, msg):
         est = estimate_from_msg(msg)
         self.truth[est.t_ns] = (est.y, est.v)
+        if self.latest is None or est.t_ns >= self.latest[0]:
+            self.latest = (est.t_ns, est.y, est.v)
 
     def _on_ref(self, msg):
         self.ref[stamp_ns(msg.header.stamp)] = tuple(msg.points[0].positions)

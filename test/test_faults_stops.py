@@ -27,11 +27,11 @@ def _stop_at_full_speed(g, goal):
     peak = [0.0]
 
     def past_peak():
-        v = abs(g.truth[max(g.truth)][1][0]) if g.truth else 0.0
+        v = abs(g.latest[2][0]) if g.latest else 0.0
         peak[0] = max(peak[0], v)
         return peak[0] > 0.5 and v < peak[0] - 0.01
     g.run_until(past_peak, 30.0)
-    speed = abs(g.truth[max(g.truth)][1][0])
+    speed = abs(g.latest[2][0])
     res = g.call("stop", Trigger.Request())
     assert res.success, res.message
     return g.t_ns, speed

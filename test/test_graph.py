@@ -129,12 +129,12 @@ def test_the_graph_runs_next_to_an_external_driver_and_judges_its_own_accuracy(b
     """Issue 10, cases 1 and 15: ``--without crane_sim`` leaves the driver to someone else (here a crane_sim of
     our own, the sim-time clock source; the other nodes in one crane_graph process, issue 12), and a run whose
     load error exceeds ``--max-error`` fails with the reason (the demo's bound is 10 mm; 0.1 mm here, which no run
-    meets)."""
+    meets; a 2 m move of the load)."""
     from crane_sc.bringup.processes import params_file
 
     sim = launcher.start("crane_sim.node", ["--params-file", str(params_file()), "-p",
                                             "crane_sim:sim_time.publish_clock:=true"], deadline_s=150.0)
-    b = bringup(["--sim-time", "--without", "crane_sim", "--max-error", "0.0001", "--settle", "1",
+    b = bringup(["--sim-time", "--without", "crane_sim", "--max-error", "0.0001", "--settle", "1", "--goal", "13,4",
                  "--out-dir", str(tmp_path), "--no-plot", "--deadline", "100", "--one-process"])
     code = b.wait(110.0)
     sim.stop()
@@ -143,7 +143,8 @@ def test_the_graph_runs_next_to_an_external_driver_and_judges_its_own_accuracy(b
     m = re.search(r"FAILED: the largest load error along the path, ([\d.]+) mm, exceeds the bound of 0.1 mm",
                   b.output)
     assert m and 0.1 < float(m.group(1)) < 5.0, b.output
-    res = json.loads((tmp_path / "graph_paper1_sc-lqr.json").read_text())
+    (path,) = tmp_path.glob("graph_*.json")
+    res = json.loads(path.read_text())
     assert not res["ok"] and set(res["pids"]) == {"crane_graph"}
     assert "--without crane_sim" in (tmp_path / "logs" / "crane_graph.log").read_text().splitlines()[0]
 

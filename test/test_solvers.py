@@ -2,7 +2,6 @@
 (README, reproduced results)."""
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 
 from crane_sc.analysis.accuracy import error_history
 from crane_sc.core import model
@@ -79,15 +78,22 @@ def test_analytic_jacobian_matches_finite_differences(formulation):
 def test_zero_order_hold_alignment_tracks_trajectory_1_to_millimetres(formulation):
     sol = make_solver(formulation, P, 0.01).solve(TRAJ1, t_end=12.0)
 
+    def f(x, u):
+        return np.array([x[3], x[4], x[5], *model.accelerations(x[:3], x[3:], u, P)])
+
     def track(shift):
-        def rhs(t, x):
-            k = min(int(np.floor(t / 0.01 + 1e-9)) + shift, len(sol.t) - 1)
-            return [x[3], x[4], x[5], *model.accelerations(x[:3], x[3:], sol.u[k], P)]
+        # classical RK4 in 1 ms steps within each 10 ms hold (the input is constant there): its errors agree with
+        # DOP853's (rtol 1e-8) to 1e-8 m, in a tenth of the time
         x = np.array([15.0, 4.0, 0.0, 0.0, 0.0, 0.0])
         err = 0.0
         for k in range(len(sol.t) - 1):
-            # (rtol 1e-8 gives the errors of rtol 1e-10 to 1e-11 m, in half the time)
-            x = solve_ivp(rhs, (sol.t[k], sol.t[k + 1]), x, method="DOP853", rtol=1e-8, atol=1e-10).y[:, -1]
+            u = sol.u[min(k + shift, len(sol.t) - 1)]
+            h = (sol.t[k + 1] - sol.t[k]) / 10
+            for _ in range(10):
+                k1 = f(x, u)
+                k2 = f(x + 0.5 * h * k1, u)
+                k3 = f(x + 0.5 * h * k2, u)
+                x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + f(x + h * k3, u))
             err = max(err, float(np.hypot(*(np.array(model.output(x[:3])) - TRAJ1.sample(sol.t[k + 1])[0]))))
         return err
 
