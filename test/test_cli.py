@@ -112,8 +112,8 @@ def test_reproduce_fig2_and_fig3(tmp_path):
 
 
 def test_simulate_takes_the_industrial_crane(tmp_path):
-    """Issue 11: ``--crane industrial`` runs the offline loop with the 5 t crane's parameters, sensors and estimator
-    noise from config/industrial_crane.yaml."""
+    """Issue 11: ``--crane industrial`` runs the offline loop (the graph's objects) with the 5 t crane's node
+    parameters, sensors and estimator noise from config/industrial_crane.yaml."""
     r = run("simulate", "--crane", "industrial", "--trajectory", "line", "--p0", "10,10", "--pf", "12,10",
             "--min-time", "--settle", "5", "--seed", "3", "--out-dir", str(tmp_path))
     assert r.returncode == 0, r.stderr
@@ -128,12 +128,12 @@ def test_simulate_with_wind_reports_the_disturbance_force(tmp_path):
     the metrics carry the true disturbance force and the run's wind settings."""
     r = run("simulate", "--crane", "industrial", "--trajectory", "line", "--p0", "10,10", "--pf", "12,10",
             "--min-time", "--settle", "5", "--wind-mean", "8", "--wind-turbulence", "0.15", "--gust", "4",
-            "--drag-area", "2", "--out-dir", str(tmp_path))
+            "--drag-area", "2", "--loop", "paper", "--out-dir", str(tmp_path))
     assert r.returncode == 0, r.stderr
     assert "disturbance force on the load (true)" in r.stdout
-    res = json.loads((tmp_path / "line_sc-lqr.metrics.json").read_text())
+    res = json.loads((tmp_path / "line_sc-lqr_paper.metrics.json").read_text())
     drag = 0.5 * 1.225 * 2.0 * 64.0
     assert 0.7 * drag < res["metrics"]["disturbance_mean_n"] < 1.3 * drag, res["metrics"]
     assert res["meta"]["wind_mean"] == 8.0 and res["meta"]["gust"] == 4.0
     bad = run("simulate", "--wind-turbulence", "-1", "--out-dir", str(tmp_path))
-    assert bad.returncode == 2 and "turbulence intensity" in bad.stderr and "Traceback" not in bad.stderr
+    assert bad.returncode == 2 and "turbulence" in bad.stderr and "Traceback" not in bad.stderr

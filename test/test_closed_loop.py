@@ -79,15 +79,18 @@ def test_feedback_rejects_an_actuator_mismatch_with_true_state():
 
 def test_simulate_cli_writes_csv_metrics_and_plot(tmp_path):
     exe = shutil.which("crane-sc", path=os.path.dirname(sys.executable))
-    r = subprocess.run([exe, "simulate", "--trajectory", "paper3", "--controller", "smc", "--out-dir",
-                        str(tmp_path)], capture_output=True, text=True, timeout=120)
+    r = subprocess.run([exe, "simulate", "--loop", "paper", "--trajectory", "paper3", "--controller", "smc",
+                        "--out-dir", str(tmp_path)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "load error along the path" in r.stdout
-    m = json.loads((tmp_path / "paper3_smc.metrics.json").read_text())
-    assert m["meta"]["controller"] == "smc" and m["metrics"]["max_load_error_m"] < 0.01
-    assert (tmp_path / "paper3_smc.png").stat().st_size > 10000
-    header = (tmp_path / "paper3_smc.csv").read_text().splitlines()[0]
+    m = json.loads((tmp_path / "paper3_smc_paper.metrics.json").read_text())
+    assert m["meta"]["controller"] == "smc" and m["meta"]["loop"] == "paper" and m["metrics"]["max_load_error_m"] < 0.01
+    assert (tmp_path / "paper3_smc_paper.png").stat().st_size > 10000
+    header = (tmp_path / "paper3_smc_paper.csv").read_text().splitlines()[0]
     assert header.startswith("t,zd_x,zd_z,z_x,z_z")
     r = subprocess.run([exe, "simulate", "--experiment", "swing-damping", "--controller", "sc+lqr", "--out-dir",
                         str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "--experiment swing-damping needs --loop paper" in r.stderr, r.stderr
+    r = subprocess.run([exe, "simulate", "--loop", "paper", "--experiment", "swing-damping", "--controller", "sc+lqr",
+                        "--out-dir", str(tmp_path)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr

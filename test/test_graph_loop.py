@@ -1,4 +1,4 @@
-"""crane_sc.analysis.graph_loop and `crane-sc simulate --graph`: the node graph's objects offline, from a crane's
+"""crane_sc.analysis.graph_loop and `crane-sc simulate` (its default loop, ``--loop graph``): the node graph's objects offline, from a crane's
 params file (no ROS)."""
 import json
 import os
@@ -31,7 +31,7 @@ def test_a_crane_that_is_not_where_the_plan_starts_is_refused_as_the_graph_refus
     # the graph's controller does not start tracking from there, as ~/enable refuses it)
     with pytest.raises(PlanRefused, match="refuses to track: inconsistent state: trolley position is \\+0.50"):
         run_graph_loop(paper_trajectory("paper2"), LAB, initial_trolley_error=0.5, t_settle=0.5)
-    assert main(["simulate", "--graph", "--trajectory", "paper2", "--initial-trolley-error", "0.5",
+    assert main(["simulate", "--trajectory", "paper2", "--initial-trolley-error", "0.5",
                  "--out-dir", str(tmp_path)]) == 2
     assert "the graph refuses it" in capsys.readouterr().err
 
@@ -39,12 +39,12 @@ def test_a_crane_that_is_not_where_the_plan_starts_is_refused_as_the_graph_refus
 def test_simulate_graph_cli(tmp_path, capsys):
     """The lab crane from its file through the CLI: trajectory 3 with SMC (the node graph in sim time and
     test_embedded run trajectory 1 through the same objects)."""
-    rc = main(["simulate", "--graph", "--trajectory", "paper3", "--controller", "smc", "--settle", "1",
+    rc = main(["simulate", "--trajectory", "paper3", "--controller", "smc", "--settle", "1",
                "--out-dir", str(tmp_path)])
     out = capsys.readouterr().out
     assert rc == 0 and "plan 1 finished" in out, out
-    with open(tmp_path / "paper3_smc_graph.metrics.json") as fh:
+    with open(tmp_path / "paper3_smc.metrics.json") as fh:
         doc = json.load(fh)
     assert doc["meta"]["loop"] == "graph" and doc["meta"]["mode"] == "smc" and doc["metrics"]["max_load_error_m"] < 0.01
-    assert main(["simulate", "--graph", "--estimator", "truth", "--out-dir", str(tmp_path)]) == 2
-    assert "does not apply to --graph" in capsys.readouterr().err
+    assert main(["simulate", "--estimator", "truth", "--out-dir", str(tmp_path)]) == 2
+    assert "--estimator truth (the graph estimates) needs --loop paper" in capsys.readouterr().err

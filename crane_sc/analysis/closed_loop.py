@@ -37,7 +37,7 @@ from ..core.trajectory import Stationary
 from .metrics import run_metrics
 
 __all__ = ["CONTROLLERS", "LAB_SENSORS", "LoopResult", "estimator_noise", "make_controller", "lab_plant_config",
-           "run_closed_loop", "run_swing_damping"]
+           "run_closed_loop", "run_swing_damping", "estimate_metrics"]
 
 CONTROLLERS = ("sc", "sc+lqr", "smc", "lqr")
 
@@ -222,17 +222,27 @@ def run_closed_loop(traj, controller: str = "sc+lqr", estimator: str = "ukf", fo
     res.metrics = run_metrics(res.t, res.z_d, res.z, res.y[:, 2], res.u, res.y,
                               tf=traj.tf if metrics_tf is None else metrics_tf, limits=limits)
     res.metrics["phi_estimate_rms_deg"] = _phi_estimate_rms_deg(res)
+    estimate_metrics(res, est, traj.tf, process_noise.disturbance_std > 0.0)
+    return res
+
+
+def estimate_metrics(res: LoopResult, est, tf: float, disturbance: bool) -> None:
+    """Add what the run's estimator ``est`` (a SwingEstimator, None: feedback on the truth) found to
+    ``res.metrics``: the true disturbance force, the drive time constants and the load mass it ended with, and with
+    a ``disturbance`` state its estimate of the force after the motion (from ``tf`` on) against the truth."""
     res.metrics["disturbance_mean_n"] = float(np.mean(res.disturbance))
     res.metrics["disturbance_max_n"] = float(np.max(np.abs(res.disturbance)))
-    if est is not None and est.tracks_drives:
+    if est is None:
+        return
+    res.metrics["load_mass_estimate_kg"] = float(est.load_mass)   # (the model's unless the load was weighed)
+    if est.tracks_drives:
         res.metrics["tau_estimate_s"] = list(est.time_constants[:2])   # at the end of the run
-    if process_noise.disturbance_std > 0.0:
-        after = res.t >= traj.tf   # after the motion: the steady wind the estimate should have found
+    if disturbance:
+        after = res.t >= tf   # after the motion: the steady wind the estimate should have found
         res.metrics["disturbance_estimate_mean_n"] = float(np.mean(res.disturbance_hat[after]))
         res.metrics["disturbance_true_mean_after_n"] = float(np.mean(res.disturbance[after]))
         res.metrics["disturbance_estimate_rms_error_n"] = float(np.sqrt(np.mean(
             (res.disturbance_hat - res.disturbance)[after] ** 2)))
-    return res
 
 
 def run_swing_damping(controller: str = "smc", estimator: str = "ukf", params: CraneParams | None = None,

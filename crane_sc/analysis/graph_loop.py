@@ -24,7 +24,7 @@ from ..core import model
 from ..embedded import EmbeddedController
 from ..nodes.parameters import ConfigurationError, file_values, seconds_ns, spec_values
 from ..nodes.reference_planner import PlanRefused
-from .closed_loop import LoopResult, _result
+from .closed_loop import LoopResult, _result, estimate_metrics
 from .metrics import run_metrics
 
 __all__ = ["run_graph_loop"]
@@ -96,6 +96,8 @@ def run_graph_loop(traj, params_file, params: dict | None = None, sim: dict | No
     res = _result(tab, traj.tf, meta)
     res.metrics = run_metrics(res.t, res.z_d, res.z, res.y[:, 2], res.u, res.y, tf=traj.tf, limits=ctrl.limits)
     res.metrics["phi_estimate_rms_deg"] = float(np.degrees(np.sqrt(np.nanmean((res.y_hat[:, 2] - res.y[:, 2]) ** 2))))
+    ukf = ctrl.estimator.ukf
+    estimate_metrics(res, ukf, traj.tf, ukf.disturbance)
     counts = ctrl.diagnostics()
     res.metrics["graph"] = {k: counts[k] for k in ("controller.watchdog_trips", "controller.tracking_commands",
                                                    "controller.ramp_commands", "controller.stop_commands",

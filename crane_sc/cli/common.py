@@ -79,8 +79,9 @@ def crane_from_args(args):
     return crane, crane.params, lim
 
 
-def trajectory_from_args(args, params: CraneParams, limits: Limits, dt: float):
-    """Build the trajectory the arguments describe (min-time tf if asked)."""
+def trajectory_from_args(args, params: CraneParams, limits: Limits, dt: float, time_margin: float = 1.0):
+    """Build the trajectory the arguments describe (with --min-time: the shortest feasible tf times
+    ``time_margin``, as the trajectory generator plans a goal with its planning.time_margin)."""
     from ..core.feasibility import min_transition_time
 
     kind = args.trajectory
@@ -101,6 +102,7 @@ def trajectory_from_args(args, params: CraneParams, limits: Limits, dt: float):
         default_tf = None
     if args.min_time:
         tf, _ = min_transition_time(make, params, limits, dt)
+        tf *= time_margin
     else:
         tf = args.tf or default_tf
         if tf is None:

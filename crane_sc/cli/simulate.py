@@ -1,4 +1,12 @@
-"""``crane-sc simulate``: the whole control loop offline (feedforward, feedback, UKF, simulated crane)."""
+"""``crane-sc simulate``: the whole control loop offline (feedforward, feedback, UKF, simulated crane).
+
+Two loops. ``--loop graph`` (the default): the node graph's own objects (crane_sc.embedded on crane_sim's driver
+policy, crane_sc.analysis.graph_loop) with the crane file's node parameters - what the deployed graph does,
+period by period, including its refusals. ``--loop paper``: the paper's experiment loop
+(crane_sc.analysis.closed_loop: the same core objects without the nodes' policy), which also runs what a
+deployed graph refuses or cannot do: the 0.5 m initial trolley error of trajectory 2, feedback on the true state,
+the swing-damping experiment of Fig. 4 and wind gusts.
+"""
 from __future__ import annotations
 
 import csv
@@ -35,8 +43,9 @@ def add_parser(sub) -> None:
     ap.add_argument("--tau-factor", type=positive, default=1.0,
                     help="true actuator time constants = factor x the model's (model mismatch)")
     ap.add_argument("--mass-factor", type=positive, default=1.0,
-                    help="true load mass = factor x the model's crane.load_mass (model mismatch; this offline loop "
-                         "does not weigh the load as the swing_estimator node does: the estimator's worst case)")
+                    help="true load mass = factor x the model's crane.load_mass (model mismatch; the graph loop "
+                         "weighs the load at rest as the swing_estimator node does, the paper loop does not: the "
+                         "estimator's worst case)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the sensor noise and the turbulence (default "
                     "%(default)s)")
     w = ap.add_argument_group("wind on the load (crane_sim.wind)")
@@ -58,10 +67,12 @@ def add_parser(sub) -> None:
     d.add_argument("--integral-gain", type=float, default=None, metavar="K",
                    help="integral action on the load position in 1/s (0: off; default: the crane file's "
                         "feedback_controller integral.gain)")
-    ap.add_argument("--graph", action="store_true",
-                    help="run the node graph's objects (crane_sc.embedded, crane_sim.runtime) with the crane file's node "
-                         "parameters: planner, feedforward recovery, the estimator's policy, the controller's "
-                         "supervisor and stops, as deployed (crane_sc.analysis.graph_loop); default: the paper's loop")
+    ap.add_argument("--loop", choices=("graph", "paper"), default="graph",
+                    help="graph: the node graph's objects (crane_sc.embedded, crane_sim.runtime) with the crane file's "
+                         "node parameters - planner, feedforward recovery, the estimator's policy with the load's "
+                         "weighing, the controller's supervisor and stops, as deployed; paper: the paper's experiment "
+                         "loop (also --estimator truth, --experiment swing-damping, --gust, trajectory 2's initial "
+                         "trolley error) (default %(default)s)")
     ap.add_argument("--no-noise", action="store_true", help="ideal sensors")
     ap.add_argument("--settle", type=positive, default=5.0, help="time simulated after the motion in s")
     ap.add_argument("--out-dir", default="results/simulate", help="CSV, metrics JSON and PNG go here")
@@ -106,7 +117,7 @@ def _graph_overrides(args, crane) -> tuple:
                       (args.experiment != "tracking", "--experiment swing-damping"),
                       (bool(args.gust), "--gust (crane_sim has force gusts, gust.*, not wind gusts)")):
         if bad:
-            raise CLIError(f"{what} does not apply to --graph")
+            raise CLIError(f"{what} needs --loop paper (the paper's experiment loop; the graph has no counterpart)")
     nodes = {"mode": _MODE[args.controller], "formulation": args.formulation, "rate_hz": 1.0 / args.dt}
     sim = {"rate_hz": 1.0 / args.dt, "noise_seed": args.seed, "sensor_noise": not args.no_noise}
     if args.rail is not None:
@@ -131,25 +142,39 @@ def _graph_overrides(args, crane) -> tuple:
     return nodes, sim
 
 
+def _generator_value(path, name: str):
+    """The trajectory generator's parameter ``name`` as the crane file sets it (else its default)."""
+    import yaml
+
+    from ..nodes.generator_params import SPECS
+    from ..nodes.parameters import file_values, spec_values
+    with open(path) as fh:
+        given = file_values(yaml.safe_load(fh), "trajectory_generator")
+    return spec_values(SPECS, {k: v for k, v in given.items() if k == name}, "trajectory_generator")[name]
+
+
 def run_graph(args, crane, params, limits) -> int:
     from ..analysis.graph_loop import run_graph_loop
     from ..nodes.parameters import ConfigurationError
     from ..nodes.reference_planner import PlanRefused
 
     nodes, sim = _graph_overrides(args, crane)
-    traj = trajectory_from_args(args, params, limits, args.dt)
+    out = ensure_dir(args.out_dir)   # (before the run: a bad directory must not cost a simulation)
+    # --min-time as the generator plans a goal: with its time margin, which leaves the feedback room within the
+    # limits (at the bare minimum time the controller's saturation supervision stops the crane, as it should)
+    margin = _generator_value(crane.path, "planning.time_margin")
+    traj = trajectory_from_args(args, params, limits, args.dt, time_margin=margin)
     try:
         res = run_graph_loop(traj, crane.path, nodes, sim, args.initial_trolley_error or 0.0, args.settle)
     except (ConfigurationError, PlanRefused) as exc:
         raise CLIError(f"the graph refuses it: {exc}") from exc
     res.meta.update(crane=crane.name, controller_arg=args.controller, seed=args.seed, tau_factor=args.tau_factor,
                     mass_factor=args.mass_factor, wind_mean=args.wind_mean, wind_turbulence=args.wind_turbulence)
-    stem = f"{args.trajectory}_{args.controller.replace('+', '-')}_graph"
-    out = ensure_dir(args.out_dir)
+    stem = f"{args.trajectory}_{args.controller.replace('+', '-')}"
     write_run(res, out, stem)
     plot_runs({args.controller.upper() + " (graph)": res}, os.path.join(out, stem + ".png"),
               f"{args.trajectory}, {args.controller.upper()}, node graph objects, {crane.name}")
-    print(format_metrics(res.metrics))
+    _report(res, params)
     print(f"controller: {res.meta['controller']}; enable: {res.meta['enable']}")
     for pid, verdict, text in res.meta["outcomes"]:
         print(f"plan {pid} {verdict}: {text}")
@@ -162,7 +187,7 @@ def run_graph(args, crane, params, limits) -> int:
 
 def run(args) -> int:
     crane, params, limits = crane_from_args(args)
-    if args.graph:
+    if args.loop == "graph":
         return run_graph(args, crane, params, limits)
     # the crane file's disturbance estimate, with a swing sensor only (Crane.process_noise_for)
     process = crane.process_noise_for(_swing_sensor(args, crane))
@@ -197,17 +222,26 @@ def run(args) -> int:
     res = closed_loop.run_closed_loop(traj, args.controller, args.estimator, args.formulation, params, limits,
                                       plant_for(args, crane, params, limits, 0.5 * traj.tf), args.dt, err,
                                       args.settle, **noise, lqr=crane.lqr, integral_gain=args.integral_gain)
-    res.meta.update(crane=crane.name, tau_factor=args.tau_factor, mass_factor=args.mass_factor, seed=args.seed,
-                    wind_mean=args.wind_mean, wind_turbulence=args.wind_turbulence, gust=args.gust,
+    res.meta.update(loop="paper", crane=crane.name, tau_factor=args.tau_factor, mass_factor=args.mass_factor,
+                    seed=args.seed, wind_mean=args.wind_mean, wind_turbulence=args.wind_turbulence, gust=args.gust,
                     drag_area=crane.drag_area if args.drag_area is None else args.drag_area,
                     swing_sensor=_swing_sensor(args, crane), disturbance_std=process.disturbance_std,
                     integral_gain=args.integral_gain)
-    stem = f"{args.trajectory}_{args.controller.replace('+', '-')}"
+    stem = f"{args.trajectory}_{args.controller.replace('+', '-')}_paper"
     write_run(res, out, stem)
     plot_runs({args.controller.upper(): res}, os.path.join(out, stem + ".png"),
-              f"{args.trajectory}, {args.controller.upper()}, {args.formulation.upper()}, {args.estimator}")
+              f"{args.trajectory}, {args.controller.upper()}, {args.formulation.upper()}, {args.estimator}, paper loop")
+    _report(res, params)
+    print(f"wrote {os.path.join(out, stem)}.csv/.metrics.json/.png")
+    return 0
+
+
+def _report(res, params) -> None:
+    """The run's metrics as text (both loops)."""
     print(format_metrics(res.metrics))
     print(f"swing estimate RMS error {res.metrics['phi_estimate_rms_deg']:.3f} deg")
+    if "load_mass_estimate_kg" in res.metrics:
+        print(f"load mass in the estimator's model at the end: {res.metrics['load_mass_estimate_kg']:.4g} kg")
     if res.metrics["disturbance_max_n"] > 0.0:
         print(f"disturbance force on the load (true): mean {res.metrics['disturbance_mean_n']:.2f} N, largest "
               f"{res.metrics['disturbance_max_n']:.2f} N")
@@ -218,5 +252,3 @@ def run(args) -> int:
         print(f"disturbance after the motion: estimated mean {res.metrics['disturbance_estimate_mean_n']:.2f} N, true "
               f"{res.metrics['disturbance_true_mean_after_n']:.2f} N, RMS error "
               f"{res.metrics['disturbance_estimate_rms_error_n']:.2f} N")
-    print(f"wrote {os.path.join(out, stem)}.csv/.metrics.json/.png")
-    return 0
