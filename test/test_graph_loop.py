@@ -1,5 +1,5 @@
-"""crane_sc.analysis.graph_loop and `crane-sc simulate` (its default loop, ``--loop graph``): the node graph's objects offline, from a crane's
-params file (no ROS)."""
+"""crane_sc.analysis.graph_loop and `crane-sc simulate` (its default loop, ``--loop graph``): the node graph's
+objects offline, from a crane's params file (no ROS)."""
 import json
 import os
 
