@@ -9,9 +9,11 @@ import dataclasses
 
 from crane_sc.core.params import CraneParams, SensorNoise
 from crane_sc.nodes.parameters import (CRANE_SPECS, DIAGNOSTICS_SPEC, DRIVER_SPECS, LIMIT_SPECS, REALTIME_SPECS,
-                                       SENSOR_SPECS, ParamSpec, crane_params, dt_ns, limits, read_only, topic_spec)
+                                       SENSOR_SPECS, ParamSpec, crane_params, dt_ns, limits, read_only, seconds_ns,
+                                       topic_spec)
 
-from .plant import PlantConfig
+from .plant import CranePlant, PlantConfig
+from .runtime import PlantRuntime
 from .wind import LAB_DRAG_AREA, WindSettings
 
 __all__ = ["SPECS", "validate", "sensors", "plant_params", "plant_config_from_params", "initial_state",
@@ -99,6 +101,18 @@ def initial_state(v: dict) -> tuple:
     """(y0, v0): y0 = (initial_load.x + initial.trolley_error, initial_load.z, initial.phi), v0 = (0, 0, dphi)."""
     return ((v["initial_load.x"] + v["initial.trolley_error"], v["initial_load.z"], v["initial.phi"]),
             (0.0, 0.0, v["initial.dphi"]))
+
+
+def offline_driver(v: dict, lockstep_timeout_ns: int, t0_ns: int = 0):
+    """crane_sim's driver for parameter values ``v`` without ROS, in lockstep from ``t0_ns``: the plant reset to
+    ``initial_state(v)``, its first state published; ``answer(u)`` steps it with the controller's command
+    (crane_sc.analysis.graph_loop and the offline side of the graph's equivalence test)."""
+    plant = CranePlant(plant_config_from_params(v))
+    driver = PlantRuntime(plant, plant.reset(*initial_state(v)), dt_ns(v), seconds_ns(v["driver.command_timeout"]),
+                          v["max_catch_up"], lockstep_timeout_ns, t0_ns=t0_ns)
+    driver.begin_lockstep()
+    driver.published(0, 0)   # (offline the answer is the controller's next command by construction)
+    return driver
 
 
 def wind_settings(v: dict) -> WindSettings | None:

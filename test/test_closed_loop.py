@@ -88,9 +88,6 @@ def test_simulate_cli_writes_csv_metrics_and_plot(tmp_path):
     assert (tmp_path / "paper3_smc_paper.png").stat().st_size > 10000
     header = (tmp_path / "paper3_smc_paper.csv").read_text().splitlines()[0]
     assert header.startswith("t,zd_x,zd_z,z_x,z_z")
-    r = subprocess.run([exe, "simulate", "--experiment", "swing-damping", "--controller", "sc+lqr", "--out-dir",
-                        str(tmp_path)], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and "--experiment swing-damping needs --loop paper" in r.stderr, r.stderr
     r = subprocess.run([exe, "simulate", "--loop", "paper", "--experiment", "swing-damping", "--controller", "sc+lqr",
                         "--out-dir", str(tmp_path)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr

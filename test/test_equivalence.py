@@ -23,9 +23,7 @@ from crane_sc.nodes.sc_feedforward import ScFeedforward
 from crane_sc.nodes.trajectory_generator import TrajectoryGenerator
 from crane_sim.node import CraneSimNode
 from crane_sim.params import SPECS as SIM_SPECS
-from crane_sim.params import initial_state, plant_config_from_params
-from crane_sim.plant import CranePlant
-from crane_sim.runtime import PlantRuntime
+from crane_sim.params import offline_driver
 from ros_harness import ros  # noqa: F401 - fixture
 
 DT_NS = 10_000_000
@@ -66,12 +64,8 @@ def _graph(ros):  # noqa: F811
 def _offline(t0_ns: int, plan_start_ns: int, track_from: int) -> np.ndarray:
     ctrl = EmbeddedController({**CONTROLLER, "autostart": False})
     v = spec_values(SIM_SPECS, SIM, "crane_sim")
-    plant = CranePlant(plant_config_from_params(v))
-    driver = PlantRuntime(plant, plant.reset(*initial_state(v)), ctrl.dt_ns, seconds_ns(v["driver.command_timeout"]),
-                          v["max_catch_up"], 10**9, t0_ns=seconds_ns(v["sim_time.start"]))
+    driver = offline_driver(v, 10**9, t0_ns=seconds_ns(v["sim_time.start"]))
     assert driver.t_ns == t0_ns
-    driver.begin_lockstep()
-    driver.published(0, 0)
     out = []
     for k in range(PERIODS):
         if k == track_from:

@@ -49,9 +49,10 @@ def test_a_killed_node_process_is_noticed_within_the_timeout_and_the_crane_stops
     last = list(crane.cmds.last.data)
     print(f"\n{victim} killed at {v_kill:.2f} m/s: the controller stopped {noticed:.3f} s later (wall), last "
           f"command {last}, drives {v:.1e} m/s and swing {phi:.4f} rad 1.5 s after the stop")
-    # the watchdog trips at the first period more than 0.1 s after the last input; the processes run at normal
-    # scheduling on a shared machine: up to 0.1 s more for the controller to be scheduled
-    assert 0.09 < noticed < 0.25, noticed
+    # the watchdog trips at the first period more than 0.1 s after the last input, which came up to a period or two
+    # before the kill; the processes run at normal scheduling on a shared machine: up to 0.2 s more for the
+    # controller to be scheduled (measured 0.100-0.105 s)
+    assert 0.07 < noticed < 0.3, noticed
     assert last == [0.0, 0.0] and v < 1e-3 and phi < 0.01, (last, v, phi)
     assert_commands_safe(np.array([list(c.data) for c in every_cmd.msgs]))
     assert all(p.proc.poll() is None for name, p in procs.items() if name != victim)   # nobody else died

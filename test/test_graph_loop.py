@@ -46,5 +46,7 @@ def test_simulate_graph_cli(tmp_path, capsys):
     with open(tmp_path / "paper3_smc.metrics.json") as fh:
         doc = json.load(fh)
     assert doc["meta"]["loop"] == "graph" and doc["meta"]["mode"] == "smc" and doc["metrics"]["max_load_error_m"] < 0.01
-    assert main(["simulate", "--estimator", "truth", "--out-dir", str(tmp_path)]) == 2
-    assert "--estimator truth (the graph estimates) needs --loop paper" in capsys.readouterr().err
+    for args, what in ((["--estimator", "truth"], "--estimator truth (the graph estimates)"),
+                       (["--experiment", "swing-damping"], "--experiment swing-damping")):
+        assert main(["simulate", *args, "--out-dir", str(tmp_path)]) == 2
+        assert f"{what} needs --loop paper" in capsys.readouterr().err

@@ -16,9 +16,7 @@ import numpy as np
 import yaml
 
 from crane_sim.params import SPECS as SIM_SPECS
-from crane_sim.params import initial_state, plant_config_from_params
-from crane_sim.plant import CranePlant
-from crane_sim.runtime import PlantRuntime
+from crane_sim.params import offline_driver
 
 from ..core import model
 from ..embedded import EmbeddedController
@@ -59,11 +57,8 @@ def run_graph_loop(traj, params_file, params: dict | None = None, sim: dict | No
     if v["rate_hz"] != ctrl.values["feedback_controller"]["rate_hz"]:
         raise ConfigurationError(f"crane_sim rate_hz {v['rate_hz']:g} differs from the controller's "
                                  f"{ctrl.values['feedback_controller']['rate_hz']:g}")
-    plant = CranePlant(plant_config_from_params(v))
-    driver = PlantRuntime(plant, plant.reset(*initial_state(v)), ctrl.dt_ns, seconds_ns(v["driver.command_timeout"]),
-                          v["max_catch_up"], seconds_ns(v["sim_time.command_timeout"]), t0_ns=0)
-    driver.begin_lockstep()
-    driver.published(0, 0)   # (offline the answer is the controller's next command by construction)
+    driver = offline_driver(v, seconds_ns(v["sim_time.command_timeout"]))
+    plant = driver.plant
     dt, mass = ctrl.dt, plant.config.params.load_mass
     n = _LEAD + 2 + int(round((traj.tf + t_settle) / dt))   # (at rest a plan starts the period after the next)
     rows, enabled = [], None
