@@ -41,11 +41,14 @@ class MessageError(Rejected):
     KINDS = ("names", "size", "nonfinite", "timing")
 
 
-def _finite(values, what: str) -> np.ndarray:
-    a = np.asarray(values, dtype=float)
-    if not np.all(np.isfinite(a)):
-        raise MessageError("nonfinite", f"{what} contains NaN or inf: {a.tolist()}")
-    return a
+def _finite(values, what: str) -> tuple:
+    """``values`` as a tuple of floats; MessageError 'nonfinite' if one is NaN or inf. (Value by value: a field
+    holds two or three numbers, for which numpy's array and reduction cost about ten times more - profiled: 6 % of
+    the one-process graph's CPU went to this check.)"""
+    out = tuple(map(float, values))
+    if not all(map(math.isfinite, out)):
+        raise MessageError("nonfinite", f"{what} contains NaN or inf: {list(out)}")
+    return out
 
 
 def _sized(values, n: int, what: str):
@@ -104,15 +107,15 @@ def reference_from_msg(msg: JointTrajectory, dt_ns: int, tol_ns: int = 0) -> Ref
         raise MessageError("names", f"reference joint_names must be {list(REFERENCE_JOINTS)}, "
                                     f"got {list(msg.joint_names)}")
     _sized(msg.points, REFERENCE_POINTS, "reference points")
-    out = np.empty((REFERENCE_POINTS, 3, 2))
+    rows = []
     for j, pt in enumerate(msg.points):
-        for row, field in enumerate((pt.positions, pt.velocities, pt.accelerations)):
-            out[j, row] = _finite(_sized(field, 2, f"reference point {j} field {row}"), f"reference point {j}")
+        rows.append([_finite(_sized(field, 2, f"reference point {j} field {row}"), f"reference point {j}")
+                     for row, field in enumerate((pt.positions, pt.velocities, pt.accelerations))])
         off = duration_ns(pt.time_from_start) - j * dt_ns
         if abs(off) > tol_ns:
             raise MessageError("timing", f"reference point {j} at {duration_ns(pt.time_from_start) * 1e-9:.6f} s, "
                                          f"expected {j * dt_ns * 1e-9:.6f} s (dt mismatch)")
-    return ReferenceSample(stamp_ns(msg.header.stamp), out)
+    return ReferenceSample(stamp_ns(msg.header.stamp), np.array(rows))
 
 
 # ----------------------------------------------------------------------------------------- feedforward
@@ -143,8 +146,7 @@ def feedforward_from_msg(msg: JointTrajectory) -> FeedforwardSample:
     if duration_ns(pt.time_from_start) != 0:
         raise MessageError("timing", "feedforward time_from_start must be 0 (the desired state at the stamp)")
     y, v, dv, eff = arrs
-    return FeedforwardSample(stamp_ns(msg.header.stamp), tuple(eff[:2].tolist()), tuple(y.tolist()), tuple(v.tolist()),
-                             tuple(dv.tolist()), float(eff[2]))
+    return FeedforwardSample(stamp_ns(msg.header.stamp), eff[:2], y, v, dv, eff[2])
 
 
 # ------------------------------------------------------------------------------------- driver topics
@@ -179,8 +181,7 @@ def joint_sample(msg: JointState, names, need_velocity: bool, read_swing=None) -
     ``read_swing(msg)``, called once the joints are valid (the caller's reading of the swing sensor, which counts
     what it finds), None: no swing sensor."""
     t_ns, pos, vel = joint_state_from_msg(msg, names, need_velocity)
-    return JointSample(t_ns, tuple(pos.tolist()), None if vel is None else tuple(vel.tolist()),
-                       None if read_swing is None else read_swing(msg))
+    return JointSample(t_ns, pos, vel, None if read_swing is None else read_swing(msg))
 
 
 def joint_position(msg: JointState, name: str) -> float | None:
@@ -200,7 +201,7 @@ def command_msg(u) -> Float64MultiArray:
     return Float64MultiArray(data=[float(u[0]), float(u[1])])
 
 
-def command_from_msg(msg: Float64MultiArray) -> np.ndarray:
+def command_from_msg(msg: Float64MultiArray) -> tuple:
     return _finite(_sized(msg.data, len(COMMAND_JOINTS), "velocity command"), "velocity command")
 
 
@@ -286,16 +287,16 @@ def _estimate_std(msg: JointState):
     _sized(msg.effort, len(msg.name), "state estimate effort (standard deviations)")
     index = {n: i for i, n in enumerate(msg.name)}
     std = _finite([msg.effort[index[n]] for n in ESTIMATE_JOINTS], "state estimate standard deviations")
-    if not np.all(std >= 0.0):
-        raise MessageError("nonfinite", f"standard deviations must be >= 0, got {std.tolist()}")
-    return tuple(std.tolist())
+    if not min(std) >= 0.0:
+        raise MessageError("nonfinite", f"standard deviations must be >= 0, got {list(std)}")
+    return std
 
 
 def estimate_from_msg(msg: JointState) -> Estimate:
     """The Estimate of a /crane/state_estimate or /crane_sim/true_state message (joints matched by name; std None
     where the message has none)."""
     t_ns, y, v = joint_state_from_msg(msg, ESTIMATE_JOINTS, need_velocity=True)
-    return Estimate(t_ns, tuple(y.tolist()), tuple(v.tolist()), _estimate_std(msg))
+    return Estimate(t_ns, y, v, _estimate_std(msg))
 
 
 def clock_msg(t_ns: int) -> Clock:

@@ -86,6 +86,28 @@ class LeanExecutor(SingleThreadedExecutor):
     def __init__(self, *, context=None):
         super().__init__(context=context)
         self._plan = None
+        self._timeout = None   # (period ns, Timer): the wait's timeout timer, kept while the timeout is the same
+
+    def _timeout_timer(self, nsec: int) -> Timer:
+        """The timer that ends a wait after ``nsec``: made once per timeout value and reset for each wait (rclpy
+        creates and destroys one per spin_once - 2 % of the one-process graph's CPU, profiled)."""
+        if self._timeout is None or self._timeout[0] != nsec:
+            if self._timeout is not None:
+                self._timeout[1].destroy()
+            self._timeout = (nsec, Timer(None, None, nsec, self._clock, context=self._context))
+        timer = self._timeout[1]
+        timer.reset()
+        return timer
+
+    def shutdown(self, timeout_sec=None) -> bool:
+        done = super().shutdown(timeout_sec)
+        if self._timeout is not None:
+            try:
+                self._timeout[1].destroy()
+            except Exception:  # noqa: BLE001 - the context may have shut down first
+                pass
+            self._timeout = None
+        return done
 
     def _make_handler(self, entity, node, take):
         """rclpy's handler, but without its wake-ups: it triggers the executor's guard condition after the take
@@ -119,75 +141,68 @@ class LeanExecutor(SingleThreadedExecutor):
         timeout_timer = None
         timeout_nsec = timeout_sec_to_nsec(getattr(timeout_sec, "timeout", timeout_sec))
         if timeout_nsec > 0:
-            timeout_timer = Timer(None, None, timeout_nsec, self._clock, context=self._context)
-        try:
-            yielded_work = False
-            while not yielded_work and not self._is_shutdown and not condition():
-                with self._tasks_lock:
-                    tasks = list(self._tasks)
-                if tasks:
-                    nodes_now = self.get_nodes()
-                    for task, entity, node in reversed(tasks):
-                        if not task.executing() and not task.done() and (node is None or node in nodes_now):
-                            yielded_work = True
-                            yield task, entity, node
-                    with self._tasks_lock:
-                        self._tasks = [t for t in self._tasks if not t[0].done() and not t[0].cancelled()]
-                plan = self._plan
-                if plan is None:
-                    plan = self._plan = _Plan(self, self.get_nodes())
-                guards = [self._guard, self._sigint_gc]
-                ws = plan.wait_set_for(1 if timeout_timer is not None else 0, len(guards), self._context.handle)
-                ws.clear_entities()
-                for kind, add in (("subscription", ws.add_subscription), ("client", ws.add_client),
-                                  ("service", ws.add_service), ("timer", ws.add_timer)):
-                    for e, h in plan.entities[kind]:
-                        if not e._executor_event:   # its handler is pending: out of the wait set, as in rclpy
-                            add(h)
-                if timeout_timer is not None:
-                    ws.add_timer(timeout_timer.handle)
-                node_guards = [(g, h) for g, h in plan.entities["guard_condition"] if not g._executor_event]
-                for g, h in node_guards:
-                    if g._executor_triggered:   # retrigger a guard condition that was triggered but not handled
-                        g.trigger()
-                    ws.add_guard_condition(h)
-                for g in guards:
-                    ws.add_guard_condition(g.handle)
-                ws.wait(timeout_nsec)
-                if self._is_shutdown:
-                    raise ShutdownException()
-                if not self._context.ok():
-                    raise ExternalShutdownException()
-                pointers = {k: ws.get_ready_entities(k) for k in ("timer", "subscription", "client", "service")}
-                ready = [plan.table[(k, p)] for k, ps in pointers.items() for p in ps if (k, p) in plan.table]
-                timers_ready = pointers["timer"]
-                guards_ready = set(ws.get_ready_entities("guard_condition"))
-                for g, h in node_guards:
-                    if h.pointer in guards_ready:
-                        g._executor_triggered = True
-                for g, _ in plan.entities["guard_condition"]:
-                    if g._executor_triggered:
-                        hit = plan.table.get(("guard_condition", g.handle.pointer))
-                        if hit is not None:
-                            ready.append(hit)
-                timed_out = timeout_nsec == 0 or (timeout_timer is not None and
-                                                  timeout_timer.handle.pointer in timers_ready)
-                ready.sort(key=lambda hit: hit[0])
-                for _, entity, node, take, kind in ready:
-                    if kind == "timer" and not entity.handle.is_timer_ready():
-                        continue   # rcl reports a cancelled timer as ready
-                    if entity.callback_group.can_execute(entity):
+            timeout_timer = self._timeout_timer(timeout_nsec)
+        yielded_work = False
+        while not yielded_work and not self._is_shutdown and not condition():
+            with self._tasks_lock:
+                tasks = list(self._tasks)
+            if tasks:
+                nodes_now = self.get_nodes()
+                for task, entity, node in reversed(tasks):
+                    if not task.executing() and not task.done() and (node is None or node in nodes_now):
                         yielded_work = True
-                        yield self._make_handler(entity, node, take), entity, node
-                if timed_out:
-                    raise TimeoutException()
+                        yield task, entity, node
+                with self._tasks_lock:
+                    self._tasks = [t for t in self._tasks if not t[0].done() and not t[0].cancelled()]
+            plan = self._plan
+            if plan is None:
+                plan = self._plan = _Plan(self, self.get_nodes())
+            guards = [self._guard, self._sigint_gc]
+            ws = plan.wait_set_for(1 if timeout_timer is not None else 0, len(guards), self._context.handle)
+            ws.clear_entities()
+            for kind, add in (("subscription", ws.add_subscription), ("client", ws.add_client),
+                              ("service", ws.add_service), ("timer", ws.add_timer)):
+                for e, h in plan.entities[kind]:
+                    if not e._executor_event:   # its handler is pending: out of the wait set, as in rclpy
+                        add(h)
+            if timeout_timer is not None:
+                ws.add_timer(timeout_timer.handle)
+            node_guards = [(g, h) for g, h in plan.entities["guard_condition"] if not g._executor_event]
+            for g, h in node_guards:
+                if g._executor_triggered:   # retrigger a guard condition that was triggered but not handled
+                    g.trigger()
+                ws.add_guard_condition(h)
+            for g in guards:
+                ws.add_guard_condition(g.handle)
+            ws.wait(timeout_nsec)
             if self._is_shutdown:
                 raise ShutdownException()
-            if condition():
-                raise ConditionReachedException()
-        finally:
-            if timeout_timer is not None:
-                try:
-                    timeout_timer.destroy()
-                except Exception:  # noqa: BLE001 - a generator closed after the context shut down
-                    pass
+            if not self._context.ok():
+                raise ExternalShutdownException()
+            pointers = {k: ws.get_ready_entities(k) for k in ("timer", "subscription", "client", "service")}
+            ready = [plan.table[(k, p)] for k, ps in pointers.items() for p in ps if (k, p) in plan.table]
+            timers_ready = pointers["timer"]
+            guards_ready = set(ws.get_ready_entities("guard_condition"))
+            for g, h in node_guards:
+                if h.pointer in guards_ready:
+                    g._executor_triggered = True
+            for g, _ in plan.entities["guard_condition"]:
+                if g._executor_triggered:
+                    hit = plan.table.get(("guard_condition", g.handle.pointer))
+                    if hit is not None:
+                        ready.append(hit)
+            timed_out = timeout_nsec == 0 or (timeout_timer is not None and
+                                              timeout_timer.handle.pointer in timers_ready)
+            ready.sort(key=lambda hit: hit[0])
+            for _, entity, node, take, kind in ready:
+                if kind == "timer" and not entity.handle.is_timer_ready():
+                    continue   # rcl reports a cancelled timer as ready
+                if entity.callback_group.can_execute(entity):
+                    yielded_work = True
+                    yield self._make_handler(entity, node, take), entity, node
+            if timed_out:
+                raise TimeoutException()
+        if self._is_shutdown:
+            raise ShutdownException()
+        if condition():
+            raise ConditionReachedException()
