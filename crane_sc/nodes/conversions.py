@@ -89,11 +89,10 @@ def reference_msg(ref: ReferenceSample, dt_ns: int) -> JointTrajectory:
     msg = JointTrajectory()
     msg.header.stamp = time_msg(ref.t_ns)
     msg.joint_names = list(REFERENCE_JOINTS)
-    for j in range(REFERENCE_POINTS):
-        s = ref.points[j]
-        msg.points.append(JointTrajectoryPoint(
-            positions=[float(s[0][0]), float(s[0][1])], velocities=[float(s[1][0]), float(s[1][1])],
-            accelerations=[float(s[2][0]), float(s[2][1])], time_from_start=duration_msg(j * dt_ns)))
+    pts = ref.points[:REFERENCE_POINTS, :3].tolist()
+    for j, (z, dz, ddz) in enumerate(pts):
+        msg.points.append(JointTrajectoryPoint(positions=z, velocities=dz, accelerations=ddz,
+                                               time_from_start=duration_msg(j * dt_ns)))
     return msg
 
 
