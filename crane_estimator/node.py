@@ -27,6 +27,7 @@ messages and publishes what the runtime returns.
 """
 from __future__ import annotations
 
+import math
 import sys
 
 from geometry_msgs.msg import PointStamped, Vector3Stamped, WrenchStamped
@@ -55,8 +56,7 @@ __all__ = ["SwingEstimatorNode", "SPECS", "RETIRED", "main", "estimator_from_par
 
 #: joint_states dropped: invalid messages, no clock yet (sim time), the runtime's stamp checks
 _DROP_KINDS = rejection_kinds(MessageError, "no_clock", MeasurementRejected)
-_COUNTERS = (*COUNTERS, *rejection_counters("dropped", _DROP_KINDS), "rope_force_invalid", "commands_invalid",
-             "swing_readings", "swing_missing", "swing_invalid")
+_COUNTERS = (*COUNTERS, *rejection_counters("dropped", _DROP_KINDS), "rope_force_invalid", "commands_invalid")
 
 
 class SwingEstimatorNode(CraneNode):
@@ -161,15 +161,13 @@ class SwingEstimatorNode(CraneNode):
             self._events()
 
     def _swing_reading(self, msg: JointState) -> float | None:
-        """The swing sensor's angle of a sample, or None (missing or invalid: fused without it, counted)."""
+        """The swing sensor's angle of a sample as read: None if the sample has none, NaN if it is invalid (the
+        runtime counts both and fuses the sample without it)."""
         try:
-            swing = joint_position(msg, SWING_JOINT)
+            return joint_position(msg, SWING_JOINT)
         except MessageError as exc:
-            self.diag.count("swing_invalid")
             self.get_logger().warn(f"swing sensor reading ignored: {exc}", throttle_duration_sec=1.0)
-            return None
-        self.diag.count("swing_missing" if swing is None else "swing_readings")
-        return swing
+            return math.nan
 
     def _on_deadline(self) -> None:
         """The next /joint_states is late: publish the predicted estimate of its period (runtime.on_deadline)."""

@@ -88,7 +88,8 @@ COUNTERS = ("received", "published", "predicts", "bridged_predicts", "predicted_
             "resets",
             "reinit_gap", "resyncs", "rope_forces", "rope_force_implausible", "rope_force_faults", "commands",
             "commands_clipped", "command_timeouts", "foreign_command_events", "foreign_commands", "swing_decisions",
-            "swing_mirrored", "rest_checks_failed", "weighings", "overloads")
+            "swing_mirrored", "rest_checks_failed", "weighings", "overloads", "swing_readings", "swing_missing",
+            "swing_invalid")
 
 
 class MeasurementRejected(Rejected):
@@ -334,7 +335,7 @@ class EstimatorRuntime:
         t, pos, vel, swing = sample.t_ns, sample.position, sample.velocity, sample.swing
         cfg = self.cfg
         self.counts["received"] += 1
-        self._swing = swing if self.ukf.swing_sensor else None
+        self._swing = self._swing_reading(swing) if self.ukf.swing_sensor else None
         if t - now_ns > cfg.future_ns:
             raise MeasurementRejected("stamp_future", f"stamp {t * 1e-9:.6f} s is {(t - now_ns) * 1e-9:.3f} s ahead "
                                                       "of the clock")
@@ -387,6 +388,18 @@ class EstimatorRuntime:
             self.counts["withheld_estimates"] += 1
             return None
         return self._publish()
+
+    def _swing_reading(self, swing) -> float | None:
+        """The swing sensor's reading of a sample if it is a finite number, else None: the sample is fused without
+        it (counted: swing_missing, swing_invalid; valid ones under swing_readings)."""
+        if swing is None:
+            self.counts["swing_missing"] += 1
+            return None
+        if isinstance(swing, bool) or not isinstance(swing, (int, float)) or not math.isfinite(swing):
+            self.counts["swing_invalid"] += 1
+            return None
+        self.counts["swing_readings"] += 1
+        return float(swing)
 
     def _follow(self, t: int) -> None:
         """The grid follows the driver's stamps: a real-time driver that learns or drifts its timer phase moves

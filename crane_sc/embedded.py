@@ -217,15 +217,9 @@ class EmbeddedController:
             est_rt.on_rope_force(now, ForceSample(now, float(m.rope_force)))
         except (MeasurementRejected, TypeError, ValueError) as exc:
             self._reject(now, "rope_force", getattr(exc, "kind", "nonfinite"), str(exc))
-        swing = None
-        if m.swing is not None:   # fused when valid, else the sample goes on without it (counted), as the node does
-            if isinstance(m.swing, (int, float)) and not isinstance(m.swing, bool) and math.isfinite(m.swing):
-                swing = float(m.swing)
-            else:
-                self._reject(now, "swing", "nonfinite", f"swing sensor reading {m.swing!r} is not a finite number")
-        try:
+        try:   # (an invalid swing reading is counted by the runtime and the sample fused without it)
             est = est_rt.on_joint_states(now, JointSample(now, (float(m.s), float(m.l)), (float(m.ds), float(m.dl)),
-                                                          swing))
+                                                          m.swing))
         except MeasurementRejected as exc:
             self._reject(now, "measurement", exc.kind, str(exc))
             est = None

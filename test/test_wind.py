@@ -216,3 +216,27 @@ def test_a_glitched_swing_reading_is_gated_not_fused():
         if k == 50:
             assert rt.counts["gated_swing"] == 1 and abs(est.y[2] - plant.true_state[1][2]) < 0.003
     assert rt.counts["gated_swing"] == 1 and rt.counts["outlier_reinits"] == 0
+
+
+def test_an_invalid_swing_reading_that_reaches_the_runtime_is_counted_and_not_fused():
+    """The runtime checks the swing reading itself (the node and the embedding hand it on as read): NaN, inf or a
+    non-number is counted under swing_invalid and the sample fused without it; a missing one under swing_missing,
+    a valid one under swing_readings (one place for the rule and the counters)."""
+    from crane_estimator.runtime import EstimatorRuntime, EstimatorSettings, rope_force_range
+    noise = estimator_noise(P)
+    plant = CranePlant(lab_plant_config(P, LIM, DT, seed=5, swing_sensor=True))
+    m = plant.reset((10.0, 5.0, 0.04))
+    cfg = EstimatorSettings(dt_ns=10_000_000, force_range=rope_force_range(P, LIM, noise.rope_force))
+    rt = EstimatorRuntime(SwingEstimator(P, DT, measurement_noise=noise, swing_sensor=True), cfg)
+    rt.on_joint_states(0, JointSample(0, (m.s, m.l), (m.ds, m.dl), m.swing))
+    t = 0
+    bad = {10: math.nan, 20: math.inf, 30: "0.1", 40: None}
+    for k in range(60):
+        m = plant.step((0.0, 0.0))
+        t += 10_000_000
+        rt.on_rope_force(t, ForceSample(t, m.rope_force))
+        est = rt.on_joint_states(t, JointSample(t, (m.s, m.l), (m.ds, m.dl), bad.get(k, m.swing)))
+        assert est is not None and all(math.isfinite(c) for c in (*est.y, *est.v, *est.std)), (k, est)
+    assert rt.counts["swing_invalid"] == 3 and rt.counts["swing_missing"] == 1, rt.counts
+    assert rt.counts["swing_readings"] == 57 and rt.counts["gated_swing"] == 0
+    assert abs(est.y[2] - plant.true_state[1][2]) < 0.003
