@@ -162,9 +162,9 @@ def run_graph(args, crane, params, limits) -> int:
     out = ensure_dir(args.out_dir)   # (before the run: a bad directory must not cost a simulation)
     # --min-time as the generator plans a goal: with its time margin, which leaves the feedback room within the
     # limits (at the bare minimum time the controller's saturation supervision stops the crane, as it should)
-    margin = _generator_value(crane.path, "planning.time_margin")
-    traj = trajectory_from_args(args, params, limits, args.dt, time_margin=margin)
     try:
+        margin = _generator_value(crane.path, "planning.time_margin")
+        traj = trajectory_from_args(args, params, limits, args.dt, time_margin=margin)
         res = run_graph_loop(traj, crane.path, nodes, sim, args.initial_trolley_error or 0.0, args.settle)
     except (ConfigurationError, PlanRefused) as exc:
         raise CLIError(f"the graph refuses it: {exc}") from exc
