@@ -59,7 +59,9 @@ def test_sigma_points_predict_and_update_equal_filterpys(kw):
     est.predict(u)
     ref.predict(u=u)
     assert np.max(np.abs(f.x - ref.x) / np.sqrt(np.diag(ref.P))) < 1e-10   # on the scale of the estimate's std
-    _cov_close(f.P, ref.P, 1e-12)
+    # (1e-10 as below: a sigma point's trolley deviation is its s of 10 m minus the mean, about 1e-3 m apart, so
+    # each carries round-off of 1e4 ulps; the two models round differently per CPU: 1.8e-12 on an AVX-512 machine)
+    _cov_close(f.P, ref.P, 1e-10)
     ref.P = f.P.copy()   # (the estimator keeps P exactly symmetric)
     ref.sigmas_f = f.sigmas_f.copy()
     idx = tuple(range(len(est._channels)))
