@@ -13,8 +13,9 @@ Time bases
   sim time (``sim_time.publish_clock: true``): this node is the clock source. It publishes /clock t_k and the
     measurements at t_k (t_k = sim_time.start + k dt), then waits, spinning, for the answer (the next command of
     the answering publisher, published after the measurements: ``_answers``; the plant holds it, other commands
-    are ignored and counted as ``foreign_commands`` / ``stale_commands`` / ``extra_commands``) or ``sim_time.command_timeout`` of wall time (a missed step: the
-    plant steps with the held command). With ``sim_time.real_time_factor`` 0 the step happens in the command callback
+    are ignored and counted as ``foreign_commands`` / ``stale_commands`` / ``extra_commands``) or
+    ``sim_time.command_timeout`` of wall time (a missed step: the plant steps with the held command, then resyncs
+    the answers: crane_sim.runtime). With ``sim_time.real_time_factor`` 0 the step happens in the command callback
     (as fast as the graph answers), else a steady timer paces it to at most that factor. Nothing blocks the
     executor. Before the first step it waits (``sim_time.wait_for_graph``) for a /joint_states subscriber and a
     command publisher, publishing /clock t_0 so that the other nodes have a time.
@@ -173,8 +174,8 @@ class CraneSimNode(CraneNode):
         except MessageError as exc:
             self.diag.reject("invalid_commands", exc.kind, f"command ignored: {exc}")
             u = None
-        rt.on_command(self.get_clock().now().nanoseconds if not rt.sim_mode else 0, u, answers)
-        if answers and self.rtf == 0.0:
+        rt.on_command(self.get_clock().now().nanoseconds if not rt.sim_mode else 0, u, answers, time.monotonic_ns())
+        if answers and self.rtf == 0.0 and not rt.resyncing:   # (resyncing: the poll steps, runtime docstring)
             self._lockstep_step()
 
     def _publish(self) -> None:

@@ -14,6 +14,13 @@
   command and ignored; an invalid answer answers too (the drives hold, as after a lost one). Without an answer
   for ``lockstep_timeout`` of wall time the plant steps with the held command (a missed step) and the sequence is
   learnt again from the next command (a restarted controller is a new writer).
+- Resync after a missed step: the late answer to the state the plant stepped past still comes, and the first
+  command after the new state would be taken for its answer - the loop then runs one period behind for the rest of
+  the run (measured: the SMC, whose drive inverse assumes its command holds from the state it saw, ended 120-140
+  mm off trajectory 1 instead of 3-5 mm; the LQR barely notices). A command carries no stamp, so the lockstep
+  resyncs by draining: after a missed step an answer is held for ``RESYNC_QUIET_NS`` of wall time, a newer answer
+  in that time replaces it (the answer to the newer state; counted ``replaced_answers``), and plain lockstep
+  resumes after ``RESYNC_STEPS`` steps in a row without a replacement (``resync_steps`` counts the held steps).
 - A plant error (crane_sim.plant.PlantError) stops the simulation for good (``state`` fault).
 
 Times are integer ns: ``now_ns`` on the node clock (sim time in lockstep), ``wall_ns`` steady, ``sys_ns`` the
@@ -23,13 +30,20 @@ from __future__ import annotations
 
 from .plant import PlantError
 
-__all__ = ["PlantRuntime", "COUNTERS", "WAIT_GRAPH", "LOCKSTEP", "FAULT", "SEQ_WINDOW"]
+__all__ = ["PlantRuntime", "COUNTERS", "WAIT_GRAPH", "LOCKSTEP", "FAULT", "SEQ_WINDOW", "RESYNC_STEPS",
+           "RESYNC_QUIET_NS"]
 
 WAIT_GRAPH, LOCKSTEP, FAULT = "waiting for graph", "lockstep", "fault"
 #: how far the answering writer's sequence may jump in one step (samples replaced before they were sent)
 SEQ_WINDOW = 16
+#: after a missed step: steps in a row whose answer no newer one replaced before plain lockstep resumes
+RESYNC_STEPS = 3
+#: ... and how long (wall ns) an answer is held for a newer one: a few periods' work of a busy graph, at most
+#: half the lockstep timeout
+RESYNC_QUIET_NS = 20_000_000
 COUNTERS = ("steps", "watchdog_stops", "missed_steps", "catch_up_steps", "skipped_periods", "duplicate_ticks",
-            "clock_backwards", "foreign_commands", "stale_commands", "extra_commands")
+            "clock_backwards", "foreign_commands", "stale_commands", "extra_commands", "resync_steps",
+            "replaced_answers")
 
 
 class PlantRuntime:
@@ -51,6 +65,8 @@ class PlantRuntime:
         self.missed_window = 0          # lockstep timeouts since the diagnostics last looked
         self._answered, self._publish_wall, self._publish_sys = False, 0, 0
         self._expect_seq = None         # publication sequence number of the next answer
+        self.resync_left = 0            # steps in a row without a replaced answer still to go (module docstring)
+        self._replaced, self._answer_wall = False, 0
         if self.sim_mode:
             self.state, self.origin = WAIT_GRAPH, None
             self.t_ns = -(-int(t0_ns) // self.dt_ns) * self.dt_ns
@@ -77,20 +93,30 @@ class PlantRuntime:
             self._expect_seq = seq + 1
         if self.state != LOCKSTEP:
             return False
+        stale = src_ns is not None and src_ns < self._publish_sys
         if self._answered:
+            if self.resync_left and not stale:   # resyncing: the newer answer (to the newer state) replaces it
+                self._replaced = True
+                self.counts["replaced_answers"] += 1
+                return True
             self.counts["extra_commands"] += 1   # a second command of the controller for one step
             return False
-        if src_ns is not None and src_ns < self._publish_sys:
+        if stale:
             self.counts["stale_commands"] += 1
             return False
         return True
 
-    def on_command(self, clock_ns: int, u, answers: bool = False) -> None:
-        """A command arrived: ``u`` the valid (u_s, u_l) in m/s or None for an invalid one; ``answers`` the
-        lockstep's verdict (``answers``). In lockstep the plant holds the answer only, in real time every valid
-        command (a ros2_control velocity controller obeys every writer)."""
+    @property
+    def resyncing(self) -> bool:
+        """After a missed step: an answer waits for a newer one (``on_poll`` steps), else it steps at once."""
+        return self.resync_left > 0
+
+    def on_command(self, clock_ns: int, u, answers: bool = False, wall_ns: int = 0) -> None:
+        """A command arrived (at steady ``wall_ns``): ``u`` the valid (u_s, u_l) in m/s or None for an invalid one;
+        ``answers`` the lockstep's verdict (``answers``). In lockstep the plant holds the answer only, in real time
+        every valid command (a ros2_control velocity controller obeys every writer)."""
         if answers:
-            self._answered = True   # an invalid answer answers too
+            self._answered, self._answer_wall = True, int(wall_ns)   # an invalid answer answers too
         if u is not None and (answers or not self.sim_mode):
             self.cmd, self.cmd_ns = (float(u[0]), float(u[1])), self.now_ns(clock_ns)
 
@@ -147,8 +173,15 @@ class PlantRuntime:
             self.counts["missed_steps"] += 1
             self.missed_window += 1
             self._expect_seq = None   # whoever answers next (a restarted controller: a new writer)
+            self.resync_left, self._replaced = RESYNC_STEPS, False
             self.events.append(("warn_throttled", "no command within sim_time.command_timeout: stepping with the "
                                                   "held command"))
+        elif self.resync_left:
+            if wall_ns - self._answer_wall < min(RESYNC_QUIET_NS, self.lockstep_timeout_ns // 2):
+                return False
+            self.counts["resync_steps"] += 1
+            self.resync_left = RESYNC_STEPS if self._replaced else self.resync_left - 1
+            self._replaced = False
         return self.lockstep_step()
 
     def lockstep_step(self) -> bool:

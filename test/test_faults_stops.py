@@ -178,9 +178,10 @@ def test_the_smc_takes_the_drive_the_estimator_learnt(ros):  # noqa: F811
     """Issue 11: the SMC's law holds a drive model; with the trolley and hoist 1.5 times slower than modelled the
     estimator publishes the time constants it identified (/crane/drive_estimate) and the controller's SMC uses
     them with drives.use_estimate (offline: 15.5 -> 3.7 mm RMS on paper1). The graph runs paper1 to its end and the
-    law's drive model ends within 10 % of the true trolley's (0.0451 s for 0.045 s). The wiring is what this test
-    holds: the true load error was 8.6-10.6 mm in eight runs, but 107 mm in one run of the whole suite (not
-    understood; why the parameter is off by default), so it is printed, not bounded."""
+    law's drive model ends within 10 % of the true trolley's (0.0451 s for 0.045 s). True load error measured:
+    7.7-10.3 mm in 60 runs, quiet and under CPU load (with the model's drives 150 mm). The 85-107 mm it sometimes
+    had on a busy machine were the lockstep's, not the SMC's (test_a_busy_graph_does_not_put_the_lockstep_a_period_
+    behind)."""
     g = CraneGraph(ros, crane_sim={**FAST_TIMEOUT, "plant.tau_s": 0.045, "plant.tau_l": 0.03},
                    feedback_controller={"mode": "smc", "drives.use_estimate": True})
     t0 = g.start("paper1")
@@ -189,7 +190,39 @@ def test_the_smc_takes_the_drive_the_estimator_learnt(ros):  # noqa: F811
     err = g.load_errors(t0, g.t_ns)
     model = sup.law.drive_time_constants
     print(f"\nSMC, drives x1.5: {sup.state}, true load error at most {1e3 * err.max():.1f} mm, drive model "
-          f"{model[0]:.4f} / {model[1]:.4f} s, {g.ctl.diag.counters['drive_estimates']} drive estimates")
+          f"{model[0]:.4f} / {model[1]:.4f} s, {g.ctl.diag.counters['drive_estimates']} drive estimates, "
+          f"{g.sim.runtime.counts['missed_steps']} missed steps")
     assert sup.state == "tracking" and not sup.faulted, sup.reason
     assert abs(model[0] / 0.045 - 1.0) < 0.1 and g.ctl.diag.counters["drive_estimates"] > 1000
+    assert err.max() < 0.025, err.max()
+    assert_commands_safe(g.cmds)
+
+
+def test_a_busy_graph_does_not_put_the_lockstep_a_period_behind(ros):  # noqa: F811
+    """Sim time, the whole process stalled 60 ms now and then (as on a busy machine; seeded): crane_sim's lockstep
+    times out, steps with the held command, and the late answer to the state it stepped past arrives after the new
+    state. Taken for the new state's answer it put the loop a period behind for the rest of the run: the SMC (its
+    drive inverse assumes its command holds from the state it saw) ended 117-140 mm off trajectory 1 in four runs,
+    against 3-5 mm unstalled; the LQR barely noticed (2.6 mm). crane_sim now resyncs after a missed step (the newer
+    answer replaces the late one, crane_sim.runtime): 10.7-11.5 mm with 36-47 missed steps, the rest the held
+    commands' cost."""
+    import random
+    import time
+    rng = random.Random(7)
+    g = CraneGraph(ros, crane_sim=FAST_TIMEOUT, feedback_controller={"mode": "smc"})
+    t0 = g.start("paper1")
+    sup, counts = g.ctl.supervisor, g.sim.runtime.counts
+
+    def done() -> bool:
+        if rng.random() < 0.002:
+            time.sleep(0.06)   # the test thread spins the graph: every node stalls, the lockstep's wall clock runs
+        return g.t_ns - t0 > 11_000_000_000 or sup.state != "tracking"
+    g.run_until(done, 90.0)
+    err = g.load_errors(t0, g.t_ns)
+    print(f"\nstalled SMC graph: {counts['missed_steps']} missed steps, {counts.get('resync_steps')} resync steps, "
+          f"{counts.get('replaced_answers')} late answers replaced; true load error at most {1e3 * err.max():.1f} mm")
+    assert sup.state == "tracking" and not sup.faulted, sup.reason
+    assert counts["missed_steps"] >= 5, counts   # the stalls did time the lockstep out
+    assert err.max() < 0.03, err.max()
+    assert counts["replaced_answers"] >= 1, counts   # ... and late answers came after the new state
     assert_commands_safe(g.cmds)

@@ -1,6 +1,6 @@
 """crane_sim.runtime.PlantRuntime without ROS: the driver's stamp grid, catch-up, watchdog and lockstep answers."""
 from crane_sim.plant import CranePlant, PlantConfig
-from crane_sim.runtime import FAULT, LOCKSTEP, WAIT_GRAPH, PlantRuntime
+from crane_sim.runtime import FAULT, LOCKSTEP, RESYNC_QUIET_NS, RESYNC_STEPS, WAIT_GRAPH, PlantRuntime
 
 DT = 10_000_000
 MS = 1_000_000
@@ -62,6 +62,37 @@ def test_lockstep_steps_on_the_answer_or_after_the_timeout_with_the_held_command
     assert not rt.answers(10, 1_999) and rt.counts["stale_commands"] == 1    # published before the state
     assert not rt.on_poll(70 * MS) and rt.on_poll(71 * MS)                   # timed out: a missed step
     assert rt.counts["missed_steps"] == 1 and rt.t_ns == 3 * DT and rt.answers(77, 3_000)   # re-learnt
+
+
+def test_after_a_missed_step_the_answer_to_the_newer_state_replaces_the_late_one():
+    """The late answer to the state the plant stepped past must not be taken for the next state's answer (the loop
+    would run a period behind for good): after a missed step an answer waits RESYNC_QUIET_NS for a newer one."""
+    rt = _runtime(lockstep_timeout_ns=50 * MS, t0_ns=0)
+    rt.begin_lockstep()
+    rt.published(wall_ns=0, sys_ns=1_000)
+    assert rt.on_poll(51 * MS) and rt.counts["missed_steps"] == 1 and rt.resyncing   # stepped past state 0
+    rt.published(wall_ns=51 * MS, sys_ns=2_000)
+    assert rt.answers(5, 2_001)              # the late answer to state 0 (published after state 1) ...
+    rt.on_command(0, (0.1, 0.0), True, wall_ns=52 * MS)
+    assert not rt.on_poll(60 * MS)           # ... is held, not stepped on
+    assert rt.answers(6, 2_002)              # the answer to state 1 replaces it
+    rt.on_command(0, (0.2, 0.0), True, wall_ns=61 * MS)
+    assert rt.counts["replaced_answers"] == 1 and rt.counts["extra_commands"] == 0
+    assert not rt.on_poll(61 * MS + RESYNC_QUIET_NS - 1)
+    assert rt.on_poll(61 * MS + RESYNC_QUIET_NS) and rt.cmd == (0.2, 0.0) and rt.t_ns == 2 * DT
+    wall, seq = 100 * MS, 7
+    for k in range(RESYNC_STEPS):            # steps with one answer each: plain lockstep again
+        assert rt.resyncing
+        rt.published(wall_ns=wall, sys_ns=3_000 + k)
+        assert rt.answers(seq, 3_000 + k)
+        rt.on_command(0, (0.3, 0.0), True, wall_ns=wall)
+        assert rt.on_poll(wall + RESYNC_QUIET_NS)
+        wall, seq = wall + 2 * RESYNC_QUIET_NS, seq + 1
+    assert not rt.resyncing and rt.counts["resync_steps"] == 1 + RESYNC_STEPS
+    rt.published(wall_ns=wall, sys_ns=9_000)
+    assert rt.answers(seq, 9_001)
+    rt.on_command(0, (0.4, 0.0), True, wall_ns=wall)
+    assert not rt.answers(seq + 1, 9_002) and rt.counts["extra_commands"] == 1   # a second answer: ignored
 
 
 def test_a_plant_fault_stops_the_simulation():

@@ -86,8 +86,9 @@ SPECS = (
               (0.001, 60.0)),
     ParamSpec("drives.use_estimate", False, "smc: take the drives' time constants the estimator identified "
               "(topics.drive_estimate) into the law's drive inverse, each within 0.25-4 x crane.tau_*; none or "
-              "stale (drives.timeout): crane.tau_s, tau_l. Off by default: offline it removes most of a drive "
-              "mismatch, but in the node graph one run in nine ended 0.1 m off (README, robustness)"),
+              "stale (drives.timeout): crane.tau_s, tau_l. Off by default: it removes most of a drive mismatch "
+              "(lab, drives x1.5: 150 -> 8-10 mm in the graph) but costs the identification's transient on drives "
+              "as modelled (offline 1.9 instead of 1.1 mm; README, robustness)"),
     ParamSpec("drives.timeout", 0.5, "s: a drive estimate older than this is not used", (0.001, 60.0)),
     ParamSpec("integral.gain", _LAW["integral_gain"],
               "1/s: integral action on the estimated load position (lqr, smc): the trolley's "
