@@ -178,6 +178,7 @@ def settings_from_params(v: dict) -> EstimatorSettings:
         dt_ns=dt_ns(v), stamp_tol_ns=seconds_ns(v["stamp_tolerance"]), force_tol_ns=seconds_ns(v["rope_force_tolerance"]),
         future_ns=seconds_ns(v["future_tolerance"]), max_gap_ns=seconds_ns(v["max_gap"]),
         resync_ns=seconds_ns(v["resync_time"]), command_timeout_ns=seconds_ns(v["driver.command_timeout"]),
+        rearm_on_zero=v["driver.rearm_on_zero"],
         max_predictions=v["predict_missing"], gate=v["gate_sigma"], gate_floor=v["gate_floor"],
         outlier_limit=v["outlier_limit"],
         force_range=_force_range(v, lim),

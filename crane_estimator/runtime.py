@@ -121,6 +121,7 @@ class EstimatorSettings:
     max_gap_ns: int = 500_000_000
     resync_ns: int = 100_000_000
     command_timeout_ns: int = 100_000_000
+    rearm_on_zero: bool = True   #: the driver, once its watchdog stopped the drives, waits for a zero command
     max_predictions: int = 5
     gate: float = 6.0
     gate_floor: float = 0.02     #: m: an s or l innovation below this is never an outlier (model mismatch)
@@ -194,6 +195,7 @@ class EstimatorRuntime:
         self._measuring_since = None      # node time joint states started to arrive without plausible forces
         self._cmds = deque(maxlen=128)    # (arrival ns, command)
         self._cmd_stale = False
+        self._unarmed = False   # the driver's watchdog stopped the drives and no zero command re-armed them yet
         self._expect_seq = None           # publication sequence number of the next command of our writer
         self.foreign = False              # more than one command publisher right now
         self.force_fault = None           # reason while the load cell is faulted
@@ -251,6 +253,8 @@ class EstimatorRuntime:
                 self.counts["foreign_commands"] += 1
         if ours:
             self._cmds.append((now_ns, clipped))
+            if clipped == (0.0, 0.0):
+                self._unarmed = False   # re-arms the driver (EstimatorSettings.rearm_on_zero)
         if writers > 1 and not self.foreign:
             self.foreign = True
             self.counts["foreign_command_events"] += 1
@@ -265,7 +269,8 @@ class EstimatorRuntime:
     def _held_command(self, t_end: int, now: int, late: bool) -> tuple:
         """The command the drives held over [t_end - dt, t_end): the newest, or for a ``late`` measurement (a
         delayed link) the latest that arrived before t_end; zero once it was older than command_timeout at the
-        start of the period (the driver's watchdog stopped the drives)."""
+        start of the period (the driver's watchdog stopped the drives), and then, with rearm_on_zero, until a zero
+        command came (crane_sim.runtime: the driver ignores the others meanwhile)."""
         if late:
             cmd = next((c for c in reversed(self._cmds) if c[0] < t_end), None)
         else:
@@ -275,7 +280,11 @@ class EstimatorRuntime:
             self.counts["command_timeouts"] += 1
             self._event("warn", "no velocity command within command_timeout: predicting with u = 0")
         self._cmd_stale = stale
-        return (0.0, 0.0) if stale else cmd[1]
+        if stale:
+            # (as the driver: only a command that went stale stops the drives; before the first one nothing moved)
+            self._unarmed = self._unarmed or (cmd is not None and self.cfg.rearm_on_zero)
+            return (0.0, 0.0)
+        return (0.0, 0.0) if self._unarmed else cmd[1]
 
     # ------------------------------------------------------------------------------------------ rope force
     def on_rope_force(self, now_ns: int, sample: ForceSample) -> None:

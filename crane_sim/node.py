@@ -85,7 +85,8 @@ class CraneSimNode(CraneNode):
         self.runtime = PlantRuntime(plant, plant.reset(*initial_state(v)), self.dt_ns,
                                 seconds_ns(v["driver.command_timeout"]), v["max_catch_up"],
                                 seconds_ns(v["sim_time.command_timeout"]),
-                                t0_ns=seconds_ns(v["sim_time.start"]) if sim_mode else None)
+                                t0_ns=seconds_ns(v["sim_time.start"]) if sim_mode else None,
+                                rearm_on_zero=v["driver.rearm_on_zero"])
         self._swing_prev = None   # (stamp, angle) of the swing sensor's last reading (its rate by difference)
         self._foreign_writers = False
         self.rtf = v["sim_time.real_time_factor"]
@@ -129,7 +130,8 @@ class CraneSimNode(CraneNode):
         v = self.params.values
         if self.runtime is None:
             return
-        self.runtime.configure(seconds_ns(v["driver.command_timeout"]), seconds_ns(v["sim_time.command_timeout"]))
+        self.runtime.configure(seconds_ns(v["driver.command_timeout"]), seconds_ns(v["sim_time.command_timeout"]),
+                               v["driver.rearm_on_zero"])
         if any(k.startswith("wind.") for k in changed):
             self.plant.set_wind(wind_settings(v))
             self.get_logger().info("wind " + (f"on: {v['wind.mean']:g} m/s, turbulence {v['wind.turbulence']:g}"
@@ -142,10 +144,16 @@ class CraneSimNode(CraneNode):
     def _events(self) -> None:
         log = self.get_logger()
         for level, text in self.runtime.drain_events():
+            # one call site per severity: rclpy refuses a severity change at one call site (it raised inside the
+            # callback: a warning then an error, or the re-arm's info after the watchdog's warning, killed crane_sim)
             if level == "warn_throttled":
                 log.warn(text, throttle_duration_sec=1.0)
+            elif level == "warn":
+                log.warn(text)
+            elif level == "error":
+                log.error(text)
             else:
-                getattr(log, level)(text)
+                log.info(text)
 
     # ------------------------------------------------------------------------------ command
     def _on_command(self, msg: Float64MultiArray, info) -> None:

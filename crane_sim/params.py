@@ -109,7 +109,8 @@ def offline_driver(v: dict, lockstep_timeout_ns: int, t0_ns: int = 0):
     (crane_sc.analysis.graph_loop and the offline side of the graph's equivalence test)."""
     plant = CranePlant(plant_config_from_params(v))
     driver = PlantRuntime(plant, plant.reset(*initial_state(v)), dt_ns(v), seconds_ns(v["driver.command_timeout"]),
-                          v["max_catch_up"], lockstep_timeout_ns, t0_ns=t0_ns)
+                          v["max_catch_up"], lockstep_timeout_ns, t0_ns=t0_ns,
+                          rearm_on_zero=v["driver.rearm_on_zero"])
     driver.begin_lockstep()
     driver.published(0, 0)   # (offline the answer is the controller's next command by construction)
     return driver

@@ -21,6 +21,11 @@
   resyncs by draining: after a missed step an answer is held for ``RESYNC_QUIET_NS`` of wall time, a newer answer
   in that time replaces it (the answer to the newer state; counted ``replaced_answers``), and plain lockstep
   resumes after ``RESYNC_STEPS`` steps in a row without a replacement (``resync_steps`` counts the held steps).
+- Re-arm (``rearm_on_zero``): once the watchdog stopped the drives, a command moves them again only after a zero
+  command came (counted ``unarmed_commands`` until then). A link that comes back after a partition delivers what
+  the controller sent without seeing the crane (an open-loop stop plan, a ramp from a speed the drives no longer
+  have); obeyed, it moved the stopped crane again at 0.66 m/s (test_two_hosts). The controller ends every stop on
+  an exact zero, which re-arms the driver for the next plan.
 - A plant error (crane_sim.plant.PlantError) stops the simulation for good (``state`` fault).
 
 Times are integer ns: ``now_ns`` on the node clock (sim time in lockstep), ``wall_ns`` steady, ``sys_ns`` the
@@ -43,7 +48,7 @@ RESYNC_STEPS = 3
 RESYNC_QUIET_NS = 20_000_000
 COUNTERS = ("steps", "watchdog_stops", "missed_steps", "catch_up_steps", "skipped_periods", "duplicate_ticks",
             "clock_backwards", "foreign_commands", "stale_commands", "extra_commands", "resync_steps",
-            "replaced_answers")
+            "replaced_answers", "unarmed_commands")
 
 
 class PlantRuntime:
@@ -51,16 +56,17 @@ class PlantRuntime:
     others), else real time on the node clock."""
 
     def __init__(self, plant, measurement, dt_ns: int, command_timeout_ns: int, max_catch_up: int,
-                 lockstep_timeout_ns: int = 0, t0_ns: int | None = None):
+                 lockstep_timeout_ns: int = 0, t0_ns: int | None = None, rearm_on_zero: bool = True):
         self.plant, self.measurement = plant, measurement   # the plant and its current measurement
         self.dt_ns, self.max_catch_up = int(dt_ns), int(max_catch_up)
-        self.configure(command_timeout_ns, lockstep_timeout_ns)
+        self.configure(command_timeout_ns, lockstep_timeout_ns, rearm_on_zero)
         self.sim_mode = t0_ns is not None
         self.counts = dict.fromkeys(COUNTERS, 0)
         self.events = []                # (level, text) for the node to log once
         self.k = 0                      # steps taken
         self.cmd, self.cmd_ns = None, None   # the latest valid command and when it came (node clock)
-        self.stopped = False            # the watchdog commands zero
+        self.stopped = False            # the watchdog commands zero (until re-armed, with rearm_on_zero)
+        self._unarmed0 = 0              # unarmed_commands when the drives were last re-armed
         self.fault = ""
         self.missed_window = 0          # lockstep timeouts since the diagnostics last looked
         self._answered, self._publish_wall, self._publish_sys = False, 0, 0
@@ -73,9 +79,10 @@ class PlantRuntime:
         else:
             self.state, self.origin, self.t_ns = LOCKSTEP, None, None   # (real time: steps on every tick)
 
-    def configure(self, command_timeout_ns: int, lockstep_timeout_ns: int) -> None:
-        """The timeouts that may change at run time."""
+    def configure(self, command_timeout_ns: int, lockstep_timeout_ns: int, rearm_on_zero: bool = True) -> None:
+        """The settings that may change at run time."""
         self.cmd_timeout_ns, self.lockstep_timeout_ns = int(command_timeout_ns), int(lockstep_timeout_ns)
+        self.rearm_on_zero = bool(rearm_on_zero)
 
     def now_ns(self, clock_ns: int) -> int:
         """The node time of a command's arrival: the simulated time in lockstep, else the node clock."""
@@ -118,7 +125,18 @@ class PlantRuntime:
         if answers:
             self._answered, self._answer_wall = True, int(wall_ns)   # an invalid answer answers too
         if u is not None and (answers or not self.sim_mode):
-            self.cmd, self.cmd_ns = (float(u[0]), float(u[1])), self.now_ns(clock_ns)
+            u = (float(u[0]), float(u[1]))
+            if self.stopped and self.rearm_on_zero:
+                if u != (0.0, 0.0):
+                    if self.counts["unarmed_commands"] == self._unarmed0:
+                        self.events.append(("warn", "commands after a watchdog stop are ignored until a zero "
+                                                    "command re-arms the drives"))
+                    self.counts["unarmed_commands"] += 1
+                    return
+                self.stopped = False
+                self._unarmed0 = self.counts["unarmed_commands"]
+                self.events.append(("info", "re-armed by a zero command"))
+            self.cmd, self.cmd_ns = u, self.now_ns(clock_ns)
 
     @property
     def answered(self) -> bool:
@@ -127,6 +145,8 @@ class PlantRuntime:
     def drive_command(self, now_ns: int) -> tuple:
         """The latest valid command, or zero once it is older than command_timeout (watchdog)."""
         if self.cmd is None:
+            return (0.0, 0.0)
+        if self.stopped and self.rearm_on_zero:
             return (0.0, 0.0)
         if now_ns - self.cmd_ns > self.cmd_timeout_ns:
             if not self.stopped:

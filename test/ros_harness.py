@@ -198,12 +198,14 @@ def bringup_cmd(args=()) -> list:
 
 
 class Process:
-    """``cmd`` in a subprocess (own process group), output collected line by line by a reader thread; after
-    ``deadline_s`` s it is stopped (SIGTERM to its group, then SIGKILL), whatever the test does."""
+    """``cmd`` in a subprocess (own process group; ``env`` entries over the node environment), output collected line
+    by line by a reader thread; after ``deadline_s`` s it is stopped (SIGTERM to its group, then SIGKILL), whatever
+    the test does."""
 
-    def __init__(self, cmd, deadline_s: float = 60.0, cwd=None):
+    def __init__(self, cmd, deadline_s: float = 60.0, cwd=None, env=None):
         self.cmd = list(cmd)
-        self.proc = subprocess.Popen(self.cmd, env=node_env(), cwd=None if cwd is None else str(cwd),
+        self.proc = subprocess.Popen(self.cmd, env=node_env({**os.environ, **(env or {})}),
+                                     cwd=None if cwd is None else str(cwd),
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                      text=True, start_new_session=True)
         self.lines: list = []

@@ -326,3 +326,40 @@ def test_estimates_carry_the_stamps_of_a_driver_whose_timer_phase_moves():
         est = rt.on_joint_states(t, JointSample(t, (run.m.s, run.m.l), (run.m.ds, run.m.dl)))
         assert est is not None and est.t_ns == t, (k, None if est is None else est.t_ns - t)
     assert rt.counts.get("dropped_stamp_off_grid", 0) == 0
+
+
+def test_after_the_driver_watchdog_the_filter_predicts_a_command_only_once_a_zero_one_rearmed_the_drives():
+    """Issue 13 (driver.rearm_on_zero): once the driver's watchdog stopped the drives they hold zero until a zero
+    command comes, whatever arrives before it (a link that comes back delivers what was sent blind); the filter's
+    model of the held command (the input of its predictions) is the driver's."""
+    run = Run()
+    rt = run.rt
+    for _ in range(10):
+        run.step((0.5, 0.0))
+    for _ in range(20):   # silence: more than command_timeout (100 ms)
+        run.m = run.plant.step(rt._held_command(run.t + DT_NS, run.t, False))
+        run.t += DT_NS
+        rt.on_rope_force(run.t, ForceSample(run.t, run.m.rope_force))
+        rt.on_joint_states(run.t, run.sample())
+    assert rt.counts["command_timeouts"] == 1
+    rt.on_command(run.t, (0.5, 0.0))            # sent before the link broke, delivered now
+    assert rt._held_command(run.t + DT_NS, run.t, False) == (0.0, 0.0)
+    rt.on_command(run.t, (0.0, 0.0))            # the controller's exact zero re-arms the drives
+    rt.on_command(run.t, (0.2, 0.0))
+    assert rt._held_command(run.t + DT_NS, run.t, False) == (0.2, 0.0)
+    off = runtime(rearm_on_zero=False)          # a driver without the rule obeys the first command
+    off.on_command(T0, (0.5, 0.0))
+    assert off._held_command(T0 + 30 * DT_NS, T0 + 30 * DT_NS, False) == (0.0, 0.0)   # stale
+    off.on_command(T0 + 30 * DT_NS, (0.5, 0.0))
+    assert off._held_command(T0 + 31 * DT_NS, T0 + 30 * DT_NS, False) == (0.5, 0.0)
+
+
+def test_before_the_first_command_the_driver_needs_no_rearm():
+    """The driver's watchdog stops only drives that had a command; the first command moves them whatever it is (a
+    tracking controller's first one is rarely an exact zero). The filter had taken 'no command yet' for a
+    watchdog stop and predicted zero while the drives moved: 10 outliers, a re-initialisation, a stop (seen across
+    two hosts)."""
+    rt = runtime()
+    assert rt._held_command(T0 + DT_NS, T0, False) == (0.0, 0.0)    # nothing commanded yet
+    rt.on_command(T0, (1e-4, 0.0))
+    assert rt._held_command(T0 + DT_NS, T0, False) == (1e-4, 0.0)

@@ -76,6 +76,32 @@ def test_after_a_stall_the_ramp_continues_where_the_drives_are():
     assert cmd.u[1] == pytest.approx(U0[1] + 3.0 * 0.07 + 0.03, abs=1e-9)
 
 
+@pytest.mark.parametrize("drives", ["stopped by the driver", "following"])
+def test_estimates_back_after_a_lost_link_never_speed_up_drives_the_driver_stopped(drives):
+    """Issue 13: the link to the driver is lost for 100 ms (more than its 30 ms watchdog): no estimates, while this
+    controller's ticks go on ramping blind. When the estimates come back with the drives at rest (the driver stopped
+    them), the next command is an exact zero, not the ramp from 0.8 - 0.3 m/s that would set them moving again; if
+    they followed the commands (only the estimates were lost), the ramp goes on within its rate limit."""
+    sup, t = tracking_at_speed()
+    s = 10.0 + U0[0] * 39 * DT_NS * 1e-9
+    for k in range(1, 11):
+        tk = t + k * DT_NS
+        sup.on_feedforward(tk, ff(tk, s + U0[0] * k * DT_NS * 1e-9))
+        sup.tick(tk + DT_NS // 2)
+    assert sup.state == STOPPED and "watchdog: state estimate" in sup.reason
+    prev, restarts = sup.law.limiter.previous, sup.counts["ramp_restarts"]
+    assert abs(prev[0]) > 0.3, prev   # the blind ramp is still at speed
+    t2 = t + 11 * DT_NS
+    sup.on_feedforward(t2, ff(t2, s + 0.09))
+    v = (0.0, 0.0, 0.0) if drives != "following" else (prev[0], prev[1], 0.0)
+    cmd = sup.on_estimate(t2, Estimate(t2, (s + 0.05, 5.0, 0.0), v))
+    if drives == "following":
+        assert sup.counts["ramp_restarts"] == restarts and cmd.kind == "ramp"
+        assert abs(cmd.u[0] - prev[0]) <= 3.0 * DT_NS * 1e-9 + 1e-12 and abs(cmd.u[0]) < abs(prev[0])
+    else:
+        assert sup.counts["ramp_restarts"] == restarts + 1 and cmd.u == (0.0, 0.0), cmd
+
+
 # ------------------------------------------------------------------------------------ issue 10: the new policy
 def test_a_late_estimate_is_bridged_by_a_coast_command_and_answered_once():
     """Case 1: one late or lost estimate must not stop a moving crane. The tick finding no command for dt + a

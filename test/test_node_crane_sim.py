@@ -219,6 +219,38 @@ def _swing_at_rest(rig, n, k_event, event):
     return phis
 
 
+def test_after_a_watchdog_stop_only_a_zero_command_rearms_the_drives(ros):  # noqa: F811
+    """driver.rearm_on_zero: a command from before a lost link (delivered when it came back) must not move the crane
+    the watchdog stopped; the controller's exact zero re-arms it. (The re-arm's log line after the watchdog's
+    warning also raised inside the callback once: rclpy refuses two severities at one call site.)"""
+    t0 = 100 * 1_000_000_000
+    clock = SimClock(ros, t0)
+    rig = Rig(ros, use_sim_time=True, sensor_noise=False)
+    assert clock.wait_ready(rig.node)
+    sent = {k: (0.5, 0.0) for k in range(10)}           # then silence: the watchdog stops the drives
+    sent.update({30: (0.5, 0.0), 35: (0.0, 0.0), 36: (0.2, 0.0)})   # a stale command, the zero, a new one
+    held = (0.0, 0.0)
+    for k in range(45):
+        meas, y, v = rig.wait_js(t0 + k * DT_NS)
+        rig.check_core(meas, y, v)
+        if k in sent:
+            n = rig.node.diag.counters["commands_received"]
+            rig.answer(sent[k])
+            assert ros.wait_for(lambda: rig.node.diag.counters["commands_received"] > n)
+        if k <= 19:   # the held command is valid while its age is <= driver.command_timeout (10 dt)
+            held = (0.5, 0.0)
+        elif k < 36:
+            held = (0.0, 0.0)   # stopped, and the stale command at t_30 is ignored; the zero re-arms
+        else:
+            held = (0.2, 0.0)
+        rig.core_meas = rig.core.step(held)
+        clock.set(clock.now_ns + DT_NS)
+    rig.check_core(*rig.wait_js(t0 + 45 * DT_NS))
+    c = rig.node.diag.counters
+    assert c["watchdog_stops"] == 1 and c["unarmed_commands"] == 1 and not rig.node.stopped, c
+    assert rig.core.true_state[2][0] > 0.1   # moving again on the new command
+
+
 def test_gust_service_changes_the_swing(ros):  # noqa: F811
     rig = Rig(ros, **SIM, sensor_noise=False, **{"gust.duration": 0.5})
     cli = ros.helper.create_client(Trigger, "/crane_sim/apply_gust")

@@ -27,7 +27,11 @@ correction (the feedforward alone tracks to millimetres; the estimator also publ
 measurements), so no single late or lost sample stops a moving crane and the driver's watchdog only fires when the
 controller is dead. After a gap without commands beyond ``driver_timeout`` + ``input_timeout`` (a stalled
 process, a restarted driver or clock source) the ramp continues from where the driver's watchdog and the drives'
-acceleration limit have brought the drives, not from the last command.
+acceleration limit have brought the drives, not from the last command. Likewise when estimates come back after a
+spell longer than ``driver_timeout`` while not tracking (a lost link between controller and driver) and the drives
+do not follow the last command (the driver's watchdog stopped them): a stop plan in progress is abandoned and the
+ramp goes on from the measured drive speeds where they are nearer zero, so what was commanded blind never moves
+the crane again; the estimator predicted with commands the drives did not get, so no damped hold follows either.
 
 Supervision while tracking and stopping (issue 10, case 8): the load position of the estimate more than
 ``max_tracking_error`` from the desired one, the command saturated for ``max_saturation`` in a row, a feedforward
@@ -240,6 +244,29 @@ class FeedbackSupervisor:
             self.law.limiter.decay((gap - self.driver_timeout_ns) * 1e-9)
             self.counts["ramp_restarts"] += 1
 
+    def _drives_seen_again(self, v, spell_ns: int) -> None:
+        """Estimates came back after a spell longer than the driver's watchdog (a lost link, a stalled estimator):
+        the driver may have stopped the drives meanwhile, and nothing this controller commanded without seeing them
+        (an open-loop stop plan, a ramp from a speed they no longer have) may move them again. If the drives do not
+        follow the last command, a stop plan in progress is abandoned, the ramp continues from their measured
+        speed where that is nearer zero, and no damped hold follows until ``enable`` or ``damp`` (module
+        docstring)."""
+        prev, p, lim = self.law.limiter.previous, self.law.params, self.law.limits
+        # a drive follows its command within its lag at full acceleration (plus noise): beyond that it did not get it
+        lag = (2.0 * p.tau_s * lim.accel[0] + 0.02 * lim.ds[1], 2.0 * p.tau_l * lim.accel[1] + 0.02 * lim.dl[1])
+        if all(abs(float(w) - c) <= tol for w, c, tol in zip(v, prev, lag)):
+            return   # the commands reached the drives: the stop goes on as planned
+        # the estimator predicted with commands the drives never got: its swing is unverified, so no damped hold
+        # either (it moved a crane stopped after a 150 ms loss at up to 1.6 m/s on a phantom swing of 26 deg)
+        self.rest, self.damp_request, self._damp_ok = None, None, False
+        if self.state == STOPPING:
+            self._end_stop(f"; the estimates came back after {spell_ns * 1e-9:.2f} s with the drives not following "
+                           "the commands (the driver stopped them): ramp from their speed", failed=True)
+        ramp = tuple(0.0 if c * float(w) <= 0.0 else (float(w) if abs(w) < abs(c) else c) for c, w in zip(prev, v))
+        if ramp != prev:
+            self.law.limiter.reset(ramp)
+            self.counts["ramp_restarts"] += 1
+
     def _check_future(self, t_ns: int, now_ns: int, what: str) -> None:
         if t_ns > now_ns + self.future_ns:
             raise InputRejected("stamp_future", f"{what} stamp {t_ns * 1e-9:.6f} s is ahead of the clock "
@@ -269,6 +296,9 @@ class FeedbackSupervisor:
                                                f"s old (input_timeout {self.timeout_ns * 1e-9:g} s)")
         if self.pending is not None:
             self.counts["unanswered"] += 1
+        if self.state != TRACKING and self.est_arrival is not None \
+                and now_ns - self.est_arrival > self.driver_timeout_ns:
+            self._drives_seen_again(v, now_ns - self.est_arrival)
         self.last_estimate, self.last_std = (t_ns, y, v), std
         self.pending = (t_ns, y, v, now_ns - t_ns >= self.dt_ns - self.tol_ns)   # late: a delayed stream
         self.est_arrival = min(now_ns, t_ns)
