@@ -32,7 +32,7 @@ def test_an_unknown_late_first_tick_is_learnt_from_the_next_on_time_one():
 
 
 def test_the_watchdog_zeroes_a_command_older_than_its_timeout_and_a_new_one_releases_it():
-    rt = _runtime()
+    rt = _runtime(rearm_on_zero=False)   # (a driver without the re-arm rule: the next test)
     rt.on_tick(0)
     rt.on_command(0, (0.5, 0.1))
     for k in range(1, 12):
@@ -44,6 +44,24 @@ def test_the_watchdog_zeroes_a_command_older_than_its_timeout_and_a_new_one_rele
     assert rt.drive_command(12 * DT) == (0.0, 0.0)
     rt.on_command(12 * DT, (0.2, 0.0))
     assert rt.drive_command(12 * DT) == (0.2, 0.0) and not rt.stopped
+
+
+def test_after_a_watchdog_stop_only_a_zero_command_rearms_the_drives():
+    """rearm_on_zero (the default): a command sent before a lost link and delivered when it came back must not move
+    the drives the watchdog stopped; the controller's exact zero re-arms them."""
+    rt = _runtime()
+    rt.on_tick(0)
+    rt.on_command(0, (0.5, 0.1))
+    for k in range(1, 12):
+        rt.on_tick(k * DT)
+    assert rt.drive_command(11 * DT) == (0.0, 0.0) and rt.stopped
+    rt.on_command(12 * DT, (0.5, 0.1))
+    assert rt.drive_command(12 * DT) == (0.0, 0.0) and rt.counts["unarmed_commands"] == 1
+    rt.on_command(13 * DT, (0.0, 0.0))
+    assert not rt.stopped and rt.drive_command(13 * DT) == (0.0, 0.0)
+    rt.on_command(14 * DT, (0.2, 0.0))
+    assert rt.drive_command(14 * DT) == (0.2, 0.0)
+    assert [lvl for lvl, _ in rt.drain_events()] == ["warn", "warn", "info"]
 
 
 def test_lockstep_steps_on_the_answer_or_after_the_timeout_with_the_held_command():
