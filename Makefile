@@ -31,7 +31,7 @@ demo: install
 	$(VENV)/bin/crane-sc demo
 
 test: install
-	cd test && CRANE_SC_REQUIRE_INSTALLED=1 ../$(VENV)/bin/python -m pytest -q -p no:cacheprovider
+	cd test && CRANE_SC_REQUIRE_INSTALLED=1 ../$(VENV)/bin/python -m pytest -q -p no:cacheprovider --durations=15
 
 bench: install
 	$(PY) bench/run.py

@@ -35,7 +35,7 @@ def _driver(hosts: TwoHosts):
 
 def _bringup(hosts: TwoHosts, out, *args):
     cmd = bringup_cmd(["--without", "crane_sim", "--trajectory", "paper1", "--no-plot", "--out-dir", str(out),
-                       "--deadline", "90", *args])
+                       "--deadline", "90", "--settle", "1", *args])
     return hosts.spawn("control", cmd, deadline_s=110.0, cwd=REPO)
 
 
@@ -94,7 +94,7 @@ def test_a_partition_stops_the_crane_and_it_does_not_move_again_by_itself(tmp_pa
     (its predictions had used commands the drives never got)."""
     with TwoHosts() as hosts:
         sim = _driver(hosts)
-        run = _bringup(hosts, tmp_path, "--one-process", "--settle", "4")
+        run = _bringup(hosts, tmp_path, "--one-process")
         m = run.wait_line(_START, 40.0)
         assert m, run.output
         t_start = float(m.group(1))
