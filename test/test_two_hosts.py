@@ -8,6 +8,7 @@ the run. Faults are made on the link: packet loss each way (nftables) and a part
 from __future__ import annotations
 
 import json
+import os
 import re
 import sys
 import time
@@ -16,7 +17,8 @@ import numpy as np
 import pytest
 
 from crane_sc.bringup.processes import params_file
-from ros_harness import REPO, bringup_cmd
+from crane_sc.registry import GRAPH_EXECUTABLE
+from ros_harness import INSTALLED, REPO, bringup_cmd
 from two_hosts import TwoHosts, unavailable
 
 _WHY = unavailable()
@@ -82,16 +84,16 @@ def test_one_percent_loss_each_way_still_tracks(tmp_path):
         assert m["max_load_error_m"] < 5e-3, m
 
 
-@pytest.mark.parametrize("cut_s", [0.15, 1.0])
-def test_a_partition_stops_the_crane_and_it_does_not_move_again_by_itself(tmp_path, cut_s):
-    """The link between the hosts is cut in the middle of the motion (150 ms: the drives are still braking when it
-    comes back; 1 s: they are at rest). The driver's watchdog stops the drives (driver.command_timeout 0.1 s, within
-    the drive limits); the controller loses the estimates and stops. When the link comes back the crane must stay
-    where the driver stopped it: nothing the controller sent during the partition, or derived from it, may move it
-    again. Found: the controller's blind stop plan and ramp still commanded -0.75 m/s, the driver took them when
-    the link came back and the trolley and hoist moved again (0.18 and 0.39 m/s after 1 s, up to 0.66 m/s); after
-    150 ms the damped hold then drove the trolley to 1.6 m/s on the re-initialised filter's phantom swing of 26 deg
-    (its predictions had used commands the drives never got)."""
+def test_a_partition_stops_the_crane_and_it_does_not_move_again_by_itself(tmp_path):
+    """The link between the hosts is cut in the middle of the motion for 150 ms (the drives are still braking when
+    it comes back; a 1 s cut: the next test). The driver's watchdog stops the drives (driver.command_timeout 0.1 s,
+    within the drive limits); the controller loses the estimates and stops. When the link comes back the crane
+    must stay where the driver stopped it: nothing the controller sent during the partition, or derived from it,
+    may move it again. Found: the controller's blind stop plan and ramp still commanded -0.75 m/s, the driver took
+    them when the link came back and the trolley and hoist moved again (0.18 and 0.39 m/s after 1 s, up to 0.66
+    m/s); after 150 ms the damped hold then drove the trolley to 1.6 m/s on the re-initialised filter's phantom
+    swing of 26 deg (its predictions had used commands the drives never got)."""
+    cut_s = 0.15
     with TwoHosts() as hosts:
         sim = _driver(hosts)
         run = _bringup(hosts, tmp_path, "--one-process")
@@ -120,3 +122,31 @@ def test_a_partition_stops_the_crane_and_it_does_not_move_again_by_itself(tmp_pa
         assert stop and float(stop.group(1)) - t_cut < 0.3, sim.output[-2000:]
         assert code == 1 and "watchdog" in run.output, run.output[-3000:]
         assert moving < 2e-3, moving
+
+
+def test_after_a_one_second_partition_the_crane_stays_and_the_documented_steps_bring_it_back(tmp_path):
+    """A 1 s cut at speed (the drives at rest when the link comes back): the crane stays where the driver stopped
+    it, and the operator's steps of docs/deployment.md (~/resync, refused for the swing, so ~/damp; ~/enable; a new
+    goal) bring the graph back into tracking: the goal finishes. The operator runs on the control host
+    (two_host_operator.py) next to crane_graph."""
+    with TwoHosts() as hosts:
+        sim = _driver(hosts)
+        graph = [os.path.join(os.path.dirname(sys.executable), GRAPH_EXECUTABLE)] if INSTALLED else \
+            [sys.executable, "-m", "crane_sc.nodes.one_process"]
+        ctl = hosts.spawn("control", [*graph, "--without", "crane_sim", "--ros-args", "--params-file",
+                                      str(params_file())], deadline_s=150.0, cwd=REPO)
+        op = hosts.spawn("control", [sys.executable, str(REPO / "test" / "two_host_operator.py")], deadline_s=140.0,
+                         cwd=REPO)
+        m = op.wait_line(r"AT_SPEED (\d+\.\d+)", 60.0)
+        assert m, op.output + ctl.output[-3000:]
+        hosts.cut(True)
+        time.sleep(1.0)
+        hosts.cut(False)
+        code = op.wait(130.0)
+        res = op.wait_line(r"RESULT (.*)$", 1.0)
+        assert res, op.output + ctl.output[-3000:]
+        r = json.loads(res.group(1))
+        print(f"\n1 s partition: {r}")
+        assert "watchdog" in ctl.output and re.search(_DRIVER_STOP, sim.output), ctl.output[-3000:]
+        assert r["max_drive_speed_after_return"] is not None and r["max_drive_speed_after_return"] < 2e-3, r
+        assert code == 0 and r["goal"].startswith("finished"), (r, ctl.output[-3000:])

@@ -1,0 +1,124 @@
+"""The operator on the control host for test_two_hosts (started there with ``ip netns exec``; no ros2 CLI).
+
+Enables the controller, sends paper1 and prints ``AT_SPEED <wall s>`` once the trolley runs at 0.5 m/s (the test
+then cuts the link). After the plan's end it recovers the way docs/deployment.md tells a user: ``~/resync`` on
+trajectory_generator polled every 0.25 s, ``~/damp`` on feedback_controller once while the resync is refused for
+the swing, then ``~/enable`` and a new goal, and waits for it to finish. Meanwhile it records the true drive speeds
+(crane_sim's /crane_sim/true_state, across the link) and prints one ``RESULT {json}`` line: the largest drive speed
+from 0.3 s after the truth came back until the operator's first call, the recovery's replies and the goal's outcome.
+Exit 0 when the goal finished, 1 otherwise.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+import rclpy
+from geometry_msgs.msg import PointStamped
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import SetBool, Trigger
+
+from crane_sc.nodes.qos import publisher_qos, subscription_qos
+
+GOAL = (14.0, 5.0)   # m, load x and z (down): back towards the start, reachable from where a cut stops paper1
+
+
+def main() -> int:
+    rclpy.init()
+    node = rclpy.create_node("two_host_operator")
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    status, truth, speed = [], [], [0.0]
+    node.create_subscription(String, "/crane/plan_status", lambda m: status.append(m.data),
+                             subscription_qos("plan_status"))
+    node.create_subscription(JointState, "/crane_sim/true_state",
+                             lambda m: truth.append((time.time(), abs(m.velocity[0]), abs(m.velocity[1]))),
+                             subscription_qos("true_state"))
+    node.create_subscription(JointState, "/crane/state_estimate", lambda m: speed.__setitem__(0, abs(m.velocity[0])),
+                             subscription_qos("state_estimate"))
+    request = node.create_publisher(String, "/crane/trajectory_request", publisher_qos("trajectory_request"))
+    goal = node.create_publisher(PointStamped, "/crane/goal", publisher_qos("goal"))
+    enable = node.create_client(SetBool, "/feedback_controller/enable")
+    damp = node.create_client(Trigger, "/feedback_controller/damp")
+    resync = node.create_client(Trigger, "/trajectory_generator/resync")
+
+    def spin_until(pred, timeout: float, what: str) -> None:
+        end = time.monotonic() + timeout
+        while not pred():
+            if time.monotonic() > end:
+                raise TimeoutError(what)
+            ex.spin_once(timeout_sec=0.01)
+
+    def wait(seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.01)
+
+    def call(client, req):
+        spin_until(client.service_is_ready, 20.0, f"service {client.srv_name}")
+        fut = client.call_async(req)
+        spin_until(fut.done, 10.0, f"reply of {client.srv_name}")
+        return fut.result()
+
+    def outcome(n0: int):
+        return next((s for s in status[n0:] if s.startswith(("finished", "failed", "refused"))), None)
+
+    result = {}
+    try:
+        spin_until(lambda: request.get_subscription_count() > 0 and len(truth) > 0, 30.0, "discovery")
+        end = time.monotonic() + 30.0
+        while not call(enable, SetBool.Request(data=True)).success:   # the estimate converges meanwhile
+            if time.monotonic() > end:
+                raise TimeoutError("enable")
+            wait(0.2)
+        n0 = len(status)
+        request.publish(String(data="paper1"))
+        spin_until(lambda: speed[0] > 0.5, 30.0, "the trolley at speed")
+        print(f"AT_SPEED {time.time():.3f}", flush=True)
+        spin_until(lambda: outcome(n0) is not None, 60.0, "the end of paper1")
+        result["paper1"] = outcome(n0)
+        # the truth's return after the cut: the first sample after a gap of more than 0.5 s
+        t = [r[0] for r in truth]
+        back = next((t[i] for i in range(1, len(t)) if t[i] - t[i - 1] > 0.5), None)
+        t_call = time.time()
+        result["truth_back_s_before_recovery"] = None if back is None else t_call - back
+        after = [max(r[1], r[2]) for r in truth if back is not None and back + 0.3 <= r[0] <= t_call]
+        result["max_drive_speed_after_return"] = max(after) if after else None
+        replies, damped, end = [], False, time.monotonic() + 60.0
+        while True:
+            r = call(resync, Trigger.Request())
+            if r.success:
+                break
+            replies.append(r.message)
+            if not damped:
+                d = call(damp, Trigger.Request())
+                replies.append(f"damp: {d.success}: {d.message}")
+                damped = d.success
+            if time.monotonic() > end:
+                raise TimeoutError(f"resync refused for 60 s: {replies[-1]}")
+            wait(0.25)
+        result["recovery"] = replies[:3] + [f"resync: {r.message}"]
+        end = time.monotonic() + 10.0   # the feedforward restarts from the held reference first
+        while not (e := call(enable, SetBool.Request(data=True))).success and time.monotonic() < end:
+            wait(0.1)
+        result["enable"] = e.message
+        n1 = len(status)
+        msg = PointStamped()
+        msg.point.x, msg.point.z = GOAL
+        goal.publish(msg)
+        spin_until(lambda: outcome(n1) is not None, 60.0, "the goal to finish")
+        result["goal"] = outcome(n1)
+    except TimeoutError as exc:
+        result["timeout"] = str(exc)
+    print("RESULT " + json.dumps(result), flush=True)
+    ex.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0 if str(result.get("goal", "")).startswith("finished") else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
