@@ -18,9 +18,11 @@
   command after the new state would be taken for its answer - the loop then runs one period behind for the rest of
   the run (measured: the SMC, whose drive inverse assumes its command holds from the state it saw, ended 120-140
   mm off trajectory 1 instead of 3-5 mm; the LQR barely notices). A command carries no stamp, so the lockstep
-  resyncs by draining: after a missed step an answer is held for ``RESYNC_QUIET_NS`` of wall time, a newer answer
-  in that time replaces it (the answer to the newer state; counted ``replaced_answers``), and plain lockstep
-  resumes after ``RESYNC_STEPS`` steps in a row without a replacement (``resync_steps`` counts the held steps).
+  resyncs by draining: after a missed step (once answers came) an answer is held for ``RESYNC_QUIET_NS`` of wall
+  time, a newer answer in that time replaces it (the answer to the newer state; counted ``replaced_answers``), and
+  plain lockstep resumes after ``RESYNC_STEPS`` steps in a row without a replacement (``resync_steps`` counts the
+  held steps). While it resyncs a command is counted on arrival and stepped on later, so the node's
+  ``commands_received`` and ``steps`` may differ by one then.
 - Re-arm (``rearm_on_zero``): once the watchdog stopped the drives, a command moves them again only after a zero
   command came (counted ``unarmed_commands`` until then). A link that comes back after a partition delivers what
   the controller sent without seeing the crane (an open-loop stop plan, a ramp from a speed the drives no longer
@@ -72,7 +74,7 @@ class PlantRuntime:
         self._answered, self._publish_wall, self._publish_sys = False, 0, 0
         self._expect_seq = None         # publication sequence number of the next answer
         self.resync_left = 0            # steps in a row without a replaced answer still to go (module docstring)
-        self._replaced, self._answer_wall = False, 0
+        self._replaced, self._answer_wall, self._had_answer = False, 0, False
         if self.sim_mode:
             self.state, self.origin = WAIT_GRAPH, None
             self.t_ns = -(-int(t0_ns) // self.dt_ns) * self.dt_ns
@@ -124,6 +126,7 @@ class PlantRuntime:
         every valid command (a ros2_control velocity controller obeys every writer)."""
         if answers:
             self._answered, self._answer_wall = True, int(wall_ns)   # an invalid answer answers too
+            self._had_answer = True
         if u is not None and (answers or not self.sim_mode):
             u = (float(u[0]), float(u[1]))
             if self.stopped and self.rearm_on_zero:
@@ -193,7 +196,8 @@ class PlantRuntime:
             self.counts["missed_steps"] += 1
             self.missed_window += 1
             self._expect_seq = None   # whoever answers next (a restarted controller: a new writer)
-            self.resync_left, self._replaced = RESYNC_STEPS, False
+            if self._had_answer:   # (before any answer nothing late can come: no resync at start-up)
+                self.resync_left, self._replaced = RESYNC_STEPS, False
             self.events.append(("warn_throttled", "no command within sim_time.command_timeout: stepping with the "
                                                   "held command"))
         elif self.resync_left:

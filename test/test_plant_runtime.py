@@ -87,8 +87,14 @@ def test_after_a_missed_step_the_answer_to_the_newer_state_replaces_the_late_one
     would run a period behind for good): after a missed step an answer waits RESYNC_QUIET_NS for a newer one."""
     rt = _runtime(lockstep_timeout_ns=50 * MS, t0_ns=0)
     rt.begin_lockstep()
+    rt.published(wall_ns=0, sys_ns=500)
+    assert rt.on_poll(51 * MS) and not rt.resyncing   # no answer yet: nothing late can come (start-up)
+    rt.published(wall_ns=0, sys_ns=600)
+    assert rt.answers(4, 700)
+    rt.on_command(0, (0.0, 0.0), True)
+    assert not rt.resyncing and rt.lockstep_step()   # (the node steps on the answer)
     rt.published(wall_ns=0, sys_ns=1_000)
-    assert rt.on_poll(51 * MS) and rt.counts["missed_steps"] == 1 and rt.resyncing   # stepped past state 0
+    assert rt.on_poll(51 * MS) and rt.counts["missed_steps"] == 2 and rt.resyncing   # stepped past state 2
     rt.published(wall_ns=51 * MS, sys_ns=2_000)
     assert rt.answers(5, 2_001)              # the late answer to state 0 (published after state 1) ...
     rt.on_command(0, (0.1, 0.0), True, wall_ns=52 * MS)
@@ -97,7 +103,7 @@ def test_after_a_missed_step_the_answer_to_the_newer_state_replaces_the_late_one
     rt.on_command(0, (0.2, 0.0), True, wall_ns=61 * MS)
     assert rt.counts["replaced_answers"] == 1 and rt.counts["extra_commands"] == 0
     assert not rt.on_poll(61 * MS + RESYNC_QUIET_NS - 1)
-    assert rt.on_poll(61 * MS + RESYNC_QUIET_NS) and rt.cmd == (0.2, 0.0) and rt.t_ns == 2 * DT
+    assert rt.on_poll(61 * MS + RESYNC_QUIET_NS) and rt.cmd == (0.2, 0.0) and rt.t_ns == 4 * DT
     wall, seq = 100 * MS, 7
     for k in range(RESYNC_STEPS):            # steps with one answer each: plain lockstep again
         assert rt.resyncing
