@@ -121,7 +121,7 @@ class EstimatorSettings:
     max_gap_ns: int = 500_000_000
     resync_ns: int = 100_000_000
     command_timeout_ns: int = 100_000_000
-    rearm_on_zero: bool = True   #: the driver, once its watchdog stopped the drives, waits for a zero command
+    rearm_on_zero: bool = False  #: the driver, once its watchdog stopped the drives, waits for a zero command
     max_predictions: int = 5
     gate: float = 6.0
     gate_floor: float = 0.02     #: m: an s or l innovation below this is never an outlier (model mismatch)

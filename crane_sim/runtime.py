@@ -23,11 +23,14 @@
   plain lockstep resumes after ``RESYNC_STEPS`` steps in a row without a replacement (``resync_steps`` counts the
   held steps). While it resyncs a command is counted on arrival and stepped on later, so the node's
   ``commands_received`` and ``steps`` may differ by one then.
-- Re-arm (``rearm_on_zero``): once the watchdog stopped the drives, a command moves them again only after a zero
-  command came (counted ``unarmed_commands`` until then). A link that comes back after a partition delivers what
-  the controller sent without seeing the crane (an open-loop stop plan, a ramp from a speed the drives no longer
-  have); obeyed, it moved the stopped crane again at 0.66 m/s (test_two_hosts). The controller ends every stop on
-  an exact zero, which re-arms the driver for the next plan.
+- Re-arm (``rearm_on_zero``, off by default): once the watchdog stopped the drives, a command moves them again
+  only after a zero command came (counted ``unarmed_commands`` until then). A link that comes back after a
+  partition delivers what the controller sent without seeing the crane (an open-loop stop plan, a ramp from a speed
+  the drives no longer have); obeyed, it moved the stopped crane again at 0.66 m/s (test_two_hosts). The controller
+  ends every stop on an exact zero, which re-arms the driver for the next plan. Off by default because it also
+  latches a hiccup: after a control PC missed command_timeout once mid-stop the rest of its swing-aware stop is
+  ignored (most likely what ended one run of test_faults_processes on a loaded machine in a hard stop with 0.09
+  rad of swing; crane_sim's log of it was not kept).
 - A plant error (crane_sim.plant.PlantError) stops the simulation for good (``state`` fault).
 
 Times are integer ns: ``now_ns`` on the node clock (sim time in lockstep), ``wall_ns`` steady, ``sys_ns`` the
@@ -58,7 +61,7 @@ class PlantRuntime:
     others), else real time on the node clock."""
 
     def __init__(self, plant, measurement, dt_ns: int, command_timeout_ns: int, max_catch_up: int,
-                 lockstep_timeout_ns: int = 0, t0_ns: int | None = None, rearm_on_zero: bool = True):
+                 lockstep_timeout_ns: int = 0, t0_ns: int | None = None, rearm_on_zero: bool = False):
         self.plant, self.measurement = plant, measurement   # the plant and its current measurement
         self.dt_ns, self.max_catch_up = int(dt_ns), int(max_catch_up)
         self.configure(command_timeout_ns, lockstep_timeout_ns, rearm_on_zero)
@@ -81,7 +84,7 @@ class PlantRuntime:
         else:
             self.state, self.origin, self.t_ns = LOCKSTEP, None, None   # (real time: steps on every tick)
 
-    def configure(self, command_timeout_ns: int, lockstep_timeout_ns: int, rearm_on_zero: bool = True) -> None:
+    def configure(self, command_timeout_ns: int, lockstep_timeout_ns: int, rearm_on_zero: bool = False) -> None:
         """The settings that may change at run time."""
         self.cmd_timeout_ns, self.lockstep_timeout_ns = int(command_timeout_ns), int(lockstep_timeout_ns)
         self.rearm_on_zero = bool(rearm_on_zero)

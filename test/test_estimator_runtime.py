@@ -332,7 +332,7 @@ def test_after_the_driver_watchdog_the_filter_predicts_a_command_only_once_a_zer
     """Issue 13 (driver.rearm_on_zero): once the driver's watchdog stopped the drives they hold zero until a zero
     command comes, whatever arrives before it (a link that comes back delivers what was sent blind); the filter's
     model of the held command (the input of its predictions) is the driver's."""
-    run = Run()
+    run = Run(rearm_on_zero=True)
     rt = run.rt
     for _ in range(10):
         run.step((0.5, 0.0))
@@ -359,7 +359,7 @@ def test_before_the_first_command_the_driver_needs_no_rearm():
     tracking controller's first one is rarely an exact zero). The filter had taken 'no command yet' for a
     watchdog stop and predicted zero while the drives moved: 10 outliers, a re-initialisation, a stop (seen across
     two hosts)."""
-    rt = runtime()
+    rt = runtime(rearm_on_zero=True)
     assert rt._held_command(T0 + DT_NS, T0, False) == (0.0, 0.0)    # nothing commanded yet
     rt.on_command(T0, (1e-4, 0.0))
     assert rt._held_command(T0 + DT_NS, T0, False) == (1e-4, 0.0)

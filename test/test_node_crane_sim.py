@@ -225,7 +225,7 @@ def test_after_a_watchdog_stop_only_a_zero_command_rearms_the_drives(ros):  # no
     warning also raised inside the callback once: rclpy refuses two severities at one call site.)"""
     t0 = 100 * 1_000_000_000
     clock = SimClock(ros, t0)
-    rig = Rig(ros, use_sim_time=True, sensor_noise=False)
+    rig = Rig(ros, use_sim_time=True, sensor_noise=False, **{"driver.rearm_on_zero": True})
     assert clock.wait_ready(rig.node)
     sent = {k: (0.5, 0.0) for k in range(10)}           # then silence: the watchdog stops the drives
     sent.update({30: (0.5, 0.0), 35: (0.0, 0.0), 36: (0.2, 0.0)})   # a stale command, the zero, a new one

@@ -32,7 +32,7 @@ def test_an_unknown_late_first_tick_is_learnt_from_the_next_on_time_one():
 
 
 def test_the_watchdog_zeroes_a_command_older_than_its_timeout_and_a_new_one_releases_it():
-    rt = _runtime(rearm_on_zero=False)   # (a driver without the re-arm rule: the next test)
+    rt = _runtime()   # (a driver without the re-arm rule, the default: the next test has it)
     rt.on_tick(0)
     rt.on_command(0, (0.5, 0.1))
     for k in range(1, 12):
@@ -47,9 +47,9 @@ def test_the_watchdog_zeroes_a_command_older_than_its_timeout_and_a_new_one_rele
 
 
 def test_after_a_watchdog_stop_only_a_zero_command_rearms_the_drives():
-    """rearm_on_zero (the default): a command sent before a lost link and delivered when it came back must not move
-    the drives the watchdog stopped; the controller's exact zero re-arms them."""
-    rt = _runtime()
+    """rearm_on_zero: a command sent before a lost link and delivered when it came back must not move the drives the
+    watchdog stopped; the controller's exact zero re-arms them."""
+    rt = _runtime(rearm_on_zero=True)
     rt.on_tick(0)
     rt.on_command(0, (0.5, 0.1))
     for k in range(1, 12):

@@ -30,8 +30,13 @@ _START = r"starts at t = (\d+\.\d+) s"
 _DRIVER_STOP = r"\[(\d+\.\d+)\] \[crane_sim\]: no valid command for"
 
 
-def _driver(hosts: TwoHosts):
-    cmd = [sys.executable, "-m", "crane_sim.node", "--ros-args", "--params-file", str(params_file())]
+#: a driver that re-arms only on a zero command after its watchdog stopped the drives, and the estimator's model of
+#: it (docs/deployment.md: what the partition tests need of a driver)
+REARM = ["-p", "driver.rearm_on_zero:=true"]
+
+
+def _driver(hosts: TwoHosts, *ros_args):
+    cmd = [sys.executable, "-m", "crane_sim.node", "--ros-args", "--params-file", str(params_file()), *ros_args]
     return hosts.spawn("driver", cmd, deadline_s=120.0, cwd=REPO)
 
 
@@ -95,8 +100,8 @@ def test_a_partition_stops_the_crane_and_it_does_not_move_again_by_itself(tmp_pa
     swing of 26 deg (its predictions had used commands the drives never got)."""
     cut_s = 0.15
     with TwoHosts() as hosts:
-        sim = _driver(hosts)
-        run = _bringup(hosts, tmp_path, "--one-process")
+        sim = _driver(hosts, *REARM)
+        run = _bringup(hosts, tmp_path, "--one-process", "-p", "swing_estimator:driver.rearm_on_zero:=true")
         m = run.wait_line(_START, 40.0)
         assert m, run.output
         t_start = float(m.group(1))
@@ -125,12 +130,13 @@ def test_a_partition_stops_the_crane_and_it_does_not_move_again_by_itself(tmp_pa
 
 
 def test_after_a_one_second_partition_the_crane_stays_and_the_documented_steps_bring_it_back(tmp_path):
-    """A 1 s cut at speed (the drives at rest when the link comes back): the crane stays where the driver stopped
-    it, and the operator's steps of docs/deployment.md (~/resync, refused for the swing, so ~/damp; ~/enable; a new
-    goal) bring the graph back into tracking: the goal finishes. The operator runs on the control host
-    (two_host_operator.py) next to crane_graph."""
+    """A 1 s cut at speed (the drives at rest when the link comes back), a driver without the re-arm rule (the
+    default): the controller's own rule keeps the crane where the driver stopped it, and the operator's steps of
+    docs/deployment.md (~/resync, refused for the swing, so ~/damp; ~/enable; a new goal) bring the graph back into
+    tracking: the goal finishes. The operator runs on the control host (two_host_operator.py) next to
+    crane_graph."""
     with TwoHosts() as hosts:
-        sim = _driver(hosts)
+        sim = _driver(hosts)   # the default driver: it obeys the first command after its watchdog stop
         graph = [os.path.join(os.path.dirname(sys.executable), GRAPH_EXECUTABLE)] if INSTALLED else \
             [sys.executable, "-m", "crane_sc.nodes.one_process"]
         ctl = hosts.spawn("control", [*graph, "--without", "crane_sim", "--ros-args", "--params-file",

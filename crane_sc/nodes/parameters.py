@@ -169,10 +169,11 @@ DRIVER_SPECS = (
     ParamSpec("driver.command_timeout", 0.1, "s: the driver's command watchdog: without a new command for this "
               "long the drives are commanded to zero (crane_sim does; a real driver must, docs/real_crane.md); the "
               "controller's stop ramp and travel guard and the estimator's predictions assume it", (0.001, 10.0)),
-    ParamSpec("driver.rearm_on_zero", True, "after its watchdog stopped the drives the driver takes commands again "
-              "only once a zero command came (as a drive enable needs its setpoint at zero): nothing sent before a "
-              "lost link moves the crane when it comes back (crane_sim does; a real driver should, "
-              "docs/deployment.md); the estimator predicts the same"),
+    ParamSpec("driver.rearm_on_zero", False, "true: after its watchdog stopped the drives the driver takes "
+              "commands again only once a zero command came (as a drive enable that needs its setpoint at zero): "
+              "nothing sent before a lost link moves the crane when it comes back; but a control PC that misses "
+              "command_timeout once then stops the crane hard (docs/deployment.md). crane_sim does what this says; "
+              "the estimator predicts the same"),
 )
 
 #: Real-time scheduling of the node's executor thread (crane_sc.nodes.realtime; applied by run_node at start).
