@@ -71,7 +71,7 @@ class PlantRuntime:
         self.k = 0                      # steps taken
         self.cmd, self.cmd_ns = None, None   # the latest valid command and when it came (node clock)
         self.stopped = False            # the watchdog commands zero (until re-armed, with rearm_on_zero)
-        self._unarmed0 = 0              # unarmed_commands when the drives were last re-armed
+        self._unarmed_warned = False    # the commands ignored since this stop were reported
         self.fault = ""
         self.missed_window = 0          # lockstep timeouts since the diagnostics last looked
         self._answered, self._publish_wall, self._publish_sys = False, 0, 0
@@ -134,13 +134,13 @@ class PlantRuntime:
             u = (float(u[0]), float(u[1]))
             if self.stopped and self.rearm_on_zero:
                 if u != (0.0, 0.0):
-                    if self.counts["unarmed_commands"] == self._unarmed0:
+                    if not self._unarmed_warned:
+                        self._unarmed_warned = True
                         self.events.append(("warn", "commands after a watchdog stop are ignored until a zero "
                                                     "command re-arms the drives"))
                     self.counts["unarmed_commands"] += 1
                     return
-                self.stopped = False
-                self._unarmed0 = self.counts["unarmed_commands"]
+                self.stopped, self._unarmed_warned = False, False
                 self.events.append(("info", "re-armed by a zero command"))
             self.cmd, self.cmd_ns = u, self.now_ns(clock_ns)
 

@@ -25,9 +25,8 @@ def main(argv=None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    names = open(args.csv, encoding="utf-8").readline().strip().split(",")
-    data = np.loadtxt(args.csv, delimiter=",", skiprows=1, ndmin=2)
-    d = {n: data[:, i] for i, n in enumerate(names)}
+    from crane_sc.bringup.report import read_csv
+    d = read_csv(args.csv)
     # no line across the cut: the recorder on the control host got no samples then (NaN rows break the lines)
     gaps = np.flatnonzero(np.diff(d["t"]) > 0.015) + 1
     d = {n: np.insert(c, gaps, np.nan) for n, c in d.items()}

@@ -3,12 +3,11 @@ a veth link between two network namespaces (two_hosts.TwoHosts), discovery as do
 
 crane_bringup runs on the control host with ``--without crane_sim``, exactly as next to a real driver: it starts the
 graph, enables the controller, sends paper1, records (the true state crosses the link from crane_sim) and judges
-the run. Faults are made on the link: packet loss each way (nftables) and a partition (the link down).
+the run. Faults are made on the link: packet loss each way and a partition (two_hosts: nftables rules).
 """
 from __future__ import annotations
 
 import json
-import os
 import re
 import sys
 import time
@@ -17,8 +16,9 @@ import numpy as np
 import pytest
 
 from crane_sc.bringup.processes import params_file
-from crane_sc.registry import GRAPH_EXECUTABLE
-from ros_harness import INSTALLED, REPO, bringup_cmd
+from crane_sc.bringup.report import read_csv
+from ros_harness import REPO, bringup_cmd
+from test_one_process import _graph_cmd
 from two_hosts import TwoHosts, unavailable
 
 _WHY = unavailable()
@@ -52,10 +52,7 @@ def _result(out) -> dict:
 
 def _csv(out) -> dict:
     """The recorded run (columns t from the plan's start, s, l, phi, ds, dl, dphi, u_s, u_l ...)."""
-    path = out / "graph_paper1_sc-lqr.csv"
-    names = path.read_text().splitlines()[0].split(",")
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    return {n: data[:, i] for i, n in enumerate(names)}
+    return read_csv(out / "graph_paper1_sc-lqr.csv")
 
 
 def test_paper1_across_two_hosts_tracks_as_on_one_host(tmp_path):
@@ -137,10 +134,8 @@ def test_after_a_one_second_partition_the_crane_stays_and_the_documented_steps_b
     crane_graph."""
     with TwoHosts() as hosts:
         sim = _driver(hosts)   # the default driver: it obeys the first command after its watchdog stop
-        graph = [os.path.join(os.path.dirname(sys.executable), GRAPH_EXECUTABLE)] if INSTALLED else \
-            [sys.executable, "-m", "crane_sc.nodes.one_process"]
-        ctl = hosts.spawn("control", [*graph, "--without", "crane_sim", "--ros-args", "--params-file",
-                                      str(params_file())], deadline_s=150.0, cwd=REPO)
+        ctl = hosts.spawn("control", _graph_cmd("--without", "crane_sim", "--ros-args", "--params-file",
+                                                str(params_file())), deadline_s=150.0, cwd=REPO)
         op = hosts.spawn("control", [sys.executable, str(REPO / "test" / "two_host_operator.py")], deadline_s=140.0,
                          cwd=REPO)
         m = op.wait_line(r"AT_SPEED (\d+\.\d+)", 60.0)

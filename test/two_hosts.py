@@ -94,32 +94,30 @@ class TwoHosts:
             _ip("-n", self.ns["driver"], "link", "set", self.dev["driver"], "down" if down else "up")
             return
         for h in self.HOSTS:
-            rules = ("add table inet crane_cut\n"
-                     "add chain inet crane_cut out { type filter hook output priority 0; }\n"
-                     f"add rule inet crane_cut out oifname {self.dev[h]} meta l4proto udp drop\n" if down
-                     else "delete table inet crane_cut\n")
-            subprocess.run(["ip", "netns", "exec", self.ns[h], "nft", "-f", "-"], input=rules, text=True,
-                           capture_output=True, timeout=10, check=True)
+            self._nft(h, self._drop_rules("crane_cut", h, "") if down else "delete table inet crane_cut\n")
 
     def loss(self, percent: int) -> None:
         """Drop ``percent`` % of the UDP packets leaving each host on the link (nftables)."""
         for h in self.HOSTS:
-            rules = (f"add table inet crane_test\n"
-                     f"add chain inet crane_test out {{ type filter hook output priority 0; }}\n"
-                     f"add rule inet crane_test out oifname {self.dev[h]} meta l4proto udp "
-                     f"numgen random mod 100 < {int(percent)} counter drop\n")
-            subprocess.run(["ip", "netns", "exec", self.ns[h], "nft", "-f", "-"], input=rules, text=True,
-                           capture_output=True, timeout=10, check=True)
+            self._nft(h, self._drop_rules("crane_test", h, f"numgen random mod 100 < {int(percent)} counter "))
 
     def dropped(self) -> dict:
         """Packets each host's loss rule dropped so far."""
         out = {}
         for h in self.HOSTS:
-            r = subprocess.run(["ip", "netns", "exec", self.ns[h], "nft", "list", "table", "inet", "crane_test"],
-                               capture_output=True, text=True, timeout=10)
-            words = r.stdout.split()
+            words = self._nft(h, "list table inet crane_test\n").split()
             out[h] = int(words[words.index("packets") + 1]) if "packets" in words else 0
         return out
+
+    def _drop_rules(self, table: str, host: str, match: str) -> str:
+        """nft rules: drop the UDP packets leaving ``host`` on the link that ``match`` selects (all for '')."""
+        return (f"add table inet {table}\nadd chain inet {table} out {{ type filter hook output priority 0; }}\n"
+                f"add rule inet {table} out oifname {self.dev[host]} meta l4proto udp {match}drop\n")
+
+    def _nft(self, host: str, script: str) -> str:
+        """Run an nft script in ``host``'s namespace; its output."""
+        return subprocess.run(["ip", "netns", "exec", self.ns[host], "nft", "-f", "-"], input=script, text=True,
+                              capture_output=True, timeout=10, check=True).stdout
 
     @staticmethod
     def nft_missing() -> str | None:

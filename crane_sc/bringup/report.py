@@ -13,7 +13,7 @@ from ..interfaces import DIAGNOSTIC_HARDWARE_ID
 from .processes import log_tail
 from .recorder import CSV_COLUMNS, control_period, evaluate, evaluate_timing
 
-__all__ = ["finish", "format_timing", "controller_fault"]
+__all__ = ["finish", "format_timing", "controller_fault", "read_csv"]
 
 
 def controller_fault(rec) -> str | None:
@@ -83,6 +83,12 @@ def _write_csv(path: Path, run) -> None:
         w.writerow(CSV_COLUMNS)
         for row in cols:
             w.writerow([f"{x:.10g}" for x in row])
+
+
+def read_csv(path) -> dict:
+    """A run's CSV as written here: column name (CSV_COLUMNS) -> array."""
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return {n: data[:, i] for i, n in enumerate(CSV_COLUMNS)}
 
 
 def finish(rec, args, limits, failure, cpu, pids, exit_codes, logs) -> bool:
