@@ -27,6 +27,9 @@
       min_rope_force: 0.0          # N, the paper demands F_S > 0
     driver:
       command_timeout: 0.1         # s, the driver's command watchdog (crane_sim's; a real driver must have one)
+    network:                       # DDS's watch of the peer on the command and measurement topics
+      deadline: 0.05               # s, the longest normal gap between two samples (docs/deployment.md)
+      lease: 0.3                   # s, liveliness: a peer not heard of for this long is lost
 
 trajectory_generator:
   ros__parameters:

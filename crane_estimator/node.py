@@ -44,6 +44,7 @@ from crane_sc.nodes.conversions import (MessageError, command_from_msg, disturba
 from crane_sc.nodes.diagnostics import ERROR, OK, WARN, NodeDiagnostics, rejection_counters
 from crane_sc.nodes.limits_sync import LimitsBoard, limit_values
 from crane_sc.nodes.parameters import ConfigurationError, NodeParameters, dt_ns
+from crane_sc.nodes.peers import SIM_TIME_OFF, PeerBoard
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
 from crane_sc.nodes.runner import run_node
 
@@ -69,6 +70,7 @@ class SwingEstimatorNode(CraneNode):
             raise ConfigurationError("swing_estimator: parameters renamed with new units: " + "; ".join(retired))
         self.params = NodeParameters(self, SPECS, validate=validate, on_change=self._on_params)
         v = self.params.values
+        self._sim_time = bool(self.get_parameter("use_sim_time").value)
         self.dt_ns = dt_ns(v)
         self.estimator = estimator_from_params(v)
         self.runtime = EstimatorRuntime(self.estimator, settings_from_params(v))
@@ -81,13 +83,16 @@ class SwingEstimatorNode(CraneNode):
                                               publisher_qos("disturbance_estimate"))
         self.pub_drive = self.create_publisher(Vector3Stamped, v["topics.drive_estimate"],
                                                publisher_qos("drive_estimate"))
-        # rope force before joint states: messages of one stamp ready together are taken in creation order
-        self.create_subscription(WrenchStamped, v["topics.rope_force"], self._on_rope_force,
-                                 subscription_qos("rope_force"))
+        # rope force before joint states: messages of one stamp ready together are taken in creation order. The
+        # driver's measurements are watched by DDS too (crane_sc.nodes.peers): a lost driver host is reported
+        self.peers = PeerBoard(self, v["network.deadline"], v["network.lease"], self._on_peer,
+                               off=SIM_TIME_OFF if self._sim_time else None)
+        self.force_peer = self.peers.watch("rope_force", "driver", WrenchStamped, v["topics.rope_force"],
+                                           self._on_rope_force, subscription_qos("rope_force"))
         self.sub_cmd = self.create_subscription(Float64MultiArray, v["topics.commands"], self._on_command,
                                                 subscription_qos("commands"))
-        self.sub_js = self.create_subscription(JointState, v["topics.joint_states"], self._on_joint_states,
-                                               subscription_qos("joint_states"))
+        self.js_peer = self.peers.watch("joint_states", "driver", JointState, v["topics.joint_states"],
+                                        self._on_joint_states, subscription_qos("joint_states"))
         self.diag = NodeDiagnostics(self, v["topics.diagnostics"], _COUNTERS, v["diagnostics.period"],
                                     extra=self._diag_extra)
         self.diag.counters = self.runtime.counts | {k: 0 for k in _COUNTERS if k not in self.runtime.counts}
@@ -99,13 +104,21 @@ class SwingEstimatorNode(CraneNode):
         self.force_watch = self.diag.watch("rope_force", v["rope_force_timeout"])
         self._swing_missing_seen = 0   # swing readings missing or invalid, as of the last /diagnostics
         self.deadline = None
-        if v["predict_missing"] > 0 and not self.get_parameter("use_sim_time").value:
+        if v["predict_missing"] > 0 and not self._sim_time:
             self.deadline = self.create_timer((self.dt_ns + seconds_ns(v["deadline_grace"])) * 1e-9, self._on_deadline,
                                               clock=Clock(clock_type=ClockType.STEADY_TIME))
             self.deadline.cancel()   # armed by the first measurement
         self._on_params(v)
         self.get_logger().info(f"UKF at dt = {self.dt_ns * 1e-6:g} ms: {v['topics.joint_states']}, "
                                f"{v['topics.rope_force']}, {v['topics.commands']} -> {v['topics.state_estimate']}")
+
+    sub_js = property(lambda self: self.js_peer.sub)   # (made again if the driver offers no DDS watch)
+
+    def _on_peer(self, watch, level: str, text: str) -> None:
+        """DDS lost or found the driver again (crane_sc.nodes.peers): logged once, on /diagnostics at once."""
+        self.runtime.events.append((level, text))
+        self._events()
+        self.diag.publish()
 
     def _on_params(self, changed: dict) -> None:
         v = self.params.values
@@ -227,6 +240,13 @@ class SwingEstimatorNode(CraneNode):
             self.diag.status(OK, "estimating")
         elif rt.initialised:
             self.diag.status(OK, "re-initialising from the next measurement")
+        now = self.get_clock().now().nanoseconds
+        js_age = self.js_watch.age(now)
+        if self.peers.lost or (js_age is not None and js_age * 1e9 > self.runtime.cfg.command_timeout_ns):
+            # the driver's own watchdog has stopped the drives by now, if it runs at all
+            gap = f"no {self.sub_js.topic_name} for {js_age:.2f} s" if js_age is not None and js_age > 0.05 else ""
+            dds = "DDS: no liveliness of its publisher" if self.peers.lost else ""
+            self.diag.status(ERROR, "driver lost: " + "; ".join(t for t in (gap, dds) if t))
         js_writers = self.sub_js.get_publisher_count()
         if js_writers > 1 and self.diag.level == OK:
             self.diag.status(WARN, f"{js_writers} publishers on {self.sub_js.topic_name}")
@@ -236,7 +256,9 @@ class SwingEstimatorNode(CraneNode):
                                    "window had no valid swing joint: fused without it (the disturbance estimate "
                                    "is blind meanwhile)")
         self._swing_missing_seen = missing
-        out = [("NIS expected mean", str(3 + 2 * int(self.estimator.use_velocity) + int(self.estimator.swing_sensor))),
+        out = []
+        self.peers.report(out)
+        out += [("NIS expected mean", str(3 + 2 * int(self.estimator.use_velocity) + int(self.estimator.swing_sensor))),
                ("initialisations", str(rt.initialised)), ("covariance repairs", str(self.estimator.recoveries)),
                ("command publishers", str(self.sub_cmd.get_publisher_count())),
                ("joint_states publishers", str(js_writers)),

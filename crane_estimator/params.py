@@ -9,8 +9,9 @@ from __future__ import annotations
 import inspect
 
 from crane_sc.core.params import SensorNoise
-from crane_sc.nodes.parameters import (CRANE_SPECS, DIAGNOSTICS_SPEC, DRIVER_SPECS, LIMIT_SPECS, REALTIME_SPECS,
-                                       ParamSpec, crane_params, dt_ns, limits, read_only, seconds_ns, topic_spec)
+from crane_sc.nodes.parameters import (CRANE_SPECS, DIAGNOSTICS_SPEC, DRIVER_SPECS, LIMIT_SPECS, NETWORK_SPECS,
+                                       REALTIME_SPECS, ParamSpec, crane_params, dt_ns, limits, read_only, seconds_ns,
+                                       topic_spec)
 
 from .runtime import EstimatorSettings, rope_force_range
 from .ukf import NODE_LEAN_STD, NODE_TAU_RATE, ROPE_FORCE_RELATIVE, MeasurementNoise, ProcessNoise, SwingEstimator
@@ -132,7 +133,7 @@ SPECS = (
     ParamSpec("rope_force_timeout", 0.05, "s without /rope_force before /diagnostics reports it stale",
               (1e-3, 60.0)),
     DIAGNOSTICS_SPEC, *REALTIME_SPECS,
-    *CRANE_SPECS, *read_only(LIMIT_SPECS), *DRIVER_SPECS,   # the filter is built once
+    *CRANE_SPECS, *read_only(LIMIT_SPECS), *DRIVER_SPECS, *NETWORK_SPECS,   # the filter is built once
     topic_spec("joint_states"), topic_spec("rope_force"), topic_spec("commands"), topic_spec("state_estimate"),
     topic_spec("load_estimate"), topic_spec("disturbance_estimate"), topic_spec("drive_estimate"), topic_spec("limits"),
     topic_spec("diagnostics"),

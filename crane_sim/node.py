@@ -48,6 +48,7 @@ from crane_sc.nodes.conversions import (MessageError, clock_msg, command_from_ms
 from crane_sc.nodes.diagnostics import ERROR, OK, WARN, NodeDiagnostics, rejection_counters
 from crane_sc.nodes.limits_sync import LimitsBoard, limit_values
 from crane_sc.nodes.parameters import ConfigurationError, NodeParameters, dt_ns
+from crane_sc.nodes.peers import SIM_TIME_OFF, PeerBoard, watched_qos
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
 from crane_sc.nodes.runner import run_node
 
@@ -92,11 +93,16 @@ class CraneSimNode(CraneNode):
         self.rtf = v["sim_time.real_time_factor"]
 
         self.board = LimitsBoard(self, v["topics.limits"], limit_values(v), listen=False)   # the drives'
-        self.pub_js = self.create_publisher(JointState, v["topics.joint_states"], publisher_qos("joint_states"))
-        self.pub_force = self.create_publisher(WrenchStamped, v["topics.rope_force"], publisher_qos("rope_force"))
+        # the measurements offer DDS's deadline and liveliness; the command is watched with them (crane_sc.nodes.peers)
+        net = (v["network.deadline"], v["network.lease"])
+        self.pub_js = self.create_publisher(JointState, v["topics.joint_states"],
+                                            watched_qos(publisher_qos("joint_states"), *net))
+        self.pub_force = self.create_publisher(WrenchStamped, v["topics.rope_force"],
+                                               watched_qos(publisher_qos("rope_force"), *net))
         self.pub_truth = self.create_publisher(JointState, v["topics.true_state"], publisher_qos("true_state"))
-        self.sub_cmd = self.create_subscription(Float64MultiArray, v["topics.commands"], self._on_command,
-                                                subscription_qos("commands"))
+        self.peers = PeerBoard(self, *net, self._on_peer, off=SIM_TIME_OFF if sim_mode else None)
+        self.cmd_watch = self.peers.watch("commands", "controller", Float64MultiArray, v["topics.commands"],
+                                          self._on_command, subscription_qos("commands"))
         self.create_service(Trigger, "~/apply_gust", self._on_apply_gust)
         self.diag = NodeDiagnostics(self, v["topics.diagnostics"], _COUNTERS, v["diagnostics.period"],
                                     extra=self._diag_extra)
@@ -119,6 +125,7 @@ class CraneSimNode(CraneNode):
                                + f", start y0 = {tuple(round(c, 4) for c in initial_state(v)[0])}")
 
     # the runtime's state, for the tests and the diagnostics
+    sub_cmd = property(lambda self: self.cmd_watch.sub)   # (made again if the controller offers no DDS watch)
     plant = property(lambda self: self.runtime.plant)
     sim_mode = property(lambda self: self.runtime.sim_mode)
     state = property(lambda self: self.runtime.state)
@@ -140,6 +147,12 @@ class CraneSimNode(CraneNode):
     def _disturbance(self, t: float) -> float:
         gust = self.gust
         return 0.0 if gust is None else gust(t)
+
+    def _on_peer(self, watch, level: str, text: str) -> None:
+        """DDS lost or found the controller again (crane_sc.nodes.peers): logged, on /diagnostics at once."""
+        self.runtime.events.append((level, text))
+        self._events()
+        self.diag.publish()
 
     def _events(self) -> None:
         log = self.get_logger()
@@ -268,7 +281,8 @@ class CraneSimNode(CraneNode):
                              + ("their commands reach the drives" if not rt.sim_mode else
                                 "the lockstep ignores all but the controller's"))
         elif rt.stopped:
-            self.diag.status(WARN, "no valid command within driver.command_timeout: drives commanded to zero")
+            self.diag.status(WARN, "no valid command within driver.command_timeout: drives commanded to zero"
+                             + ("; DDS: the controller is lost" if self.peers.lost else ""))
         elif missed:
             self.diag.status(WARN, f"{missed} lockstep steps timed out (sim_time.command_timeout)")
         elif rt.state == WAIT_GRAPH:
@@ -277,7 +291,9 @@ class CraneSimNode(CraneNode):
             self.diag.status(OK, "running in " + ("sim time (clock source)" if rt.sim_mode else "real time"))
         _, y, _ = self.plant.true_state
         u = rt.cmd or (0.0, 0.0)
-        return [("mode", "sim time" if rt.sim_mode else "real time"),
+        out = []
+        self.peers.report(out)
+        return out + [("mode", "sim time" if rt.sim_mode else "real time"),
                 ("command publishers", str(writers)),
                 ("time since start [s]", f"{self.plant.t:.3f}"),
                 ("held command [m/s]", f"{u[0]:.4f}, {u[1]:.4f}"), ("swing phi [rad]", f"{y[2]:.5f}"),

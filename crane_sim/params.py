@@ -8,9 +8,9 @@ from __future__ import annotations
 import dataclasses
 
 from crane_sc.core.params import CraneParams, SensorNoise
-from crane_sc.nodes.parameters import (CRANE_SPECS, DIAGNOSTICS_SPEC, DRIVER_SPECS, LIMIT_SPECS, REALTIME_SPECS,
-                                       SENSOR_SPECS, ParamSpec, crane_params, dt_ns, limits, read_only, seconds_ns,
-                                       topic_spec)
+from crane_sc.nodes.parameters import (CRANE_SPECS, DIAGNOSTICS_SPEC, DRIVER_SPECS, LIMIT_SPECS, NETWORK_SPECS,
+                                       REALTIME_SPECS, SENSOR_SPECS, ParamSpec, crane_params, dt_ns, limits, read_only,
+                                       seconds_ns, topic_spec)
 
 from .plant import CranePlant, PlantConfig
 from .runtime import PlantRuntime
@@ -73,7 +73,7 @@ SPECS = (
     ParamSpec("sim_time.wait_for_graph", True, "before the first step wait for a /joint_states subscriber and a "
               "command publisher (publishing /clock t_0 meanwhile)", read_only=True),
     DIAGNOSTICS_SPEC, *REALTIME_SPECS,
-    *CRANE_SPECS, *read_only(LIMIT_SPECS), *DRIVER_SPECS,   # the plant is built once
+    *CRANE_SPECS, *read_only(LIMIT_SPECS), *DRIVER_SPECS, *NETWORK_SPECS,   # the plant is built once
     topic_spec("commands"), topic_spec("joint_states"), topic_spec("rope_force"), topic_spec("true_state"),
     topic_spec("clock"), topic_spec("limits"), topic_spec("diagnostics"),
 )

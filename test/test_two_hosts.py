@@ -14,8 +14,10 @@ import time
 
 import numpy as np
 import pytest
+import yaml
 
 from crane_sc.bringup.processes import params_file
+from crane_sc.nodes.parameters import file_values
 from crane_sc.bringup.report import read_csv
 from ros_harness import REPO, bringup_cmd
 from test_one_process import _graph_cmd
@@ -28,6 +30,8 @@ pytestmark = pytest.mark.skipif(_WHY is not None, reason=_WHY or "")
 _START = r"starts at t = (\d+\.\d+) s"
 #: crane_sim's watchdog line, "[WARN] [1797909930.133905378] [crane_sim]: no valid command for 0.105 s: ..."
 _DRIVER_STOP = r"\[(\d+\.\d+)\] \[crane_sim\]: no valid command for"
+#: the controller's first stop line, "[ERROR] [1797918253.898] [feedback_controller]: stopping: watchdog: state ..."
+_CONTROLLER_STOP = r"\[(\d+\.\d+)\] \[feedback_controller\]: stopp(?:ing|ed): (.*)"
 
 
 #: a driver that re-arms only on a zero command after its watchdog stopped the drives, and the estimator's model of
@@ -84,46 +88,112 @@ def test_one_percent_loss_each_way_still_tracks(tmp_path):
         assert code == 0 and res["ok"], run.output[-3000:] + sim.output[-2000:]
         assert min(dropped.values()) > 10, dropped   # the loss was real, both ways
         assert m["max_load_error_m"] < 5e-3, m
+        # DDS's watch counts the gaps and never takes a lossy link for a lost peer
+        assert c["swing_estimator"]["joint_states DDS liveliness lost"] == 0, c
+        assert c["crane_sim"]["commands DDS liveliness lost"] == 0, c
 
 
-def test_a_partition_stops_the_crane_and_it_does_not_move_again_by_itself(tmp_path):
-    """The link between the hosts is cut in the middle of the motion for 150 ms (the drives are still braking when
-    it comes back; a 1 s cut: the next test). The driver's watchdog stops the drives (driver.command_timeout 0.1 s,
-    within the drive limits); the controller loses the estimates and stops. When the link comes back the crane
-    must stay where the driver stopped it: nothing the controller sent during the partition, or derived from it,
-    may move it again. Found: the controller's blind stop plan and ramp still commanded -0.75 m/s, the driver took
-    them when the link came back and the trolley and hoist moved again (0.18 and 0.39 m/s after 1 s, up to 0.66
-    m/s); after 150 ms the damped hold then drove the trolley to 1.6 m/s on the re-initialised filter's phantom
-    swing of 26 deg (its predictions had used commands the drives never got)."""
-    cut_s = 0.15
+#: bursts of the bad network test: (s after the plan's start, length in s)
+_BURSTS = ((2.0, 0.05), (3.5, 0.10), (5.0, 0.20))
+
+
+def test_a_bad_network_tracks_or_stops_safely_and_never_moves_the_crane_by_itself(tmp_path):
+    """10 % of the UDP packets dropped each way for the whole run, and three bursts in which every packet is dropped
+    (50, 100, 200 ms, at speed), the default driver (no re-arm). Each burst is ridden through (tracking within the
+    bound) or ends in a safe stop: the driver's watchdog brakes, the controller's stops with its reason, the commands
+    stay within the limits, and once stopped the crane stays stopped (nothing sent blind moves it when the link comes
+    back). Found before: the controller's blind stop plan and ramp moved the crane the driver had stopped again when
+    the link came back (up to 0.66 m/s), and the damped hold drove the trolley to 1.6 m/s on the re-initialised
+    filter's phantom swing (its predictions had used commands the drives never got)."""
     with TwoHosts() as hosts:
-        sim = _driver(hosts, *REARM)
-        run = _bringup(hosts, tmp_path, "--one-process", "-p", "swing_estimator:driver.rearm_on_zero:=true")
+        hosts.loss(10)
+        sim = _driver(hosts)
+        run = _bringup(hosts, tmp_path, "--one-process")
         m = run.wait_line(_START, 40.0)
         assert m, run.output
         t_start = float(m.group(1))
-        time.sleep(max(0.0, t_start + 4.0 - time.time()))   # at speed (0.75 m/s at 4 s)
-        t_cut = time.time()
-        hosts.cut(True)
-        time.sleep(cut_s)
-        hosts.cut(False)
-        t_back = time.time()
+        bursts = []
+        for at, length in _BURSTS:
+            time.sleep(max(0.0, t_start + at - time.time()))
+            t0 = time.time()
+            hosts.cut(True)
+            time.sleep(length)
+            hosts.cut(False)
+            bursts.append((t0 - t_start, time.time() - t_start))
         code = run.wait(110.0)
-        d = _csv(tmp_path)
-        t = d["t"] + t_start
+        d, dropped = _csv(tmp_path), hosts.dropped()
+        err = np.hypot(d["z_x"] - d["zd_x"], d["z_z"] - d["zd_z"])
+        stops = [float(x) - t_start for x in re.findall(_DRIVER_STOP, sim.output)]
+        halt = re.search(_CONTROLLER_STOP, (tmp_path / "logs" / "crane_graph.log").read_text())
+        t_halt = float(halt.group(1)) - t_start if halt else None
+        # the burst the controller stopped in (its watchdog trips within 0.3 s of the burst's end)
+        burst = next((i for i, (b0, b1) in enumerate(bursts) if t_halt is not None and b0 <= t_halt <= b1 + 0.3),
+                     None)
+        before = d["t"] < (bursts[burst][0] if burst is not None else np.inf)
+        after = d["t"] > (bursts[burst][1] + 1.0 if burst is not None else np.inf)   # the drives braked by then
+        moving = max(np.abs(d["ds"][after]).max(), np.abs(d["dl"][after]).max()) if after.any() else 0.0
+        u_max = (np.abs(d["u_s"]).max(), np.abs(d["u_l"]).max())
+        lim = _limits()
+        print(f"\nbad network: 10 % loss each way ({dropped} packets dropped) and bursts "
+              + ", ".join(f"{b0:.2f}-{b1:.2f} s" for b0, b1 in bursts) + ": driver watchdog stops at "
+              f"{[round(x, 2) for x in stops]} s; "
+              + (f"the controller stopped at {t_halt:.2f} s (burst {burst})" if halt else "tracked to the end")
+              + f"; load error max {1e3 * err[before].max():.2f} mm before; commands max {u_max[0]:.3f}, "
+              f"{u_max[1]:.3f} m/s; drives from 1 s after that burst at most {moving:.2e} m/s; bringup exit {code}")
+        assert min(dropped.values()) > 50, dropped
+        assert err[before].max() < 15e-3, err[before].max()
+        if halt is None:
+            assert code == 0, run.output[-3000:] + sim.output[-2000:]
+        else:
+            # in a burst, with its reason, and the crane stays where the driver stopped it
+            assert code == 1 and burst is not None and "watchdog" in halt.group(2), (stops, bursts, halt.group(0))
+            assert after.sum() > 100 and moving < 2e-3, (after.sum(), moving)
+        assert u_max[0] <= lim["limits.ds_max"] + 1e-9 and u_max[1] <= lim["limits.dl_max"] + 1e-9, u_max
+
+
+def _limits() -> dict:
+    """The shipped operating limits (config/crane_sc.yaml, as the nodes read them)."""
+    return file_values(yaml.safe_load(params_file().read_text()), "feedback_controller")
+
+
+def test_a_killed_controller_host_stops_the_crane_as_a_cut_link_does(tmp_path):
+    """Every process on the control host killed at once at speed (the host crashed): the driver's watchdog brakes
+    the drives within their acceleration limit to rest, and DDS tells the driver that the controller is lost."""
+    with TwoHosts() as hosts:
+        sim = _driver(hosts)
+        obs = hosts.spawn("driver", [sys.executable, str(REPO / "test" / "two_host_observer.py"),
+                                     str(tmp_path / "observed.json")], deadline_s=100.0, cwd=REPO)
+        assert obs.wait_output("OBSERVING", 30.0), obs.output
+        run = _bringup(hosts, tmp_path, "--one-process")
+        m = run.wait_line(_START, 40.0)
+        assert m, run.output
+        t_start = float(m.group(1))
+        time.sleep(max(0.0, t_start + 4.0 - time.time()))   # at speed
+        t_kill = time.time()
+        assert hosts.kill("control")
+        time.sleep(2.5)
+        obs.stop()
+        seen = json.loads((tmp_path / "observed.json").read_text())
+        truth = np.array(seen["truth"])   # stamp, s, l, phi, ds, dl
+        t, ds, dl = truth[:, 0], truth[:, 4], truth[:, 5]
         stop = re.search(_DRIVER_STOP, sim.output)
-        # from 0.3 s after the link came back (a 150 ms cut leaves the drives braking under the driver's stop)
-        after = t > t_back + 0.3
-        assert after.sum() > 100, (after.sum(), run.output[-3000:], sim.output[-3000:])   # the truth came back
-        moving = max(np.abs(d["ds"][after]).max(), np.abs(d["dl"][after]).max())
-        print(f"\npartition {t_cut - t_start:.2f}-{t_back - t_start:.2f} s: driver stop "
-              f"{float(stop.group(1)) - t_cut if stop else float('nan'):.3f} s after the cut; from 0.3 s after the "
-              f"link came back the drives moved at most {moving:.2e} m/s, commands at most "
-              f"{np.abs(d['u_s'][after]).max():.2e} m/s; peak swing {np.degrees(np.abs(d['phi'])).max():.1f} deg; "
-              f"bringup exit {code}")
-        assert stop and float(stop.group(1)) - t_cut < 0.3, sim.output[-2000:]
-        assert code == 1 and "watchdog" in run.output, run.output[-3000:]
-        assert moving < 2e-3, moving
+        at_kill = np.abs(ds[np.searchsorted(t, t_kill)])
+        moving = (np.abs(ds) > 2e-3) | (np.abs(dl) > 2e-3)
+        rest = t[np.nonzero(moving)[0][-1] + 1] - t_kill
+        acc = np.abs(np.diff(ds) / np.diff(t))[t[1:] > t_kill]
+        lim = _limits()
+        sim_diag = seen["diagnostics"].get("crane_sim", {})
+        lost = [msg for node, level, msg in seen["messages"] if node == "crane_sim" and "controller is lost" in msg]
+        print(f"\nkilled control host at {t_kill - t_start:.2f} s ({at_kill:.2f} m/s): driver stop "
+              f"{float(stop.group(1)) - t_kill if stop else float('nan'):.3f} s after, at rest {rest:.3f} s after, "
+              f"largest deceleration {acc.max():.2f} m/s^2; crane_sim DDS: "
+              f"{ {k: v for k, v in sim_diag.items() if 'DDS' in k} }, {lost[:1]}")
+        assert at_kill > 0.3, at_kill   # it was moving
+        assert stop and float(stop.group(1)) - t_kill < 0.3, sim.output[-2000:]
+        # the stated time: the watchdog's timeout, the braking at the limit, the drive's lag
+        assert rest < lim["driver.command_timeout"] + at_kill / lim["limits.accel_s_max"] + 0.3, rest
+        assert acc.max() <= lim["limits.accel_s_max"] * 1.05, acc.max()
+        assert int(sim_diag.get("commands DDS liveliness lost", 0)) >= 1 and lost, (sim_diag, seen["messages"])
 
 
 def test_after_a_one_second_partition_the_crane_stays_and_the_documented_steps_bring_it_back(tmp_path):
@@ -147,7 +217,14 @@ def test_after_a_one_second_partition_the_crane_stays_and_the_documented_steps_b
         res = op.wait_line(r"RESULT (.*)$", 1.0)
         assert res, op.output + ctl.output[-3000:]
         r = json.loads(res.group(1))
-        print(f"\n1 s partition: {r}")
+        dds = {n: {k: v for k, v in kv.items() if "DDS" in k} for n, kv in r.pop("diagnostics").items()}
+        said = r.pop("messages")
+        print(f"\n1 s partition: {r}; DDS: {dds}; not OK on /diagnostics: {said}")
         assert "watchdog" in ctl.output and re.search(_DRIVER_STOP, sim.output), ctl.output[-3000:]
         assert r["max_drive_speed_after_return"] is not None and r["max_drive_speed_after_return"] < 2e-3, r
         assert code == 0 and r["goal"].startswith("finished"), (r, ctl.output[-3000:])
+        # both sides learnt of the lost peer from DDS too, and the control side said the driver was lost
+        assert int(dds["crane_sim"]["commands DDS liveliness lost"]) >= 1, dds
+        assert int(dds["swing_estimator"]["joint_states DDS liveliness lost"]) >= 1, dds
+        assert int(dds["swing_estimator"]["joint_states DDS deadline missed"]) >= 1, dds
+        assert any(n == "swing_estimator" and "driver lost" in m for n, _, m in said), said

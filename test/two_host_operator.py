@@ -22,6 +22,7 @@ from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
+from two_host_observer import DiagLog
 
 GOAL = (14.0, 5.0)   # m, load x and z (down): back towards the start, reachable from where a cut stops paper1
 
@@ -44,6 +45,7 @@ def main() -> int:
     enable = node.create_client(SetBool, "/feedback_controller/enable")
     damp = node.create_client(Trigger, "/feedback_controller/damp")
     resync = node.create_client(Trigger, "/trajectory_generator/resync")
+    diag = DiagLog(node)
 
     def spin_until(pred, timeout: float, what: str) -> None:
         end = time.monotonic() + timeout
@@ -113,6 +115,7 @@ def main() -> int:
         result["goal"] = outcome(n1)
     except TimeoutError as exc:
         result["timeout"] = str(exc)
+    result.update(diag.as_dict())
     print("RESULT " + json.dumps(result), flush=True)
     ex.shutdown()
     node.destroy_node()

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 
 from ros_harness import Process
@@ -86,6 +87,16 @@ class TwoHosts:
         return p
 
     # ------------------------------------------------------------------------------------------ faults
+    def kill(self, host: str) -> list:
+        """Every process in ``host``'s namespace killed at once (SIGKILL): the host crashed. Their pids."""
+        pids = _ip("netns", "pids", self.ns[host]).stdout.split()
+        for pid in pids:
+            try:
+                os.kill(int(pid), signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        return pids
+
     def cut(self, down: bool) -> None:
         """A partition (True) or its end (False): every UDP packet on the link dropped both ways (nftables), or,
         without the nft tool, the link down (which also flushes its routes: DDS then took up to 1 s longer to come
@@ -93,8 +104,14 @@ class TwoHosts:
         if self.nft_missing():
             _ip("-n", self.ns["driver"], "link", "set", self.dev["driver"], "down" if down else "up")
             return
-        for h in self.HOSTS:
-            self._nft(h, self._drop_rules("crane_cut", h, "") if down else "delete table inet crane_cut\n")
+        # both ways on the driver's end in one nft call: the cut starts and ends at once (one call takes ~10 ms)
+        dev = self.dev["driver"]
+        self._nft("driver", "add table inet crane_cut\n"
+                            "add chain inet crane_cut out { type filter hook output priority 0; }\n"
+                            "add chain inet crane_cut in { type filter hook input priority 0; }\n"
+                            f"add rule inet crane_cut out oifname {dev} meta l4proto udp drop\n"
+                            f"add rule inet crane_cut in iifname {dev} meta l4proto udp drop\n"
+                  if down else "delete table inet crane_cut\n")
 
     def loss(self, percent: int) -> None:
         """Drop ``percent`` % of the UDP packets leaving each host on the link (nftables)."""
@@ -110,7 +127,7 @@ class TwoHosts:
         return out
 
     def _drop_rules(self, table: str, host: str, match: str) -> str:
-        """nft rules: drop the UDP packets leaving ``host`` on the link that ``match`` selects (all for '')."""
+        """nft rules: drop the UDP packets leaving ``host`` on the link that ``match`` selects."""
         return (f"add table inet {table}\nadd chain inet {table} out {{ type filter hook output priority 0; }}\n"
                 f"add rule inet {table} out oifname {self.dev[host]} meta l4proto udp {match}drop\n")
 

@@ -29,9 +29,11 @@ def controller_fault(rec) -> str | None:
 
 #: node -> counters whose change over the run is reported (node_counters)
 COUNTERS = {"crane_sim": ("steps", "missed_steps", "commands_received", "invalid_commands", "watchdog_stops",
-                          "skipped_periods", "catch_up_steps"),
+                          "skipped_periods", "catch_up_steps", "commands DDS deadline missed",
+                          "commands DDS liveliness lost"),
             "swing_estimator": ("received", "published", "dropped", "resets", "rope_force_implausible", "weighings",
-                                "overloads", "swing_readings", "swing_missing", "swing_invalid"),
+                                "overloads", "swing_readings", "swing_missing", "swing_invalid",
+                                "joint_states DDS deadline missed", "joint_states DDS liveliness lost"),
             "feedback_controller": ("estimates", "commands", "tracking_commands", "ramp_commands", "unanswered",
                                     "dropped", "watchdog_trips", "saturated", "advanced", "waited",
                                     "disturbance_estimates", "disturbance_stale")}

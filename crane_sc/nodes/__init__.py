@@ -2,6 +2,7 @@
 
 Infrastructure (reused by every node):
     qos          - crane_sc.interfaces QoS intents -> rclpy QoSProfile
+    peers        - DDS's watch of the peer on the command and measurement topics (deadline, liveliness)
     parameters   - declaration from one spec table per node, ranges, cross-field and run-time validation
     diagnostics  - preallocated timing statistics and counters, published on /diagnostics at 1 Hz
     conversions  - message <-> array conversions, validated (NaN/inf, sizes, joint names -> ValueError)

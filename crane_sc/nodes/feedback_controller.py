@@ -45,6 +45,7 @@ from .limits_sync import DRIVE_NODES, LimitsBoard, limit_values
 from .feedback_params import LAW_KEYS, SPECS, build_law, damping_report, supervisor_settings
 from .feedback_supervisor import STOPPED, STOPPING, TRACKING, FeedbackSupervisor, InputRejected
 from .parameters import NodeParameters, dt_ns
+from .peers import watched_qos
 from .qos import publisher_qos, subscription_qos
 from .runner import run_node
 
@@ -70,7 +71,10 @@ class FeedbackController(CraneNode):
         self.supervisor = FeedbackSupervisor(self._take_law(v), self.dt_ns, seconds_ns(v["stamp_tolerance"]),
                                              autostart=v["autostart"], **supervisor_settings(v, self._sim_time))
 
-        self.pub = self.create_publisher(Float64MultiArray, v["topics.commands"], publisher_qos("commands"))
+        # offers DDS's deadline and liveliness, which the driver may watch (crane_sc.nodes.peers)
+        self.pub = self.create_publisher(Float64MultiArray, v["topics.commands"],
+                                         watched_qos(publisher_qos("commands"), v["network.deadline"],
+                                                     v["network.lease"]))
         self.board = LimitsBoard(self, v["topics.limits"], limit_values(v))
         self.create_subscription(JointTrajectory, v["topics.feedforward"], self._on_feedforward,
                                  subscription_qos("feedforward"))

@@ -13,8 +13,9 @@ import numpy as np
 from ..core.control import (DAMP_Q, DAMP_R, MODES, ControllerConfigError, FeedbackLaw, LQRController,
                             SlidingModeController)
 from .feedback_supervisor import DampSettings, EnableTolerances, Supervision
-from .parameters import (CRANE_SPECS, DIAGNOSTICS_SPEC, DRIVER_SPECS, LIMIT_SPECS, LQR_SPECS, REALTIME_SPECS,
-                         ParamSpec, crane_params, dt_ns, float_list, limits, lqr_tuning, seconds_ns, topic_spec)
+from .parameters import (CRANE_SPECS, DIAGNOSTICS_SPEC, DRIVER_SPECS, LIMIT_SPECS, LQR_SPECS, NETWORK_SPECS,
+                         REALTIME_SPECS, ParamSpec, crane_params, dt_ns, float_list, limits, lqr_tuning, seconds_ns,
+                         topic_spec)
 
 __all__ = ["SPECS", "LAW_KEYS", "MAX_GAINS", "build_law", "damping_report", "tolerances", "supervisor_settings"]
 
@@ -109,7 +110,7 @@ SPECS = (
     ParamSpec("smc.phi", [1.0, 0.0, 0.0, 1.0], "SMC boundary layer Phi (Eq. 42), 2x2 row-major in m/s, symmetric "
               "positive definite (Table 3: I2)"),
     DIAGNOSTICS_SPEC, *REALTIME_SPECS,
-    *CRANE_SPECS, *LIMIT_SPECS, *DRIVER_SPECS,
+    *CRANE_SPECS, *LIMIT_SPECS, *DRIVER_SPECS, *NETWORK_SPECS,
     topic_spec("feedforward"), topic_spec("state_estimate"), topic_spec("disturbance_estimate"),
     topic_spec("drive_estimate"), topic_spec("commands"),
     topic_spec("limits"), topic_spec("diagnostics"),

@@ -25,8 +25,9 @@ from ..core.params import CraneParams, Limits, ParameterError, SensorNoise
 from ..interfaces import topic
 
 __all__ = ["ParamSpec", "NodeParameters", "ConfigurationError", "topic_spec", "read_only", "CRANE_SPECS",
-           "SENSOR_SPECS", "LQR_SPECS", "LIMIT_SPECS", "lqr_tuning", "float_list", "file_values", "DRIVER_SPECS", "REALTIME_SPECS", "DIAGNOSTICS_SPEC", "crane_params", "limits", "dt_ns",
-           "seconds_ns", "spec_values"]
+           "SENSOR_SPECS", "LQR_SPECS", "LIMIT_SPECS", "lqr_tuning", "float_list", "file_values", "DRIVER_SPECS",
+           "NETWORK_SPECS", "REALTIME_SPECS", "DIAGNOSTICS_SPEC", "crane_params", "limits", "dt_ns", "seconds_ns",
+           "spec_values"]
 
 
 class ConfigurationError(ValueError):
@@ -174,6 +175,19 @@ DRIVER_SPECS = (
               "nothing sent before a lost link moves the crane when it comes back; but a control PC that misses "
               "command_timeout once then stops the crane hard (docs/deployment.md). crane_sim does what this says; "
               "the estimator predicts the same"),
+)
+
+#: DDS's watch of the peer on the command and measurement topics (crane_sc.nodes.peers): what the publishers offer
+#: and the watching subscriptions request. Read-only: QoS is fixed when an endpoint is created.
+NETWORK_SPECS = (
+    ParamSpec("network.deadline", 0.05, "s: the longest normal gap between two samples of the command and "
+              "measurement topics (5 periods at 100 Hz): crane_sc's publishers offer it as the DDS deadline, the "
+              "driver's and the estimator's subscriptions request it and count each longer gap on /diagnostics; "
+              "0: none", (0.0, 10.0), read_only=True),
+    ParamSpec("network.lease", 0.3, "s: DDS liveliness lease (automatic) of the same publishers and subscriptions: "
+              "a peer not heard of for this long is reported lost on /diagnostics (a cut link, a killed host); "
+              "0: none. A subscription whose publisher offers neither (a ros2_control driver) is made again "
+              "without both", (0.0, 60.0), read_only=True),
 )
 
 #: Real-time scheduling of the node's executor thread (crane_sc.nodes.realtime; applied by run_node at start).
