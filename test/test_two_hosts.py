@@ -158,7 +158,9 @@ def _limits() -> dict:
 
 def test_a_killed_controller_host_stops_the_crane_as_a_cut_link_does(tmp_path):
     """Every process on the control host killed at once at speed (the host crashed): the driver's watchdog brakes
-    the drives within their acceleration limit to rest, and DDS tells the driver that the controller is lost."""
+    the drives within their acceleration limit to rest, and DDS tells the driver that the controller is lost.
+    (Found: differencing the truth by its stamps read 3.08-3.15 m/s^2 against the limit of 3; per plant step it is
+    the limit.)"""
     with TwoHosts() as hosts:
         sim = _driver(hosts)
         obs = hosts.spawn("driver", [sys.executable, str(REPO / "test" / "two_host_observer.py"),
@@ -180,8 +182,11 @@ def test_a_killed_controller_host_stops_the_crane_as_a_cut_link_does(tmp_path):
         at_kill = np.abs(ds[np.searchsorted(t, t_kill)])
         moving = (np.abs(ds) > 2e-3) | (np.abs(dl) > 2e-3)
         rest = t[np.nonzero(moving)[0][-1] + 1] - t_kill
-        acc = np.abs(np.diff(ds) / np.diff(t))[t[1:] > t_kill]
         lim = _limits()
+        # per plant step: the truth comes once per step of dt, its stamps on the step grid up to the timer's phase
+        # learning (a stamp difference of 9.5 ms for one step would read as 5 % more deceleration)
+        dt = 1.0 / lim["rate_hz"]
+        acc = (np.abs(np.diff(ds)) / (np.maximum(np.round(np.diff(t) / dt), 1.0) * dt))[t[1:] > t_kill]
         sim_diag = seen["diagnostics"].get("crane_sim", {})
         lost = [msg for node, level, msg in seen["messages"] if node == "crane_sim" and "controller is lost" in msg]
         print(f"\nkilled control host at {t_kill - t_start:.2f} s ({at_kill:.2f} m/s): driver stop "
@@ -192,7 +197,7 @@ def test_a_killed_controller_host_stops_the_crane_as_a_cut_link_does(tmp_path):
         assert stop and float(stop.group(1)) - t_kill < 0.3, sim.output[-2000:]
         # the stated time: the watchdog's timeout, the braking at the limit, the drive's lag
         assert rest < lim["driver.command_timeout"] + at_kill / lim["limits.accel_s_max"] + 0.3, rest
-        assert acc.max() <= lim["limits.accel_s_max"] * 1.05, acc.max()
+        assert acc.max() <= lim["limits.accel_s_max"] * (1.0 + 1e-6), acc.max()
         assert int(sim_diag.get("commands DDS liveliness lost", 0)) >= 1 and lost, (sim_diag, seen["messages"])
 
 
