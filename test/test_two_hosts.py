@@ -39,15 +39,15 @@ _CONTROLLER_STOP = r"\[(\d+\.\d+)\] \[feedback_controller\]: stopp(?:ing|ed): (.
 REARM = ["-p", "driver.rearm_on_zero:=true"]
 
 
-def _driver(hosts: TwoHosts, *ros_args):
+def _driver(hosts: TwoHosts, *ros_args, static_peers: bool = False):
     cmd = [sys.executable, "-m", "crane_sim.node", "--ros-args", "--params-file", str(params_file()), *ros_args]
-    return hosts.spawn("driver", cmd, deadline_s=120.0, cwd=REPO)
+    return hosts.spawn("driver", cmd, deadline_s=120.0, cwd=REPO, static_peers=static_peers)
 
 
-def _bringup(hosts: TwoHosts, out, *args):
+def _bringup(hosts: TwoHosts, out, *args, static_peers: bool = False):
     cmd = bringup_cmd(["--without", "crane_sim", "--trajectory", "paper1", "--no-plot", "--out-dir", str(out),
                        "--deadline", "90", "--settle", "1", *args])
-    return hosts.spawn("control", cmd, deadline_s=110.0, cwd=REPO)
+    return hosts.spawn("control", cmd, deadline_s=110.0, cwd=REPO, static_peers=static_peers)
 
 
 def _result(out) -> dict:
@@ -60,9 +60,11 @@ def _csv(out) -> dict:
 
 
 def test_paper1_across_two_hosts_tracks_as_on_one_host(tmp_path):
+    """Discovery by static peers here (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, ROS_STATIC_PEERS = the other host),
+    SUBNET in the other tests: both ways docs/deployment.md gives."""
     with TwoHosts() as hosts:
-        sim = _driver(hosts)
-        run = _bringup(hosts, tmp_path, "--one-process")
+        sim = _driver(hosts, static_peers=True)
+        run = _bringup(hosts, tmp_path, "--one-process", static_peers=True)
         code = run.wait(110.0)
         res = _result(tmp_path)
         m = res["metrics"]

@@ -79,9 +79,13 @@ class TwoHosts:
             _ip("netns", "del", self.ns[h], check=False)   # the veth pair goes with its namespace
 
     # ------------------------------------------------------------------------------------------ processes
-    def spawn(self, host: str, cmd, deadline_s: float = 60.0, cwd=None) -> Process:
-        """``cmd`` on ``host`` with SUBNET discovery (own process group, killed at ``deadline_s`` and at close)."""
-        env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}
+    def spawn(self, host: str, cmd, deadline_s: float = 60.0, cwd=None, static_peers: bool = False) -> Process:
+        """``cmd`` on ``host`` (own process group, killed at ``deadline_s`` and at close) with SUBNET discovery, or
+        with ``static_peers`` the other way docs/deployment.md gives: LOCALHOST and the other host's address in
+        ROS_STATIC_PEERS."""
+        other = self.addr[next(h for h in self.HOSTS if h != host)]
+        env = ({"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_STATIC_PEERS": other} if static_peers
+               else {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"})
         p = Process(["ip", "netns", "exec", self.ns[host], *cmd], deadline_s, cwd=cwd, env=env)
         self.procs.append(p)
         return p
