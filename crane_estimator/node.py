@@ -57,6 +57,11 @@ __all__ = ["SwingEstimatorNode", "SPECS", "RETIRED", "main", "estimator_from_par
 
 #: joint_states dropped: invalid messages, no clock yet (sim time), the runtime's stamp checks
 _DROP_KINDS = rejection_kinds(MessageError, "no_clock", MeasurementRejected)
+#: /joint_states ages at arrival (ms) beyond which a window's samples tell of a clock offset (_clock_check): all
+#: stamped ahead of this host's clock by more than this ...
+CLOCK_AHEAD_MS = 5.0
+#: ... or all older than this (two periods: the loop would answer a measurement that old a period late)
+CLOCK_BEHIND_MS = 20.0
 _COUNTERS = (*COUNTERS, *rejection_counters("dropped", _DROP_KINDS), "rope_force_invalid", "commands_invalid")
 
 
@@ -100,6 +105,9 @@ class SwingEstimatorNode(CraneNode):
         self.diag.status(OK, "waiting for the first /joint_states")
         self.monitor = self.diag.loop("callback", self.dt_ns * 1e-9)
         self.nis = self.diag.stats("NIS", size=256)
+        # real time: how old each /joint_states is when it arrives (this host's clock - the driver's stamp), the
+        # measure of a clock offset between the hosts (_clock_check); sim time: the stamps are the clock
+        self.js_age = None if self._sim_time else self.diag.stats("joint_states age at arrival [ms]", size=256)
         self.js_watch = self.diag.watch("joint_states", v["joint_states_timeout"])
         self.force_watch = self.diag.watch("rope_force", v["rope_force_timeout"])
         self._swing_missing_seen = 0   # swing readings missing or invalid, as of the last /diagnostics
@@ -160,6 +168,8 @@ class SwingEstimatorNode(CraneNode):
             try:
                 sample = joint_sample(msg, MEASURED_JOINTS, self.estimator.use_velocity,
                                       self._swing_reading if self.estimator.swing_sensor else None)
+                if self.js_age is not None:
+                    self.js_age.add((now - sample.t_ns) * 1e-6)
                 est = self.runtime.on_joint_states(now, sample)
             except (MessageError, MeasurementRejected) as exc:
                 if isinstance(exc, MessageError):   # (the runtime counts what reaches it)
@@ -256,6 +266,7 @@ class SwingEstimatorNode(CraneNode):
                                    "window had no valid swing joint: fused without it (the disturbance estimate "
                                    "is blind meanwhile)")
         self._swing_missing_seen = missing
+        self._clock_check()
         out = []
         self.peers.report(out)
         out += [("NIS expected mean", str(3 + 2 * int(self.estimator.use_velocity) + int(self.estimator.swing_sensor))),
@@ -281,6 +292,23 @@ class SwingEstimatorNode(CraneNode):
                     ("swing", "unverified" if not rt.swing_verified else ("ambiguous" if rt.ambiguous
                                                                          else "known"))]
         return out
+
+    def _clock_check(self) -> None:
+        """WARN when this window's /joint_states were all stamped ahead of this host's clock by more than
+        CLOCK_AHEAD_MS (no latency makes a sample arrive before its stamp: the clocks disagree; at future_tolerance
+        they are dropped), or all arrived more than CLOCK_BEHIND_MS after their stamps (a clock offset or a slow
+        link; estimates that old reach the controller late, and at its input_timeout it stops)."""
+        a = None if self.js_age is None else self.js_age.summary(reset=False)
+        if a is None or self.diag.level != OK:
+            return
+        if a["max"] < -CLOCK_AHEAD_MS:
+            self.diag.status(WARN, f"the driver's stamps are {-a['max']:.0f}-{-a['min']:.0f} ms ahead of this host's "
+                                   f"clock: the two clocks disagree (dropped beyond future_tolerance "
+                                   f"{self.runtime.cfg.future_ns * 1e-9:g} s; docs/deployment.md, Clocks)")
+        elif a["min"] > CLOCK_BEHIND_MS:
+            self.diag.status(WARN, f"every /joint_states arrived {a['min']:.0f} ms or more after its stamp: the "
+                                   "driver's clock is behind this host's, or the link is slow (docs/deployment.md, "
+                                   "Clocks)")
 
     # compatibility for tests and tools that read these
     @property

@@ -6,6 +6,7 @@ The estimator runs with use_sim_time on a clock frozen after the end of the run,
 lies in the past and a stamp beyond the clock is "in the future".
 """
 import math
+import time
 
 import numpy as np
 import pytest
@@ -317,3 +318,36 @@ def test_a_configured_swing_sensor_that_does_not_read_is_reported(ros):  # noqa:
     rig.force(t, m.rope_force)
     rig.measure(t, msg=joint_state_msg(t, MEASURED_JOINTS + ("swing",), (m.s, m.l, m.swing), (m.ds, m.dl, 0.0)))
     assert rig.node.diag.counters["swing_readings"] == 1
+
+
+@pytest.mark.parametrize("offset_ms, says", [(0.0, None), (30.0, "ahead of this host's clock"),
+                                             (-40.0, "ms or more after its stamp")])
+def test_a_clock_offset_between_the_hosts_shows_on_diagnostics(ros, offset_ms, says):  # noqa: F811
+    """Real time, the driver's stamps off this host's clock by ``offset_ms`` (a driver on another computer whose
+    clock is off): the samples are still fused (30 ms is inside future_tolerance), and /diagnostics says which way
+    the clocks disagree before anything is dropped; the ages at arrival are there to read."""
+    node = ros.add(SwingEstimatorNode, **{"diagnostics.period": 0.25})
+    js = ros.publisher(JointState, "/joint_states", publisher_qos("joint_states"))
+    force = ros.publisher(WrenchStamped, "/rope_force", publisher_qos("rope_force"))
+    diag = ros.recorder(DiagnosticArray, "/diagnostics", subscription_qos("diagnostics"))
+    for ep in (js, force, diag.subscription):
+        assert ros.wait_matched(ep)
+    start = time.time_ns()
+    for k in range(80):   # 0.8 s at the driver's pace
+        due = start + k * DT_NS
+        assert ros.wait_for(lambda: time.time_ns() >= due, 2.0)
+        t = due + int(offset_ms * 1e6)
+        force.publish(wrench_msg(t, P.load_mass * P.g))
+        js.publish(joint_state_msg(t, MEASURED_JOINTS, (15.0, 4.0), (0.0, 0.0)))
+    ros.spin_for(0.3)
+    messages = [s.message for s in diag_statuses(diag, "swing_estimator")]
+    ages = [dict((kv.key, kv.value) for kv in s.values).get("joint_states age at arrival [ms] min/mean/max/p99")
+            for s in diag_statuses(diag, "swing_estimator")]
+    print(f"\nclock offset {offset_ms:g} ms: ages {[a for a in ages if a][:2]}; statuses {messages[-2:]}")
+    assert node.runtime.counts["dropped"] == 0 and node.ready, node.runtime.counts
+    if says is None:
+        assert not any("clock" in m or "after its stamp" in m for m in messages), messages
+    else:
+        assert any(says in m for m in messages), messages
+    lo, mean = (float(x) for x in next(a for a in ages if a).split("/")[:2])
+    assert abs(mean + offset_ms) < 15.0, (mean, offset_ms)   # the age is the offset (loopback latency: < 1 ms)

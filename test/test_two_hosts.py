@@ -224,7 +224,10 @@ def test_after_a_one_second_partition_the_crane_stays_and_the_documented_steps_b
         res = op.wait_line(r"RESULT (.*)$", 1.0)
         assert res, op.output + ctl.output[-3000:]
         r = json.loads(res.group(1))
-        dds = {n: {k: v for k, v in kv.items() if "DDS" in k} for n, kv in r.pop("diagnostics").items()}
+        diag = r.pop("diagnostics")
+        dds = {n: {k: v for k, v in kv.items() if "DDS" in k} for n, kv in diag.items()}
+        dds["joint_states age at arrival [ms]"] = diag["swing_estimator"].get(
+            "joint_states age at arrival [ms] min/mean/max/p99")
         said = r.pop("messages")
         print(f"\n1 s partition: {r}; DDS: {dds}; not OK on /diagnostics: {said}")
         assert "watchdog" in ctl.output and re.search(_DRIVER_STOP, sim.output), ctl.output[-3000:]
