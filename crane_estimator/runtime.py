@@ -24,9 +24,18 @@ conversion first:
     ``outlier_limit`` in a row re-initialise the filter with the swing unknown). A gated sample publishes no
     estimate: a second measurement of a stamp whose s, l were not fused (the first was gated - a forgery that won
     the race - or the period was predicted at its deadline) is fused and published (if it was not yet);
-    otherwise a repeated stamp is a duplicate. Off-grid and backward stamps are dropped; only when nothing fitted the grid for ``resync_time``
-    while measurements kept arriving (a restarted driver on a new time base) does the filter re-initialise, so a
-    flood of off-grid messages is dropped without restarting the filter. A gap above ``max_gap`` re-initialises.
+    otherwise a repeated stamp is a duplicate. Off-grid and backward stamps are dropped; only when nothing fitted
+    the grid for ``resync_time`` while measurements kept arriving (a restarted driver on a new time base) does the
+    filter re-initialise, so a flood of off-grid messages is dropped without restarting the filter. A gap above
+    ``max_gap`` re-initialises.
+    After a silence longer than ``command_timeout`` the driver's watchdog may have braked the drives or not (the
+    commands the prediction used may not have reached them: a lost link). A first sample whose drive speeds differ
+    from the prediction by more than a drive's lag (``_drives_disagree``) is compared with the silence predicted
+    as the driver handled it (the command of its start until command_timeout, then zero: ``_as_braked``, from a
+    snapshot of the filter at the silence's start): if that agrees, the filter takes it and keeps its swing;
+    otherwise, or when s, l fail the gate, it re-initialises from the sample. Either way the sample is published
+    at once, instead of ``outlier_limit`` gated samples without an estimate while a blind controller's commands
+    reach the drives again.
     Its ``swing`` (rad, optional): the rope angle of a swing sensor (joint ``swing``), fused when the filter has the
     channel (SwingEstimator swing_sensor), through the same gate (``gate_floor`` read in rad); an initialisation
     with it starts from the measured swing, which is then known (no side to resolve).
@@ -84,9 +93,9 @@ UNKNOWN_SWING_STD = 1.0
 _REST_CHECK_SPEED = 0.02
 #: counters of the runtime (crane_estimator.node puts them on /diagnostics)
 COUNTERS = ("received", "published", "predicts", "bridged_predicts", "predicted_estimates", "late_measurements",
-            "updates_without_force", "late_force_updates", "gated_s", "gated_l", "gated_swing", "withheld_estimates", "outlier_reinits",
-            "resets",
-            "reinit_gap", "resyncs", "rope_forces", "rope_force_implausible", "rope_force_faults", "commands",
+            "updates_without_force", "late_force_updates", "gated_s", "gated_l", "gated_swing", "withheld_estimates",
+            "outlier_reinits", "watchdog_gap_bridged", "reinit_watchdog_gap", "resets", "reinit_gap", "resyncs",
+            "rope_forces", "rope_force_implausible", "rope_force_faults", "commands",
             "commands_clipped", "command_timeouts", "foreign_command_events", "foreign_commands", "swing_decisions",
             "swing_mirrored", "rest_checks_failed", "weighings", "overloads", "swing_readings", "swing_missing",
             "swing_invalid")
@@ -201,6 +210,8 @@ class EstimatorRuntime:
         self.force_fault = None           # reason while the load cell is faulted
         self.ambiguous = False            # swing sign unresolved (module docstring)
         self._mirror = None               # SwingEstimator of the mirrored hypothesis
+        self._spare = None                # SwingEstimator for a silence predicted as the driver's watchdog saw it
+        self._snap_t = None               # stamp of the filter kept in _spare (the start of the silence)
         self._llr = 0.0                   # log-likelihood of main minus mirror, while ambiguous
         self.events = []                  # (level, text) for the node to log once; drained by the node
         self.diverged = 0
@@ -358,7 +369,7 @@ class EstimatorRuntime:
                 raise MeasurementRejected("stamp_duplicate", f"stamp {t * 1e-9:.6f} s repeats the previous one")
             # this period was predicted at its deadline, or its first sample was gated: fuse this one
             late = self._published_t == self.t_ns
-            ok = self._update(self._channels(pos, vel, t), late=late)
+            ok = self._update(self._channels(pos, vel, t), late=late, vel=vel)
             if ok and self.ready:
                 self._follow(t)
             self._accepted()
@@ -379,6 +390,10 @@ class EstimatorRuntime:
             return self._initialise(now_ns, t, pos, vel)
         # late: stamped a period or more before the clock (stamps and clock of one machine, within max_gap)
         late = cfg.dt_ns - cfg.stamp_tol_ns <= now_ns - t <= cfg.max_gap_ns
+        # silent for longer than the driver's watchdog (since the last fused sample, deadline predictions included)
+        unseen = gap + self._predicted_run * cfg.dt_ns > cfg.command_timeout_ns
+        if n > 1 and self._predicted_run == 0:
+            self._snapshot()
         try:
             for i in range(n):   # the age at the start of each period, as the driver's watchdog judges it
                 self._predict(self._held_command(self.t_ns + cfg.dt_ns, now_ns, late))
@@ -387,7 +402,12 @@ class EstimatorRuntime:
         self.counts["predicts"] += n
         if n > 1:
             self.counts["bridged_predicts"] += n - 1
-        self._update(self._channels(pos, vel, t))
+        if unseen and vel is not None and self._drives_disagree(vel, self.ukf.v):
+            braked = self._as_braked(t)
+            if braked is None or self._drives_disagree(vel, braked.v):
+                return self._reinit_unseen(t, pos, vel)
+            self._adopt_braked(braked)
+        self._update(self._channels(pos, vel, t), unseen=unseen, vel=vel)
         if not self.ready:   # diverged in the update
             return None
         self._follow(t)
@@ -422,6 +442,8 @@ class EstimatorRuntime:
         """The next measurement is late: predict its period and return the prediction (module docstring)."""
         if not self.ready or self._predicted_run >= self.cfg.max_predictions:
             return None
+        if self._predicted_run == 0:
+            self._snapshot()
         try:
             self._predict(self._held_command(self.t_ns + self.cfg.dt_ns, now_ns, False))
         except EstimatorDivergedError as exc:
@@ -460,6 +482,67 @@ class EstimatorRuntime:
             return self._initialise(now_ns, t, pos, vel)
         raise MeasurementRejected(kind, reason)
 
+    # ------------------------------------------------------------------------------------------ a silence
+    def _snapshot(self) -> None:
+        """Before the first period predicted without its measurement: keep the filter as it is, so that a silence
+        beyond the driver's watchdog can be predicted again as the driver handled it (``_as_braked``). A copy is
+        made once; later snapshots only assign state and covariance."""
+        if self._spare is None:
+            self._spare = _copy(self.ukf)
+        self._spare.assign(self.ukf)
+        self._snap_t = self.t_ns
+
+    def _as_braked(self, t: int):
+        """The silence from the snapshot to ``t`` predicted as the driver held the drives when no command reached
+        it: the command in force at the silence's start until it was older than command_timeout, then zero (its
+        watchdog). The spare filter, or None (no snapshot of this silence, or it diverged)."""
+        cfg, t0 = self.cfg, self._snap_t
+        if t0 is None or self._spare is None:
+            return None
+        cmd = next((c for c in reversed(self._cmds) if c[0] < t0 + cfg.dt_ns), None)
+        try:
+            for k in range(int(round((t - t0) / cfg.dt_ns))):
+                start = t0 + k * cfg.dt_ns
+                fresh = cmd is not None and start - cmd[0] <= cfg.command_timeout_ns and not self._unarmed
+                self._spare.predict(cmd[1] if fresh else (0.0, 0.0))
+        except EstimatorDivergedError:
+            return None
+        return self._spare
+
+    def _adopt_braked(self, braked) -> None:
+        """The sample agrees with the drives braked by the driver's watchdog, not with the commands predicted with
+        (a lost link): the filter takes that prediction and keeps its swing; the driver, if it re-arms only on a
+        zero command, now waits for one."""
+        self.ukf.assign(braked)
+        self._mirror = None   # drawn again from the main filter
+        self._snap_t = None
+        self._unarmed = self.cfg.rearm_on_zero and not (self._cmds and self._cmds[-1][1] == (0.0, 0.0))
+        self.counts["watchdog_gap_bridged"] += 1
+        self._event("warn", "measurements back after a silence longer than the driver's watchdog, the drives slowed "
+                            "as that watchdog brakes them (the commands sent meanwhile did not reach them): the "
+                            "silence is predicted so")
+
+    def _drives_disagree(self, vel, v) -> bool:
+        """A measured drive speed differs from the predicted one ``v`` by more than a tau + 6 sigma (acceleration limit,
+        time constant, velocity noise): a drive that got the commands the prediction used follows it closer (a
+        time constant off by half costs a tau / 2), one its driver's watchdog braked is slower by a (silence -
+        command_timeout) - tau."""
+        est = self.ukf
+        if est.accel_limits is None:
+            return False
+        noise = est.measurement_noise
+        tol = (est.accel_limits[0] * est.p.tau_s + 6.0 * noise.ds, est.accel_limits[1] * est.p.tau_l + 6.0 * noise.dl)
+        return any(abs(float(w) - p) > e for w, p, e in zip(vel, v[:2], tol))
+
+    def _reinit_unseen(self, t: int, pos, vel, publish: bool = True):
+        """After a silence beyond the driver's watchdog the sample contradicts the prediction: the drives did not
+        get the commands it was made with (a lost link; module docstring). Re-initialise from the sample at once."""
+        self.counts["reinit_watchdog_gap"] += 1
+        self._event("warn", "the first measurement after a silence longer than the driver's watchdog contradicts "
+                            "the prediction (the drives did not get the commands it used): re-initialising from it "
+                            "with the swing unknown")
+        return self._initialise(None, t, pos, vel, publish=publish)
+
     def _predict(self, u) -> None:
         if self._fused and "rope_force" not in self._fused:   # the period that ends was fused without a force
             self.counts["updates_without_force"] += 1
@@ -472,8 +555,10 @@ class EstimatorRuntime:
         self.t_ns += self.cfg.dt_ns
         self._fused = set()
 
-    def _update(self, z: dict, late: bool = False) -> bool:
-        """Fuse ``z`` (gate on s, l); False if the filter diverged (then not ready)."""
+    def _update(self, z: dict, late: bool = False, unseen: bool = False, vel=None) -> bool:
+        """Fuse ``z`` (gate on s, l); False if the filter diverged (then not ready). ``unseen``: the prediction
+        may rest on commands the drives did not get (module docstring): one sample outside the gate
+        re-initialises. ``vel``: the sample's measured drive speeds (a re-initialisation starts from them)."""
         try:
             # the swing sensor's angle passes the same gate (its floor read in rad: a glitch of more than about a
             # degree from the prediction is not fused)
@@ -489,6 +574,9 @@ class EstimatorRuntime:
         for ch in rejected:
             self.counts["gated_" + ch] += 1
         self._fused |= set(z) - set(rejected)
+        if rejected and unseen and {"s", "l"} & set(rejected):
+            self._reinit_unseen(self.t_ns, (z["s"], z["l"]), vel, publish=False)
+            return True
         if rejected and not late:
             self._gated_run += 1
             if self._gated_run >= self.cfg.outlier_limit:
@@ -496,7 +584,7 @@ class EstimatorRuntime:
                 self._event("error", f"{self._gated_run} measurements in a row outside the gate (s, l far from the "
                                      "model): re-initialising with the swing unknown")
                 self._gated_run = 0
-                self._initialise(None, self.t_ns, (z["s"], z["l"]), None, publish=False)
+                self._initialise(None, self.t_ns, (z["s"], z["l"]), vel, publish=False)
                 return True
         elif {"s", "l"} <= self._fused:
             self._gated_run = 0
@@ -520,6 +608,7 @@ class EstimatorRuntime:
             # the filter's mass ratio follows a wrong mass by itself (crane_estimator.ukf); the weighed one sets it
             # at once. The swing estimate stays: a restart at rest would lose a swing the window allowed (< 5 deg)
             est.set_load_mass(mass)
+            self._spare = None   # copied again with the new mass
             if self._mirror is not None:
                 self._mirror.set_load_mass(mass)
         if w.overload and not was:

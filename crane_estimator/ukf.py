@@ -395,6 +395,8 @@ class SwingEstimator:
             raise EstimatorError(f"substeps must be an integer in [1, 100], got {substeps!r}")
         self._initial_std = np.array(_vec(initial_std, 6, "initial_std", positive=True))
         self._alim = None if accel_limits is None else _vec(accel_limits, 2, "accel_limits", True)
+        self.accel_limits = self._alim   #: (trolley, hoist) m/s^2 of the drive model, None: unlimited
+        self.measurement_noise = measurement_noise
         self._substeps = substeps
         self._tau_floor = 0.5 * self.dt / substeps
         self.use_velocity, self.swing_sensor = bool(use_velocity), bool(swing_sensor)

@@ -363,3 +363,62 @@ def test_before_the_first_command_the_driver_needs_no_rearm():
     assert rt._held_command(T0 + DT_NS, T0, False) == (0.0, 0.0)    # nothing commanded yet
     rt.on_command(T0, (1e-4, 0.0))
     assert rt._held_command(T0 + DT_NS, T0, False) == (1e-4, 0.0)
+
+
+def _gap(run, commanded, applied, periods):
+    """``periods`` without measurements (a lost link): the filter sees ``commanded`` arrive, the plant gets
+    ``applied(k)`` (k: periods since the last measurement)."""
+    for k in range(periods):
+        run.rt.on_command(run.t, commanded)
+        run.m = run.plant.step(applied(k))
+        run.t += DT_NS
+    run.rt.on_rope_force(run.t, ForceSample(run.t, run.m.rope_force))
+    return run.rt.on_joint_states(run.t, run.sample())
+
+
+@pytest.mark.parametrize("periods", [16, 25, 45])
+def test_a_silence_beyond_the_driver_watchdog_is_predicted_as_that_watchdog_braked_the_drives(periods):
+    """Issue 13 (seen across two hosts: a 250 ms burst of loss): the filter bridged the silence with the commands
+    it saw, which the drives never got (the driver's watchdog braked them after command_timeout), gated 10 samples
+    in a row and published nothing for 100 ms, while the controller's blind stop plan reached the driver again and
+    sped the drives up. The first sample after a silence beyond command_timeout that contradicts the prediction but
+    agrees with the drives braked by the driver's watchdog takes that prediction: published at once, with the
+    drives' real speed and the swing kept."""
+    run = Run()
+    for _ in range(40):
+        run.step((0.5, 0.0))
+    n = run.rt.initialised
+    # 160, 250 or 450 ms of loss both ways: the controller keeps commanding 0.5 m/s, the driver holds it 100 ms,
+    # then zero
+    est = _gap(run, (0.5, 0.0), lambda k: (0.5, 0.0) if k <= 10 else (0.0, 0.0), periods)
+    assert est is not None and not est.predicted and est.t_ns == run.t
+    assert abs(est.v[0] - run.m.ds) < 0.01, (est.v[0], run.m.ds)
+    assert run.rt.counts["watchdog_gap_bridged"] == 1 and run.rt.initialised == n
+    assert abs(est.y[2] - run.phi) < 2e-3 and est.std[2] < 0.01, (est.y[2], run.phi, est.std)
+
+
+def test_after_a_silence_beyond_the_driver_watchdog_drives_that_did_neither_reinitialise_the_filter_at_once():
+    """Neither the commands seen nor the driver's watchdog explain the drives after the silence (another source
+    commanded them): the filter re-initialises from the sample at once, with the swing unknown, instead of
+    gating samples without an estimate."""
+    run = Run()
+    for _ in range(40):
+        run.step((0.5, 0.0))
+    est = _gap(run, (0.5, 0.0), lambda k: (0.5, 0.0) if k <= 10 else (-0.3, 0.0), 45)
+    assert est is not None and not est.predicted and est.t_ns == run.t
+    assert abs(est.v[0] - run.m.ds) < 0.01, (est.v[0], run.m.ds)
+    assert run.rt.counts["reinit_watchdog_gap"] == 1 and run.rt.counts["watchdog_gap_bridged"] == 0
+    assert est.std[2] > 0.01   # the swing unknown
+
+
+def test_a_gap_whose_commands_reached_the_drives_is_bridged_without_losing_the_swing():
+    """The same gap while the drives got the commands (a stalled estimator): the prediction holds, the sample
+    agrees and the filter keeps its swing (no re-initialisation)."""
+    run = Run()
+    for _ in range(40):
+        run.step((0.5, 0.0))
+    n = run.rt.initialised
+    est = _gap(run, (0.5, 0.0), lambda k: (0.5, 0.0), 25)
+    assert est is not None and run.rt.initialised == n
+    assert run.rt.counts["reinit_watchdog_gap"] == run.rt.counts["watchdog_gap_bridged"] == 0
+    assert abs(est.y[2] - run.phi) < 2e-3, (est.y[2], run.phi)

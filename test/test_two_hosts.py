@@ -32,6 +32,8 @@ _START = r"starts at t = (\d+\.\d+) s"
 _DRIVER_STOP = r"\[(\d+\.\d+)\] \[crane_sim\]: no valid command for"
 #: the controller's first stop line, "[ERROR] [1797918253.898] [feedback_controller]: stopping: watchdog: state ..."
 _CONTROLLER_STOP = r"\[(\d+\.\d+)\] \[feedback_controller\]: stopp(?:ing|ed): (.*)"
+#: the controller's line when a stop has ended (the ramp or the swing-aware stop plan at zero)
+_CONTROLLER_STOPPED = r"\[(\d+\.\d+)\] \[feedback_controller\]: stopped: "
 
 
 #: a driver that re-arms only on a zero command after its watchdog stopped the drives, and the estimator's model of
@@ -108,11 +110,14 @@ def test_a_bad_network_tracks_or_stops_safely_and_never_moves_the_crane_by_itsel
     the link came back (up to 0.66 m/s), and the damped hold drove the trolley to 1.6 m/s on the re-initialised
     filter's phantom swing (its predictions had used commands the drives never got)."""
     with TwoHosts() as hosts:
-        hosts.loss(10)
         sim = _driver(hosts)
         run = _bringup(hosts, tmp_path, "--one-process")
         m = run.wait_line(_START, 40.0)
         assert m, run.output
+        # the loss from the plan's start on: under 10 % loss DDS's endpoint discovery can miss an announcement and
+        # repeat it only with the next heartbeat, and the driver then took the controller's commands only 1.1 s
+        # into the motion (seen once in six runs; docs/deployment.md)
+        hosts.loss(10)
         t_start = float(m.group(1))
         bursts = []
         for at, length in _BURSTS:
@@ -126,22 +131,36 @@ def test_a_bad_network_tracks_or_stops_safely_and_never_moves_the_crane_by_itsel
         d, dropped = _csv(tmp_path), hosts.dropped()
         err = np.hypot(d["z_x"] - d["zd_x"], d["z_z"] - d["zd_z"])
         stops = [float(x) - t_start for x in re.findall(_DRIVER_STOP, sim.output)]
-        halt = re.search(_CONTROLLER_STOP, (tmp_path / "logs" / "crane_graph.log").read_text())
+        log = (tmp_path / "logs" / "crane_graph.log").read_text()
+        halt = re.search(_CONTROLLER_STOP, log)
         t_halt = float(halt.group(1)) - t_start if halt else None
+        # the stop ended (a swing-aware stop plan that was not abandoned runs for seconds)
+        t_ended = max((float(x) - t_start for x in re.findall(_CONTROLLER_STOPPED, log)), default=None)
         # the burst the controller stopped in (its watchdog trips within 0.3 s of the burst's end)
         burst = next((i for i, (b0, b1) in enumerate(bursts) if t_halt is not None and b0 <= t_halt <= b1 + 0.3),
                      None)
         before = d["t"] < (bursts[burst][0] if burst is not None else np.inf)
-        after = d["t"] > (bursts[burst][1] + 1.0 if burst is not None else np.inf)   # the drives braked by then
+        # from 1 s after that burst and the end of the stop: the drives braked by then
+        after = d["t"] > (max(bursts[burst][1], t_ended or 0.0) + 1.0 if burst is not None else np.inf)
         moving = max(np.abs(d["ds"][after]).max(), np.abs(d["dl"][after]).max()) if after.any() else 0.0
         u_max = (np.abs(d["u_s"]).max(), np.abs(d["u_l"]).max())
         lim = _limits()
+        rise, t_brake = 0.0, None
+        if burst is not None:
+            t_brake = min((x for x in stops if bursts[burst][0] <= x <= bursts[burst][1] + 0.3), default=None)
+        if t_brake is not None:
+            w = (d["t"] >= t_brake) & (d["t"] <= bursts[burst][1] + 0.1)   # until 10 periods after the return
+            rise = max(float((np.abs(d[k][w]) - np.minimum.accumulate(np.abs(d[k][w]))).max()) for k in ("ds", "dl"))
         print(f"\nbad network: 10 % loss each way ({dropped} packets dropped) and bursts "
               + ", ".join(f"{b0:.2f}-{b1:.2f} s" for b0, b1 in bursts) + ": driver watchdog stops at "
               f"{[round(x, 2) for x in stops]} s; "
               + (f"the controller stopped at {t_halt:.2f} s (burst {burst})" if halt else "tracked to the end")
               + f"; load error max {1e3 * err[before].max():.2f} mm before; commands max {u_max[0]:.3f}, "
-              f"{u_max[1]:.3f} m/s; drives from 1 s after that burst at most {moving:.2e} m/s; bringup exit {code}")
+              f"{u_max[1]:.3f} m/s; drives from 1 s after that burst and the stop at most {moving:.2e} m/s, from the "
+              f"driver's stop "
+              f"at most {rise:.3f} m/s above their slowest; bringup exit {code}"
+              f"\nfigure: python docs/partition_plot.py {tmp_path / 'graph_paper1_sc-lqr.csv'} "
+              + " ".join(f"--cut {b0:.2f} {b1:.2f}" for b0, b1 in bursts))
         assert min(dropped.values()) > 50, dropped
         assert err[before].max() < 15e-3, err[before].max()
         if halt is None:
@@ -149,7 +168,16 @@ def test_a_bad_network_tracks_or_stops_safely_and_never_moves_the_crane_by_itsel
         else:
             # in a burst, with its reason, and the crane stays where the driver stopped it
             assert code == 1 and burst is not None and "watchdog" in halt.group(2), (stops, bursts, halt.group(0))
-            assert after.sum() > 100 and moving < 2e-3, (after.sum(), moving)
+            # at rest; after a swing-aware stop that went on as planned the damped hold may still take the last
+            # of the swing out (measured: 0.005 m/s 1 s after), never after one it abandoned
+            held = "drives not following" not in log
+            assert after.sum() > 100 and moving < (0.02 if held else 2e-3), (after.sum(), moving, held)
+            # from the driver's watchdog stop on, no drive speeds up by more than the controller's tolerance for
+            # drives that follow its commands (2 tau a + 2 % of the top speed: 0.24 m/s on the lab crane): within
+            # it the estimates that come back show the stop plan being followed, and it goes on (measured 0.01 -
+            # 0.20 m/s); beyond it the plan is abandoned for the ramp from the drives' speed. Before, the filter
+            # gated 100 ms of samples after the burst while the blind plan reached the drives (0.35 m/s)
+            assert rise < 0.24, (rise, t_brake)
         assert u_max[0] <= lim["limits.ds_max"] + 1e-9 and u_max[1] <= lim["limits.dl_max"] + 1e-9, u_max
 
 
