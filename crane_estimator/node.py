@@ -244,6 +244,9 @@ class SwingEstimatorNode(CraneNode):
         elif rt.overload:
             self.diag.status(ERROR, f"overload: the load weighs {rt.weigher.weighed:.4g} kg (rated "
                                     f"{rt.weigher.cfg.rated_mass:.4g} kg): swing estimate unverified")
+        elif rt.drives_not_following:
+            self.diag.status(ERROR, f"{rt.drives_not_following} - commands on {self.sub_cmd.topic_name}: swing "
+                                    "estimate unverified")
         elif rt.ready and rt.ambiguous:
             self.diag.status(WARN, "estimating; the swing is unknown (side unresolved: it needs a trolley motion)")
         elif rt.ready:

@@ -91,11 +91,14 @@ __all__ = ["EstimatorSettings", "Estimate", "EstimatorRuntime", "MeasurementReje
 UNKNOWN_SWING_STD = 1.0
 #: m/s of estimated trolley speed above which the passive rest check stops (the lab crane's s' noise is 2 mm/s)
 _REST_CHECK_SPEED = 0.02
+#: ns the measured drive speeds may disagree with the commands' prediction before the drives count as not
+#: following them (EstimatorRuntime._check_following)
+FOLLOW_TIME_NS = 150_000_000
 #: counters of the runtime (crane_estimator.node puts them on /diagnostics)
 COUNTERS = ("received", "published", "predicts", "bridged_predicts", "predicted_estimates", "late_measurements",
             "updates_without_force", "late_force_updates", "gated_s", "gated_l", "gated_swing", "withheld_estimates",
             "outlier_reinits", "watchdog_gap_bridged", "reinit_watchdog_gap", "resets", "reinit_gap", "resyncs",
-            "rope_forces", "rope_force_implausible", "rope_force_faults", "commands",
+            "rope_forces", "rope_force_implausible", "rope_force_faults", "drives_not_following", "commands",
             "commands_clipped", "command_timeouts", "foreign_command_events", "foreign_commands", "swing_decisions",
             "swing_mirrored", "rest_checks_failed", "weighings", "overloads", "swing_readings", "swing_missing",
             "swing_invalid")
@@ -210,6 +213,9 @@ class EstimatorRuntime:
         self.force_fault = None           # reason while the load cell is faulted
         self.ambiguous = False            # swing sign unresolved (module docstring)
         self._mirror = None               # SwingEstimator of the mirrored hypothesis
+        self.drives_not_following = None  # reason while the measured drives do not follow the commands
+        self._disagree_since = None       # stamp since which they disagree with the prediction
+        self._agree_since = None          # ... and since which they agree again, while not following
         self._spare = None                # SwingEstimator for a silence predicted as the driver's watchdog saw it
         self._snap_t = None               # stamp of the filter kept in _spare (the start of the silence)
         self._llr = 0.0                   # log-likelihood of main minus mirror, while ambiguous
@@ -223,7 +229,7 @@ class EstimatorRuntime:
     # ------------------------------------------------------------------------------------------ state
     @property
     def swing_verified(self) -> bool:
-        return not (self.foreign or self.force_fault or self.overload)
+        return not (self.foreign or self.force_fault or self.overload or self.drives_not_following)
 
     @property
     def overload(self) -> bool:
@@ -407,6 +413,8 @@ class EstimatorRuntime:
             if braked is None or self._drives_disagree(vel, braked.v):
                 return self._reinit_unseen(t, pos, vel)
             self._adopt_braked(braked)
+        elif vel is not None:
+            self._check_following(t, vel)
         self._update(self._channels(pos, vel, t), unseen=unseen, vel=vel)
         if not self.ready:   # diverged in the update
             return None
@@ -522,17 +530,46 @@ class EstimatorRuntime:
                             "as that watchdog brakes them (the commands sent meanwhile did not reach them): the "
                             "silence is predicted so")
 
-    def _drives_disagree(self, vel, v) -> bool:
-        """A measured drive speed differs from the predicted one ``v`` by more than a tau + 6 sigma (acceleration limit,
-        time constant, velocity noise): a drive that got the commands the prediction used follows it closer (a
-        time constant off by half costs a tau / 2), one its driver's watchdog braked is slower by a (silence -
-        command_timeout) - tau."""
+    def _check_following(self, t: int, vel) -> None:
+        """Measured drive speeds away from the predicted ones (``_drives_disagree`` with a quarter of the speed as
+        slack) for FOLLOW_TIME: the drives do not follow the commands this filter predicts with (a driver that
+        does not receive them, a wrong topic, a drive fault). The swing is unverified until they agree again for
+        FOLLOW_TIME (the filter's re-initialisations on the gate make them agree for a moment), and unknown after
+        it (it was predicted with those commands)."""
+        if self._drives_disagree(vel, self.ukf.v, slack=0.25):
+            self._agree_since = None
+            if self._disagree_since is None:
+                self._disagree_since = t
+            if self.drives_not_following is None and t - self._disagree_since >= FOLLOW_TIME_NS:
+                v = self.ukf.v
+                self.drives_not_following = (
+                    f"the drives do not follow the commands: measured s' {float(vel[0]):.3f}, l' {float(vel[1]):.3f} "
+                    f"m/s, predicted from the commands {v[0]:.3f}, {v[1]:.3f} m/s for "
+                    f"{(t - self._disagree_since) * 1e-9:.2f} s (does the driver receive them?)")
+                self.counts["drives_not_following"] += 1
+                self._event("error", self.drives_not_following + "; swing estimate unverified")
+            return
+        if self.drives_not_following is None:
+            self._disagree_since = None
+            return
+        if self._agree_since is None:
+            self._agree_since = t
+        if t - self._agree_since >= FOLLOW_TIME_NS:
+            self.drives_not_following = self._disagree_since = self._agree_since = None
+            self._event("warn", "the drives follow the commands again; the swing is unknown until resolved")
+            self._unknown_swing()
+
+    def _drives_disagree(self, vel, v, slack: float = 0.0) -> bool:
+        """A measured drive speed differs from the predicted one ``v`` by more than a tau + 6 sigma (+ ``slack``
+        |v|; acceleration limit, time constant, velocity noise): a drive that got the commands the prediction used
+        follows it closer (a time constant off by half costs a tau / 2), one its driver's watchdog braked is
+        slower by a (silence - command_timeout) - tau."""
         est = self.ukf
         if est.accel_limits is None:
             return False
         noise = est.measurement_noise
         tol = (est.accel_limits[0] * est.p.tau_s + 6.0 * noise.ds, est.accel_limits[1] * est.p.tau_l + 6.0 * noise.dl)
-        return any(abs(float(w) - p) > e for w, p, e in zip(vel, v[:2], tol))
+        return any(abs(float(w) - p) > e + slack * abs(p) for w, p, e in zip(vel, v[:2], tol))
 
     def _reinit_unseen(self, t: int, pos, vel, publish: bool = True):
         """After a silence beyond the driver's watchdog the sample contradicts the prediction: the drives did not

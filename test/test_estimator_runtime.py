@@ -27,8 +27,8 @@ def runtime(**kw):
 class Run:
     """The plant and a runtime fed period by period (command, rope force, joint state), all on time."""
 
-    def __init__(self, y0=(10.0, 5.0, 0.0), seed=0, true_mass=None, **kw):
-        true = P if true_mass is None else P.with_(load_mass=true_mass)
+    def __init__(self, y0=(10.0, 5.0, 0.0), seed=0, true_mass=None, true=None, **kw):
+        true = true or (P if true_mass is None else P.with_(load_mass=true_mass))
         self.plant = CranePlant(PlantConfig.for_crane(true, dt=DT_NS * 1e-9, seed=seed))
         self.m = self.plant.reset(y0)
         self.rt = runtime(**kw)
@@ -422,3 +422,41 @@ def test_a_gap_whose_commands_reached_the_drives_is_bridged_without_losing_the_s
     assert est is not None and run.rt.initialised == n
     assert run.rt.counts["reinit_watchdog_gap"] == run.rt.counts["watchdog_gap_bridged"] == 0
     assert abs(est.y[2] - run.phi) < 2e-3, (est.y[2], run.phi)
+
+
+def _ramp(run, u_of_k, periods, applied=None):
+    """``periods`` of commands ``u_of_k(k)`` seen by the filter; the plant gets ``applied(k)`` (default: the same)."""
+    est = None
+    for k in range(periods):
+        u = u_of_k(k)
+        run.rt.on_command(run.t, u)
+        run.m = run.plant.step(u if applied is None else applied(k))
+        run.t += DT_NS
+        run.rt.on_rope_force(run.t, ForceSample(run.t, run.m.rope_force))
+        est = run.rt.on_joint_states(run.t, run.sample()) or est
+    return est
+
+
+def test_drives_that_do_not_follow_the_commands_unverify_the_swing_and_say_so():
+    """Found across two hosts (DDS discovery under loss): the driver took the controller's commands only 1.1 s
+    into the motion; the filter predicted with the commands it saw, the load fell 25 mm behind and nothing said
+    why. Measured drive speeds that stay away from the predicted ones (beyond a drive's lag and a quarter of the
+    speed) for 0.15 s: the drives do not follow the commands - reported, and the swing (predicted with them) is
+    unverified until they follow again, then unknown until resolved."""
+    run = Run()
+    _ramp(run, lambda k: (min(0.01 * k, 0.5), 0.0), 60, applied=lambda k: (0.0, 0.0))
+    rt = run.rt
+    assert rt.drives_not_following and "do not follow" in rt.drives_not_following, rt.drives_not_following
+    assert rt.counts["drives_not_following"] == 1 and not rt.swing_verified
+    assert any("do not follow the commands" in text for _, text in rt.drain_events())
+    est = _ramp(run, lambda k: (0.5, 0.0), 40)   # the driver gets them now
+    assert rt.drives_not_following is None and rt.swing_verified and rt.ambiguous
+    assert est is not None and rt.counts["drives_not_following"] == 1
+
+
+@pytest.mark.parametrize("factor", [0.5, 2.0])
+def test_drives_faster_or_slower_than_the_model_are_not_taken_for_drives_that_do_not_follow(factor):
+    """Drives whose time constants are half or twice the model's, at full acceleration and back: they follow."""
+    run = Run(true=P.with_(tau_s=factor * P.tau_s, tau_l=factor * P.tau_l))
+    _ramp(run, lambda k: (0.8, -0.6) if k < 60 else (-0.8, 0.6), 120)
+    assert run.rt.counts["drives_not_following"] == 0 and run.rt.swing_verified

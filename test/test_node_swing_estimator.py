@@ -351,3 +351,30 @@ def test_a_clock_offset_between_the_hosts_shows_on_diagnostics(ros, offset_ms, s
         assert any(says in m for m in messages), messages
     lo, mean = (float(x) for x in next(a for a in ages if a).split("/")[:2])
     assert abs(mean + offset_ms) < 15.0, (mean, offset_ms)   # the age is the offset (loopback latency: < 1 ms)
+
+
+def test_drives_that_do_not_follow_the_commands_show_as_an_error_on_diagnostics(ros):  # noqa: F811
+    """A driver that does not receive the commands (the controller's publisher unmatched, a wrong topic): the
+    drives stand while the commands ramp to 0.5 m/s; /diagnostics says so (ERROR) and the published swing std is
+    that of an unverified swing (the controller does not move the crane on it)."""
+    node = ros.add(SwingEstimatorNode, **{"diagnostics.period": 0.25})
+    js = ros.publisher(JointState, "/joint_states", publisher_qos("joint_states"))
+    force = ros.publisher(WrenchStamped, "/rope_force", publisher_qos("rope_force"))
+    cmd = ros.publisher(Float64MultiArray, "/velocity_controller/commands", publisher_qos("commands"))
+    diag = ros.recorder(DiagnosticArray, "/diagnostics", subscription_qos("diagnostics"))
+    est = ros.recorder(JointState, "/crane/state_estimate", RELIABLE)
+    for ep in (js, force, cmd, diag.subscription, est.subscription):
+        assert ros.wait_matched(ep)
+    start = time.time_ns()
+    for k in range(100):   # 1 s at the driver's pace, the drives standing
+        due = start + k * DT_NS
+        assert ros.wait_for(lambda: time.time_ns() >= due, 2.0)
+        cmd.publish(command_msg((min(0.01 * k, 0.5), 0.0)))
+        force.publish(wrench_msg(due, P.load_mass * P.g))
+        js.publish(joint_state_msg(due, MEASURED_JOINTS, (15.0, 4.0), (0.0, 0.0)))
+    ros.spin_for(0.3)
+    statuses = [(s.level, s.message) for s in diag_statuses(diag, "swing_estimator")]
+    print(f"\ndrives standing under commands: {statuses[-1]}")
+    assert any(lvl == DiagnosticStatus.ERROR and "do not follow the commands" in m for lvl, m in statuses), statuses
+    assert node.runtime.counts["drives_not_following"] >= 1
+    assert estimate_from_msg(est.msgs[-1]).std[2] >= 1.0

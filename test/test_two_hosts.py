@@ -61,38 +61,29 @@ def _csv(out) -> dict:
     return read_csv(out / "graph_paper1_sc-lqr.csv")
 
 
-def test_paper1_across_two_hosts_tracks_as_on_one_host(tmp_path):
-    """Discovery by static peers here (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, ROS_STATIC_PEERS = the other host),
-    SUBNET in the other tests: both ways docs/deployment.md gives."""
-    with TwoHosts() as hosts:
-        sim = _driver(hosts, static_peers=True)
-        run = _bringup(hosts, tmp_path, "--one-process", static_peers=True)
-        code = run.wait(110.0)
-        res = _result(tmp_path)
-        m = res["metrics"]
-        print(f"\ntwo hosts, paper1 (one process on the control host): max {1e3 * m['max_load_error_m']:.2f} mm, "
-              f"RMS {1e3 * m['rms_load_error_m']:.2f} mm")
-        assert code == 0 and res["ok"], run.output[-3000:] + sim.output[-2000:]
-        # the bound of the one-host graph (test_graph)
-        assert m["max_load_error_m"] < 5e-3 and m["rms_load_error_m"] < 2.5e-3, m
-
-
-def test_one_percent_loss_each_way_still_tracks(tmp_path):
+def test_paper1_across_two_hosts_tracks_as_on_one_host_also_with_one_percent_loss(tmp_path):
+    """Paper trajectory 1 with the five processes on the control host (as the issue found it: one watchdog trip at
+    1 % loss stopped the crane part way), discovery by static peers (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST,
+    ROS_STATIC_PEERS = the other host; SUBNET in the other tests: both ways docs/deployment.md gives), 1 % of the
+    packets dropped each way from the plan's start: within the bound of the one-host graph, and DDS's watch never
+    takes the lossy link for a lost peer. (One process on the control host: the bad-network and killed-host
+    tests.)"""
     if TwoHosts.nft_missing():
         pytest.skip(TwoHosts.nft_missing())
     with TwoHosts() as hosts:
+        sim = _driver(hosts, static_peers=True)
+        run = _bringup(hosts, tmp_path, static_peers=True)
+        assert run.wait_line(_START, 40.0), run.output
         hosts.loss(1)
-        sim = _driver(hosts)
-        run = _bringup(hosts, tmp_path)   # five processes on the control host, as the issue found it
         code = run.wait(110.0)
         res, dropped = _result(tmp_path), hosts.dropped()
         m, c = res["metrics"], res["metrics"]["node_counters"]
-        print(f"\ntwo hosts, 1 % loss each way ({dropped} packets dropped): max {1e3 * m['max_load_error_m']:.2f} "
-              f"mm, RMS {1e3 * m['rms_load_error_m']:.2f} mm; node counters {c}")
+        print(f"\ntwo hosts, paper1, 1 % loss each way ({dropped} packets dropped): max "
+              f"{1e3 * m['max_load_error_m']:.2f} mm, RMS {1e3 * m['rms_load_error_m']:.2f} mm; node counters {c}")
         assert code == 0 and res["ok"], run.output[-3000:] + sim.output[-2000:]
         assert min(dropped.values()) > 10, dropped   # the loss was real, both ways
-        assert m["max_load_error_m"] < 5e-3, m
-        # DDS's watch counts the gaps and never takes a lossy link for a lost peer
+        # the bound of the one-host graph (test_graph)
+        assert m["max_load_error_m"] < 5e-3 and m["rms_load_error_m"] < 2.5e-3, m
         assert c["swing_estimator"]["joint_states DDS liveliness lost"] == 0, c
         assert c["crane_sim"]["commands DDS liveliness lost"] == 0, c
 
@@ -241,16 +232,23 @@ def test_after_a_one_second_partition_the_crane_stays_and_the_documented_steps_b
         sim = _driver(hosts)   # the default driver: it obeys the first command after its watchdog stop
         ctl = hosts.spawn("control", _graph_cmd("--without", "crane_sim", "--ros-args", "--params-file",
                                                 str(params_file())), deadline_s=150.0, cwd=REPO)
-        op = hosts.spawn("control", [sys.executable, str(REPO / "test" / "two_host_operator.py")], deadline_s=140.0,
-                         cwd=REPO)
+        run_csv = tmp_path / "partition.csv"
+        op = hosts.spawn("control", [sys.executable, str(REPO / "test" / "two_host_operator.py"), str(run_csv)],
+                         deadline_s=140.0, cwd=REPO)
         m = op.wait_line(r"AT_SPEED (\d+\.\d+)", 60.0)
         assert m, op.output + ctl.output[-3000:]
+        t0 = time.time()
         hosts.cut(True)
         time.sleep(1.0)
         hosts.cut(False)
+        t1 = time.time()
         code = op.wait(130.0)
         res = op.wait_line(r"RESULT (.*)$", 1.0)
         assert res, op.output + ctl.output[-3000:]
+        start = op.wait_line(r"PLAN_START (\d+\.\d+)", 1.0)
+        if start:   # docs/figures/partition.png is drawn from such a run
+            t_plan = float(start.group(1))
+            print(f"\nfigure: python docs/partition_plot.py {run_csv} --cut {t0 - t_plan:.2f} {t1 - t_plan:.2f}")
         r = json.loads(res.group(1))
         diag = r.pop("diagnostics")
         dds = {n: {k: v for k, v in kv.items() if "DDS" in k} for n, kv in diag.items()}

@@ -6,11 +6,17 @@ trajectory_generator polled every 0.25 s, ``~/damp`` on feedback_controller once
 the swing, then ``~/enable`` and a new goal, and waits for it to finish. Meanwhile it records the true drive speeds
 (crane_sim's /crane_sim/true_state, across the link) and prints one ``RESULT {json}`` line: the largest drive speed
 from 0.3 s after the truth came back until the operator's first call, the recovery's replies and the goal's outcome.
-Exit 0 when the goal finished, 1 otherwise.
+Exit 0 when the goal finished, 1 otherwise. With a path argument it also writes the run as a CSV with the
+bringup's columns (crane_sc.bringup.report; t from the plan's start, the truth, the estimate and the command in
+force at each true sample; the columns it cannot know are NaN) for docs/partition_plot.py, and prints
+``PLAN_START <wall s>``.
 """
 from __future__ import annotations
 
+import csv
 import json
+import math
+import re
 import sys
 import time
 
@@ -21,6 +27,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
+from std_msgs.msg import Float64MultiArray
+
+from crane_sc.bringup.recorder import CSV_COLUMNS
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
 from two_host_observer import DiagLog
 
@@ -33,13 +42,24 @@ def main() -> int:
     ex = SingleThreadedExecutor()
     ex.add_node(node)
     status, truth, speed = [], [], [0.0]
+    rows, est, cmd = [], [math.nan] * 3, [math.nan] * 2   # the CSV's rows; the latest estimate and command
+
+    def on_truth(m):
+        now = time.time()
+        truth.append((now, abs(m.velocity[0]), abs(m.velocity[1])))
+        rows.append([now] + [math.nan] * 4 + list(m.position[:3]) + list(m.velocity[:3]) + est + cmd
+                    + [math.nan] * 2)
+
+    def on_estimate(m):
+        speed[0] = abs(m.velocity[0])
+        est[:] = list(m.position[:3])
+
     node.create_subscription(String, "/crane/plan_status", lambda m: status.append(m.data),
                              subscription_qos("plan_status"))
-    node.create_subscription(JointState, "/crane_sim/true_state",
-                             lambda m: truth.append((time.time(), abs(m.velocity[0]), abs(m.velocity[1]))),
-                             subscription_qos("true_state"))
-    node.create_subscription(JointState, "/crane/state_estimate", lambda m: speed.__setitem__(0, abs(m.velocity[0])),
-                             subscription_qos("state_estimate"))
+    node.create_subscription(JointState, "/crane_sim/true_state", on_truth, subscription_qos("true_state"))
+    node.create_subscription(JointState, "/crane/state_estimate", on_estimate, subscription_qos("state_estimate"))
+    node.create_subscription(Float64MultiArray, "/velocity_controller/commands",
+                             lambda m: cmd.__setitem__(slice(None), list(m.data[:2])), subscription_qos("commands"))
     request = node.create_publisher(String, "/crane/trajectory_request", publisher_qos("trajectory_request"))
     goal = node.create_publisher(PointStamped, "/crane/goal", publisher_qos("goal"))
     enable = node.create_client(SetBool, "/feedback_controller/enable")
@@ -116,6 +136,15 @@ def main() -> int:
     except TimeoutError as exc:
         result["timeout"] = str(exc)
     result.update(diag.as_dict())
+    start = next((float(m.group(1)) for m in map(re.compile(r"starts at t = (\d+\.\d+) s").search, status) if m),
+                 None)
+    if len(sys.argv) > 1 and start is not None:
+        print(f"PLAN_START {start:.3f}", flush=True)
+        with open(sys.argv[1], "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(CSV_COLUMNS)
+            for r in rows:
+                w.writerow([f"{r[0] - start:.10g}"] + [f"{x:.10g}" for x in r[1:]])
     print("RESULT " + json.dumps(result), flush=True)
     ex.shutdown()
     node.destroy_node()
