@@ -51,9 +51,11 @@ re-initialisation without ``at_rest`` the swing is *ambiguous*: a mirrored filte
 whenever the trolley accelerates, their measurement log-likelihoods are summed, and at ``decide_llr`` the more
 likely one wins. While ambiguous the published swing uncertainty is sqrt(sigma^2 + A^2), A the swing amplitude
 sqrt(phi^2 + phi'^2 l / g) (the spread of the two mirror images over the cycle), so consumers see an unknown
-swing. A swing too small to matter (amplitude below 2 sigma) is not
-ambiguous. *Unverified* (foreign commands, load-cell fault) publishes UNKNOWN_SWING_STD. The controller tracks
-and damps only on a known swing (crane_sc.nodes.feedback_supervisor).
+swing. A swing too small to matter (amplitude below 2 sigma, sigma below half the unknown one) is not
+ambiguous - once the trolley moved, or after a whole swing period of it under a standing trolley: a
+re-initialised filter's amplitude grows from zero and passes below 2 sigma on the way. *Unverified* (foreign
+commands, load-cell fault, drives that do not follow the commands) publishes UNKNOWN_SWING_STD. The controller
+tracks and damps only on a known swing (crane_sc.nodes.feedback_supervisor).
 
 The first initialisation takes ``at_rest_first`` (the operator's word that the load hangs still) - which a
 restarted estimator repeats whatever the load does. So the claim is checked, passively, while the trolley stands:
@@ -219,6 +221,8 @@ class EstimatorRuntime:
         self._spare = None                # SwingEstimator for a silence predicted as the driver's watchdog saw it
         self._snap_t = None               # stamp of the filter kept in _spare (the start of the silence)
         self._llr = 0.0                   # log-likelihood of main minus mirror, while ambiguous
+        self._small_since = None          # stamp since which the ambiguous swing is below its uncertainty
+        self._probed = False              # the trolley moved since the swing became ambiguous
         self.events = []                  # (level, text) for the node to log once; drained by the node
         self.diverged = 0
         self._rest_check = None           # RestCheck of an initialisation 'at rest', while it runs
@@ -705,6 +709,7 @@ class EstimatorRuntime:
         self._predicted_run = self._gated_run = 0
         self.initialised += 1
         self.ambiguous, self._mirror, self._llr = not (first_at_rest or measured), None, 0.0
+        self._small_since, self._probed = None, False
         self._rest_check = RestCheck(t) if first_at_rest and not measured else None
         self._event("info", f"filter initialised at t = {t * 1e-9:.3f} s, s = {pos[0]:.4f} m, l = {pos[1]:.4f} m"
                     + (f", phi = {self._swing:.4f} rad (swing sensor)" if measured else
@@ -715,6 +720,7 @@ class EstimatorRuntime:
         """The swing estimate lost its basis (foreign commands): uncertainty reset, sign to be resolved again."""
         self.ukf.forget_swing(self.cfg.unknown_std)
         self.ambiguous, self._mirror, self._llr = True, None, 0.0
+        self._small_since, self._probed = None, False
 
     # ------------------------------------------------------------------------------------------ swing sign
     def _resolve_swing(self) -> None:
@@ -726,9 +732,21 @@ class EstimatorRuntime:
         y, v, std = est.y, est.v, est.std
         omega2 = self.ukf.p.g / y[1]
         amplitude = math.sqrt(y[2] ** 2 + v[2] ** 2 / omega2)
+        u = est._u if est._u is not None else (0.0, 0.0)
+        if abs(u[0]) >= 1e-3 or abs(v[0]) >= 1e-3:
+            self._probed = True   # the trolley moved: the swing's effect on the measurements is first order
         if amplitude < 2.0 * std[2] and std[2] < 0.5 * self.cfg.unknown_std[2]:
-            self._decided("the swing is below its uncertainty (no sign to resolve)")
-            return
+            # under a trolley that has stood since the swing became unknown, for a whole swing period: the
+            # re-initialised filter's amplitude grows from zero (the rope force sees the swing only to second
+            # order) and was below twice its uncertainty for a moment on the way - it then locked onto the mirror
+            # image of a 5 deg swing with a confident 0.4 deg
+            if self._small_since is None:
+                self._small_since = self.t_ns
+            if self._probed or (self.t_ns - self._small_since) * 1e-9 >= 2.0 * math.pi / math.sqrt(omega2):
+                self._decided("the swing is below its uncertainty (no sign to resolve)")
+                return
+        else:
+            self._small_since = None
         if self._mirror is None:
             self._mirror = _copy(est)
             self._mirror.assign(est, mirrored=True)
@@ -737,7 +755,6 @@ class EstimatorRuntime:
         l_main, l_mirror = est.log_likelihood(), self._mirror.log_likelihood()
         if l_main is not None and l_mirror is not None:
             self._llr += l_main - l_mirror
-        u = est._u if est._u is not None else (0.0, 0.0)
         still = abs(u[0]) < 1e-3 and abs(v[0]) < 1e-3   # symmetric phase: nothing tells the images apart
         if self._llr >= self.cfg.decide_llr:
             self._decided(f"swing side resolved (log-likelihood ratio {self._llr:.1f})")
@@ -751,7 +768,7 @@ class EstimatorRuntime:
             self._mirror.assign(est, mirrored=True)
 
     def _decided(self, why: str) -> None:
-        self.ambiguous, self._mirror, self._llr = False, None, 0.0
+        self.ambiguous, self._mirror, self._llr, self._small_since = False, None, 0.0, None
         self.counts["swing_decisions"] += 1
         self._event("info", why)
 

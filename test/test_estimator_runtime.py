@@ -460,3 +460,24 @@ def test_drives_faster_or_slower_than_the_model_are_not_taken_for_drives_that_do
     run = Run(true=P.with_(tau_s=factor * P.tau_s, tau_l=factor * P.tau_l))
     _ramp(run, lambda k: (0.8, -0.6) if k < 60 else (-0.8, 0.6), 120)
     assert run.rt.counts["drives_not_following"] == 0 and run.rt.swing_verified
+
+
+@pytest.mark.parametrize("seed, phi0", [(1, 0.093), (0, -0.093), (4, 0.093)])
+def test_a_converging_swing_estimate_is_not_taken_for_a_swing_too_small_to_have_a_side(seed, phi0):
+    """Found after a 1 s cut across two hosts (the load swinging 5.3 deg on 4.34 m under a standing trolley, the
+    filter re-initialised with the swing unknown): while the filter's amplitude still grew from zero it was below
+    twice its uncertainty for a moment, the runtime decided 'no sign to resolve', and the filter locked onto the
+    mirror image with a confident 0.4 deg; the damped hold then fed the true swing to 8.5 deg while the estimate
+    showed -2 deg, and resync and a new goal ran on it. A swing too small to have a side must stay so for a swing
+    period; after a probe the estimate is the true swing."""
+    run = Run((14.36, 4.34, phi0), seed=seed, at_rest_first=False)
+    for _ in range(600):
+        est = run.step()
+    assert run.rt.ambiguous and est.std[2] > 0.05, (est.y[2], run.phi, est.std)   # both images still possible
+    for k in range(80):   # a probe: out 10 cm and back
+        est = run.step((0.3 * math.sin(2 * math.pi * k / 80), 0.0)) or est
+    err = 0.0
+    for _ in range(300):
+        est = run.step() or est
+        err = max(err, abs(est.y[2] - run.phi))
+    assert not run.rt.ambiguous and math.degrees(err) < 1.0, (math.degrees(err), est.std)

@@ -259,6 +259,9 @@ def test_after_a_one_second_partition_the_crane_stays_and_the_documented_steps_b
         assert "watchdog" in ctl.output and re.search(_DRIVER_STOP, sim.output), ctl.output[-3000:]
         assert r["max_drive_speed_after_return"] is not None and r["max_drive_speed_after_return"] < 2e-3, r
         assert code == 0 and r["goal"].startswith("finished"), (r, ctl.output[-3000:])
+        # the load was really at rest when the estimate said so (found: the re-initialised filter had locked onto
+        # the mirror image, the damped hold fed the true swing to 8.5 deg, and resync and the goal ran on it)
+        assert r["true_swing_at_resync_deg"] is not None and r["true_swing_at_resync_deg"] < 1.0, r
         # both sides learnt of the lost peer from DDS too, and the control side said the driver was lost
         assert int(dds["crane_sim"]["commands DDS liveliness lost"]) >= 1, dds
         assert int(dds["swing_estimator"]["joint_states DDS liveliness lost"]) >= 1, dds

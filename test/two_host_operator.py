@@ -123,6 +123,10 @@ def main() -> int:
                 raise TimeoutError(f"resync refused for 60 s: {replies[-1]}")
             wait(0.25)
         result["recovery"] = replies[:3] + [f"resync: {r.message}"]
+        # the true swing over the last 5 s before the resync held the reference: what the estimate called rest
+        t_resync = time.time()
+        phis = [abs(row[7]) for row in rows if t_resync - 5.0 <= row[0] <= t_resync]
+        result["true_swing_at_resync_deg"] = math.degrees(max(phis)) if phis else None
         end = time.monotonic() + 10.0   # the feedforward restarts from the held reference first
         while not (e := call(enable, SetBool.Request(data=True))).success and time.monotonic() < end:
             wait(0.1)
