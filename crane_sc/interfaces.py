@@ -40,7 +40,8 @@ from .registry import NODE_NAMES as _REGISTERED
 __all__ = [
     "QosIntent", "TopicSpec", "TOPICS", "topic", "NODE_NAMES",
     "REFERENCE_JOINTS", "REFERENCE_POINTS", "FEEDFORWARD_JOINTS", "FEEDFORWARD_EFFORT", "ESTIMATE_JOINTS",
-    "COMMAND_JOINTS", "MEASURED_JOINTS", "STATUS_EVENTS", "REQUEST_GRAMMAR", "DIAGNOSTIC_HARDWARE_ID",
+    "COMMAND_JOINTS", "MEASURED_JOINTS", "STATUS_EVENTS", "CONTROLLER_STATES", "REQUEST_GRAMMAR",
+    "DIAGNOSTIC_HARDWARE_ID",
     "QOS_STREAM", "QOS_SENSOR_PUB", "QOS_SENSOR_SUB", "QOS_COMMAND_PUB", "QOS_COMMAND_SUB", "QOS_REQUEST",
     "QOS_STATUS", "QOS_LIMITS", "QOS_LIMITS_SUB", "QOS_DIAGNOSTICS", "QOS_CLOCK", "Rejected", "rejection_kinds",
 ]
@@ -73,7 +74,18 @@ STATUS_EVENTS = {
     "refused": "malformed, out of range or infeasible; the reference keeps its previous plan (or rest)",
     "superseded": "a newer goal arrived before this plan was installed",
     "finished": "the reference reached the plan's goal and the estimated load is there (planning.goal_tolerance)",
-    "failed": "the reference reached the plan's goal but the estimated load is not there (or unknown)",
+    "failed": "the reference reached the plan's goal but the estimated load is not there (or unknown), or the "
+              "controller stopped while the plan ran",
+    "waiting": "held while the controller does not track (/crane/controller_state): planned once it tracks "
+               "(~/enable), refused after planning.hold_time",
+}
+
+#: States of the feedback controller on /crane/controller_state ('<state>: <reason>').
+CONTROLLER_STATES = {
+    "tracking": "the controller follows the feedforward",
+    "stopping": "a stop is in progress (swing-aware or the ramp)",
+    "stopped": "the command is zero (or the damped hold); nothing moves the crane until ~/enable",
+    "armed": "stopped, autostart: tracking starts with the first consistent inputs",
 }
 
 #: Grammar of /crane/trajectory_request (whitespace separated, case-insensitive; the load must be at rest).
@@ -162,6 +174,10 @@ _TOPIC_LIST = (
               ("operator",), ("trajectory_generator",), "see REQUEST_GRAMMAR"),
     TopicSpec("plan_status", "/crane/plan_status", "std_msgs/msg/String", QOS_STATUS, QOS_STATUS,
               ("trajectory_generator",), ("operator",), "'<event> <plan id>: <details>', events STATUS_EVENTS"),
+    TopicSpec("controller_state", "/crane/controller_state", "std_msgs/msg/String", QOS_STATUS, QOS_STATUS,
+              ("feedback_controller",), ("trajectory_generator", "operator"),
+              "'<state>: <reason>' (or '<state>' alone), states CONTROLLER_STATES; at start and on every change "
+              "(latched)"),
     TopicSpec("joint_states", "/joint_states", "sensor_msgs/msg/JointState", QOS_SENSOR_PUB, QOS_SENSOR_SUB,
               ("driver", "crane_sim"), ("swing_estimator",),
               "trolley s (m, m/s), hoist = rope length l (m, m/s), optionally swing = rope angle phi of a swing "

@@ -93,3 +93,53 @@ def test_resync_only_at_rest_with_a_known_swing():
     assert rt.counts["accepted"] == 0   # (a resync is no plan)
     stale = Estimate(T0, (12.0, 5.0, 0.0), (0.0,) * 3, None)
     assert rt.on_estimate(T0 + 10**9, stale) == "stamp too far from the clock"
+
+
+def test_a_plan_waits_for_a_controller_that_does_not_track_and_is_refused_if_it_never_does():
+    """Issue 14: a plan sent before ~/enable was accepted, streamed and reported while the crane stood still. With
+    the controller's state known (/crane/controller_state) a goal or request waits while the controller does not
+    track - up to planning.hold_time, for an ~/enable whose state is still on its way - then is refused with the
+    reason; a newer one supersedes a waiting one; an armed controller (autostart) or an unknown one (none of
+    crane_sc's) does not hold anything."""
+    rt = _runtime(**{"planning.hold_time": 1.0})
+    rt.on_tick(T0)
+    assert rt.admit(T0, 1, "request 'paper1'", ("request", "paper1"), True)          # no controller state yet
+    rt.on_controller_state(T0, "stopped: disabled (waiting for ~/enable)")
+    assert not rt.admit(T0, 2, "request 'paper1'", ("request", "paper1"), True)
+    assert rt.drain_statuses()[-1] == ("waiting", 2, "request 'paper1': the controller does not track (stopped: "
+                                       "disabled (waiting for ~/enable)); it is planned once it tracks "
+                                       "(~/enable), refused after 1 s")
+    assert rt.release(T0 + 500 * MS) is None
+    assert not rt.admit(T0 + 500 * MS, 3, "goal (12.000, 6.000) m", ("goal", (12.0, 6.0)), False)
+    assert ("superseded", 2, "request 'paper1': a newer goal or request arrived first") in rt.drain_statuses()
+    rt.on_controller_state(T0 + 600 * MS, "tracking: ~/enable")
+    assert rt.release(T0 + 610 * MS) == (3, "goal (12.000, 6.000) m", ("goal", (12.0, 6.0)), False)
+    assert rt.release(T0 + 620 * MS) is None
+    # never tracking: refused when the hold time is over, with the controller's reason
+    rt.on_controller_state(T0 + 700 * MS, "stopped: watchdog: state estimate older than 0.1 s")
+    assert not rt.admit(T0 + 700 * MS, 4, "request 'paper2'", ("request", "paper2"), True)
+    assert rt.release(T0 + 1600 * MS) is None and rt.release(T0 + 1800 * MS) is None
+    event, pid, text = rt.drain_statuses()[-1]
+    assert (event, pid) == ("refused", 4) and "the controller did not track within 1 s" in text \
+        and "watchdog" in text and rt.counts["refused"] == 1
+    rt.on_controller_state(T0 + 2000 * MS, "armed: autostart")
+    assert rt.admit(T0 + 2000 * MS, 5, "request 'paper1'", ("request", "paper1"), True)
+
+
+def test_a_plan_the_controller_stops_in_fails_at_once_and_only_once():
+    """The controller stops while a plan runs (a fault, ~/stop): the plan is reported failed at once with the
+    controller's reason (it used to be reported at its end, from where the estimate put the load)."""
+    rt = _runtime()
+    rt.on_controller_state(T0, "tracking: ~/enable")
+    rt.on_tick(T0)
+    pid, start = _plan(rt, T0 + MS, "request", "paper1")
+    for k in range(1, 200):
+        rt.on_tick(T0 + k * DT)
+    rt.drain_statuses()
+    rt.on_controller_state(T0 + 200 * DT, "stopping: watchdog: state estimate older than 0.1 s; swing-aware stop")
+    assert rt.drain_statuses() == [("failed", pid, "the controller stopped while the plan ran (stopping: watchdog: "
+                                                    "state estimate older than 0.1 s; swing-aware stop)")]
+    rt.on_controller_state(T0 + 201 * DT, "stopped: watchdog: state estimate older than 0.1 s")
+    for k in range(200, 1200):   # to the plan's end (10 s): no second outcome
+        rt.on_tick(T0 + k * DT)
+    assert not any(e in ("finished", "failed") for e, _, _ in rt.drain_statuses()) and rt.counts["failed"] == 1

@@ -6,7 +6,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
@@ -239,15 +239,22 @@ def test_stop_and_enable_services(ros):  # noqa: F811
     steps = offline_run("lqr", K0 + 500)
     # no autostart: starts disabled, commands held at zero; the plain stop (the damped hold: test_faults.py)
     rig = Rig(ros, mode="lqr", **{"stop.damp_swing": False, "stop.swing_aware": False})
+    # /crane/controller_state, latched: a reader that comes later still gets the state (issue 14)
+    states = ros.recorder(String, "/crane/controller_state", subscription_qos("controller_state"))
+    assert ros.wait_for(lambda: len(states.msgs) == 1)
+    assert states.msgs[0].data == "stopped: disabled (waiting for ~/enable)", states.msgs[0].data
     for ff, est, _ in steps[:5]:
         assert np.all(rig.step(ff, est) == 0.0)
     res = rig.call(rig.enable_cli, SetBool.Request(data=True))
     assert res.success, res.message
+    assert ros.wait_for(lambda: states.msgs[-1].data == "tracking"), [m.data for m in states.msgs]
     for ff, est, u_ref in steps[5:K0 + 400]:
         u = rig.step(ff, est)
     assert abs(u[0]) > 0.3
     res = rig.call(rig.stop_cli, Trigger.Request())
     assert res.success and rig.node.supervisor.state == "stopped" and not rig.node.supervisor.faulted
+    assert ros.wait_for(lambda: states.msgs[-1].data.startswith("stopped: stopped by ~/stop")), \
+        [m.data for m in states.msgs]
     prev, last = u, steps[K0 + 399][1]
     for ff, _, _ in steps[K0 + 400:K0 + 460]:        # inputs keep coming: ramp to zero, stay stopped
         # the crane of this test stops where it is (an estimate frozen at the last position, at rest)

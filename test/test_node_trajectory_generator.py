@@ -397,3 +397,30 @@ def test_goals_the_travel_guard_cannot_reach_are_refused(rig):
     assert "within 0.05 m of a rail end" in rig.wait_status("refused 1")
     rig.goal(19.95, 11.95)
     assert "accepted 2" in rig.wait_status("accepted 2")
+
+
+def test_a_plan_waits_for_the_controller_to_track_and_is_refused_if_it_does_not(ros):  # noqa: F811
+    """Issue 14: a plan sent before ~/enable was accepted, streamed and reported while the crane stood still. With
+    the controller's latched state on /crane/controller_state: a request waits while it is stopped, is refused
+    after planning.hold_time (sim time) with the controller's reason, and one that waits while the controller
+    comes to track is planned then; a stop while the plan runs fails it at once."""
+    rig = Rig(ros, **{"planning.hold_time": 0.5})
+    state = ros.publisher(String, "/crane/controller_state", publisher_qos("controller_state"))
+    assert ros.wait_matched(state)
+    state.publish(String(data="stopped: disabled (waiting for ~/enable)"))
+    rig.tick()
+    assert ros.wait_for(lambda: rig.gen.runtime.controller is not None)
+    rig.request("paper1")
+    assert "the controller does not track" in rig.wait_status("waiting 1")
+    rig.run_until(lambda: any(m.data.startswith("refused 1") for m in rig.status.msgs), 60)
+    refused = rig.wait_status("refused 1")
+    assert "did not track within 0.5 s" in refused and "waiting for ~/enable" in refused, refused
+    rig.request("paper1")
+    rig.wait_status("waiting 2")
+    state.publish(String(data="tracking: ~/enable"))
+    assert ros.wait_for(lambda: rig.gen.runtime.controller[0] == "tracking")
+    rig.run_until(lambda: any(m.data.startswith("accepted 2") for m in rig.status.msgs), 30)
+    rig.wait_status("accepted 2")
+    rig.tick(50)
+    state.publish(String(data="stopping: ~/stop; swing-aware stop"))
+    assert "the controller stopped while the plan ran (stopping: ~/stop" in rig.wait_status("failed 2")

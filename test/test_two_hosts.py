@@ -102,7 +102,8 @@ def test_a_bad_network_tracks_or_stops_safely_and_never_moves_the_crane_by_itsel
     filter's phantom swing (its predictions had used commands the drives never got)."""
     with TwoHosts() as hosts:
         sim = _driver(hosts)
-        run = _bringup(hosts, tmp_path, "--one-process")
+        # (a stop fails the plan at once: the bringup records the stop to its end and 3 s more)
+        run = _bringup(hosts, tmp_path, "--one-process", "--settle", "3")
         m = run.wait_line(_START, 40.0)
         assert m, run.output
         # the loss from the plan's start on: under 10 % loss DDS's endpoint discovery can miss an announcement and

@@ -1,7 +1,8 @@
 """The operator on the control host for test_two_hosts (started there with ``ip netns exec``; no ros2 CLI).
 
 Enables the controller, sends paper1 and prints ``AT_SPEED <wall s>`` once the trolley runs at 0.5 m/s (the test
-then cuts the link). After the plan's end it recovers the way docs/deployment.md tells a user: ``~/resync`` on
+then cuts the link). After the plan's outcome (failed at once when the controller stops) and 5 s of the truth
+after the link came back it recovers the way docs/deployment.md tells a user: ``~/resync`` on
 trajectory_generator polled every 0.25 s, ``~/damp`` on feedback_controller once while the resync is refused for
 the swing, then ``~/enable`` and a new goal, and waits for it to finish. Meanwhile it records the true drive speeds
 (crane_sim's /crane_sim/true_state, across the link) and prints one ``RESULT {json}`` line: the largest drive speed
@@ -101,10 +102,16 @@ def main() -> int:
         spin_until(lambda: speed[0] > 0.5, 30.0, "the trolley at speed")
         print(f"AT_SPEED {time.time():.3f}", flush=True)
         spin_until(lambda: outcome(n0) is not None, 60.0, "the end of paper1")
-        result["paper1"] = outcome(n0)
-        # the truth's return after the cut: the first sample after a gap of more than 0.5 s
-        t = [r[0] for r in truth]
-        back = next((t[i] for i in range(1, len(t)) if t[i] - t[i - 1] > 0.5), None)
+        result["paper1"] = outcome(n0)   # (failed at once when the controller stops: the cut may still last)
+
+        def returned():
+            """The truth's return after the cut: the first sample after a gap of more than 0.5 s."""
+            t = [r[0] for r in truth]
+            return next((t[i] for i in range(1, len(t)) if t[i] - t[i - 1] > 0.5), None)
+
+        # 5 s of the truth after the link came back, before anything is called: the crane must not move by itself
+        spin_until(lambda: returned() is not None and time.time() - returned() > 5.0, 30.0, "the truth back")
+        back = returned()
         t_call = time.time()
         result["truth_back_s_before_recovery"] = None if back is None else t_call - back
         after = [max(r[1], r[2]) for r in truth if back is not None and back + 0.3 <= r[0] <= t_call]

@@ -4,7 +4,8 @@ Phases: start (the five nodes, crane_sc.bringup.processes; ``--one-process``: al
 process, crane_sc.nodes.one_process), readiness (discovery counts of every stream, then data
 on the feedforward and estimate streams, then ``/feedback_controller/enable`` until it reports tracking - waits
 on events, never fixed sleeps), plan (``--trajectory`` as /crane/trajectory_request or ``--goal`` as /crane/goal;
-the generator's /crane/plan_status must say ``accepted``), record until the plan ``finished`` plus ``--settle``
+the generator's /crane/plan_status must say ``accepted``), record until the plan ``finished`` (or ``failed``, and
+the controller's stop has ended) plus ``--settle``
 (or ``--duration`` after acceptance; node clock, so sim time under ``--sim-time``), stop every process, evaluate
 (crane_sc.bringup.recorder) and write CSV + JSON + PNG; ``--bag DIR`` also records every crane topic into a
 rosbag2 bag (crane_sc.bringup.bag). A hard wall-clock ``--deadline`` bounds everything;
@@ -348,6 +349,9 @@ class _Run:
             print(f"crane_bringup: {end}", flush=True)
             if end.startswith("failed"):
                 self.plan_failed = end
+                # failed at once when the controller stopped: record the stop to its end
+                self.spin_until(lambda: not str(rec.controller_state).startswith("stopping"), 60.0,
+                                "the controller's stop to end", clock="node")
             t_stop = rec.get_clock().now().nanoseconds + int(args.settle * 1e9)
             self.spin_until(lambda: rec.get_clock().now().nanoseconds >= t_stop, args.settle * 10 + 60,
                             "the settle time", clock="node")

@@ -143,6 +143,11 @@ class GraphRecorder(CraneNode):
                 self.subs[key] = bag.subscribe(self, topic(key), cb, qos)
             else:
                 self.subs[key] = self.create_subscription(typ, topic(key).name, cb, qos)
+        self.controller_state = None   # the controller's latest /crane/controller_state (not a readiness stream)
+        if topics is None or "controller_state" in topics:
+            self.create_subscription(String, topic("controller_state").name,
+                                     lambda m: setattr(self, "controller_state", m.data),
+                                     subscription_qos("controller_state"))
         if bag is not None:
             bag.attach(self)      # the topics the evaluation does not need, for the bag only
 

@@ -7,6 +7,9 @@ lqr: u = u_d - K [y~; v~], K scheduled on the desired rope length; smc: Eq. 42),
 travel-limited. The state machine (matching, tracking / stopping / stopped, watchdog, supervision, swing-aware
 stops, damping) is crane_sc.nodes.feedback_supervisor; this module is its ROS surface.
 
+State: /crane/controller_state (std_msgs/String, latched) ``<state>: <reason>`` (crane_sc.interfaces
+CONTROLLER_STATES), at start and on every change; the trajectory generator holds plans while it is not tracking.
+
 Services: ``~/enable`` (std_srvs/SetBool; true starts tracking, refused with the reason when an input is stale,
 the estimate is far from the desired state, its swing is unknown or another node publishes commands; false =
 stop), ``~/stop`` (std_srvs/Trigger: a controlled stop, swing-aware where the inputs allow it, else the ramp; the
@@ -31,7 +34,7 @@ import time
 
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
@@ -92,6 +95,10 @@ class FeedbackController(CraneNode):
         self.create_service(SetBool, "~/enable", self._srv_enable)
         self.create_service(Trigger, "~/damp", self._srv_damp)
         self._reported = (self.supervisor.state, self.supervisor.reason)   # what was logged last (_report)
+        self.pub_state = self.create_publisher(String, v["topics.controller_state"],
+                                               publisher_qos("controller_state"))
+        self._state_sent = None
+        self._send_state()
         self.diag = NodeDiagnostics(self, v["topics.diagnostics"], _COUNTERS, v["diagnostics.period"],
                                     extra=self._diag_extra)
         self.monitor = self.diag.loop("estimate callback", self.dt_ns * 1e-9)
@@ -240,9 +247,19 @@ class FeedbackController(CraneNode):
         return tuple(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in self.get_publishers_info_by_topic(topic)
                      if (i.node_name, i.node_namespace) != me) or ("unknown",)
 
+    def _send_state(self) -> None:
+        """/crane/controller_state when the state, its reason or the arming changed (a tuple compare per call)."""
+        sup = self.supervisor
+        now = (sup.state, sup.reason, sup.armed)
+        if now != self._state_sent:
+            self._state_sent = now
+            state = "armed" if sup.armed else sup.state
+            self.pub_state.publish(String(data=state if sup.reason == state else f"{state}: {sup.reason}"))
+
     def _report(self) -> None:
         """Log every change of state or reason once (a trip seen in any callback; issue 10, case 12)."""
         sup = self.supervisor
+        self._send_state()
         now = (sup.state, sup.reason)
         if now == self._reported:
             return
@@ -303,6 +320,7 @@ class FeedbackController(CraneNode):
         else:
             self.get_logger().warn(f"~/damp refused: {response.message}")
         self._reported = (self.supervisor.state, self.supervisor.reason)
+        self._send_state()
         return response
 
     def _srv_enable(self, request, response):
@@ -312,6 +330,7 @@ class FeedbackController(CraneNode):
         else:
             response.success, response.message = self.supervisor.enable(self.get_clock().now().nanoseconds)
         self._reported = (self.supervisor.state, self.supervisor.reason)
+        self._send_state()
         if response.success:   # (rclpy loggers refuse two severities from one call site)
             self.get_logger().info(f"~/enable {request.data}: {response.message}")
         else:

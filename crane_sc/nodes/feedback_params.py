@@ -113,7 +113,7 @@ SPECS = (
     *CRANE_SPECS, *LIMIT_SPECS, *DRIVER_SPECS, *NETWORK_SPECS,
     topic_spec("feedforward"), topic_spec("state_estimate"), topic_spec("disturbance_estimate"),
     topic_spec("drive_estimate"), topic_spec("commands"),
-    topic_spec("limits"), topic_spec("diagnostics"),
+    topic_spec("limits"), topic_spec("diagnostics"), topic_spec("controller_state"),
 )
 
 #: Parameters the feedback law is built from: they change only while stopped.

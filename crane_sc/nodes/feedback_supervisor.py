@@ -206,6 +206,11 @@ class FeedbackSupervisor:
         return self.law.limiter.previous
 
     @property
+    def armed(self) -> bool:
+        """Stopped with ``autostart`` armed: tracking starts with the first consistent inputs."""
+        return self.state == STOPPED and self._armed
+
+    @property
     def moving(self) -> bool:
         """Tracking or stopping: the controller is responsible for a crane in motion."""
         return self.state in (TRACKING, STOPPING)

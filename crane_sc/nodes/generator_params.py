@@ -44,10 +44,13 @@ SPECS = (
               "rad (an unknown swing is no rest)", (1e-6, 10.0)),
     ParamSpec("planning.goal_tolerance", 0.05, "m: a plan is reported finished when the estimated load is this "
               "close to its goal at the end, else failed", (1e-4, 10.0)),
+    ParamSpec("planning.hold_time", 2.0, "s a goal or request waits while the feedback controller does not track "
+              "(/crane/controller_state; an ~/enable whose state is on its way) before it is refused",
+              (0.0, 60.0)),
     DIAGNOSTICS_SPEC, *REALTIME_SPECS,
     *CRANE_SPECS, *LIMIT_SPECS,
     topic_spec("reference"), topic_spec("goal"), topic_spec("trajectory_request"), topic_spec("plan_status"),
-    topic_spec("state_estimate"), topic_spec("limits"), topic_spec("diagnostics"),
+    topic_spec("state_estimate"), topic_spec("limits"), topic_spec("diagnostics"), topic_spec("controller_state"),
 )
 
 def planning_options(v: dict) -> PlanningOptions:

@@ -11,6 +11,12 @@
   needs rest (a goal re-plans smoothly while moving). A newer goal supersedes one still being planned.
 - Outcome: when the reference reaches the end of a plan it is ``finished`` if the latest state estimate (younger
   than resync.estimate_timeout) puts the load within planning.goal_tolerance of the goal, else ``failed``.
+- Controller (``on_controller_state``, /crane/controller_state): while the feedback controller is known not to
+  track, a goal or request waits (``admit``, status ``waiting``) up to planning.hold_time for it to track (an
+  ~/enable whose state message is still on its way) and is then planned (``release``) or refused with the
+  controller's reason; a newer one supersedes a waiting one. An armed controller (autostart) or none known (not
+  crane_sc's) holds nothing. A controller that stops while a plan runs fails that plan at once (no outcome at
+  its end).
 - ``resync``: hold the reference where the load rests now (after a stop away from the plan), only with a recent
   estimate of a load at rest (its speed and the peak speed of its swing below resync.max_speed, its swing known).
 
@@ -48,6 +54,9 @@ class GeneratorRuntime:
         self.counts = dict.fromkeys(COUNTERS, 0)
         self.statuses = []           # (event, plan id, text), drained by the node
         self.last_status = ""
+        self.controller = None       # (state, text) of the controller's last /crane/controller_state, None: unknown
+        self.held = None             # (deadline ns, pid, what, job, need_rest) of the request waiting for it
+        self._failed = set()         # plans failed before their end (the controller stopped): no outcome then
 
     def configure(self, v: dict) -> None:
         """The values that may change at run time."""
@@ -95,6 +104,9 @@ class GeneratorRuntime:
         finished = self.planner.advance(t_ns)
         ref = ReferenceSample(t_ns, self.planner.samples(t_ns, self.dt_ns, 3))
         for pid in finished:
+            if pid in self._failed:
+                self._failed.discard(pid)
+                continue
             self._outcome(pid, ref.points[0][0], t_ns)
         self.counts["published"] += 1
         return ref
@@ -147,6 +159,55 @@ class GeneratorRuntime:
         # swing the load stands still for an instant, far from where it will hang at rest
         swing = y[1] * math.hypot(math.sqrt(self.crane.g / y[1]) * y[2], v[2])
         return arrival, (x2, z2), math.hypot(dx2, dz2), swing
+
+    # ------------------------------------------------------------------------------------------ the controller
+    def on_controller_state(self, now_ns: int, text: str) -> None:
+        """The feedback controller's state ('<state>: <reason>', crane_sc.interfaces.CONTROLLER_STATES); a stop
+        fails the plans that run or wait to start at once."""
+        state = text.partition(":")[0].strip()
+        self.controller = (state, text)
+        if state in ("stopping", "stopped"):
+            for pid in self.planner.plan_ids(now_ns):
+                if pid not in self._failed:
+                    self._failed.add(pid)
+                    self.status("failed", pid, f"the controller stopped while the plan ran ({text})")
+
+    def _not_tracking(self) -> str | None:
+        """The controller's state text while it is known not to track (armed: it will), else None."""
+        if self.controller is None or self.controller[0] in ("tracking", "armed"):
+            return None
+        return self.controller[1]
+
+    def admit(self, now_ns: int, pid: int, what: str, job, need_rest: bool) -> bool:
+        """True: plan ``pid`` now (``schedule``); False: it waits for the controller (module docstring). A
+        waiting one is superseded either way."""
+        if self.held is not None:
+            self.status("superseded", self.held[1], f"{self.held[2]}: a newer goal or request arrived first")
+            self.held = None
+        why = self._not_tracking()
+        if why is None:
+            return True
+        hold = self.values["planning.hold_time"]
+        self.held = (now_ns + int(round(hold * 1e9)), pid, what, job, need_rest)
+        self.status("waiting", pid, f"{what}: the controller does not track ({why}); it is planned once it tracks "
+                                    f"(~/enable), refused after {hold:g} s")
+        return False
+
+    def release(self, now_ns: int):
+        """(pid, what, job, need_rest) of the waiting request to plan now that the controller tracks, else None
+        (refused once planning.hold_time is over)."""
+        if self.held is None:
+            return None
+        deadline, pid, what, job, need_rest = self.held
+        if self._not_tracking() is None:
+            self.held = None
+            return pid, what, job, need_rest
+        if now_ns >= deadline:
+            self.held = None
+            self.status("refused", pid, f"{what}: the controller did not track within "
+                                        f"{self.values['planning.hold_time']:g} s ({self.controller[1]}); call "
+                                        "/feedback_controller/enable first")
+        return None
 
     # ------------------------------------------------------------------------------------------ plans
     def schedule(self, now_ns: int, pid: int, what: str, need_rest: bool):

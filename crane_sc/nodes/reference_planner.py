@@ -129,6 +129,12 @@ class ReferencePlanner:
         with self._lock:
             return bool(self._segments) and self._segments[-1].end_ns > t_ns
 
+    def plan_ids(self, t_ns: int) -> list:
+        """The ids of the plans running or waiting to start at t (in order)."""
+        with self._lock:
+            ids = [seg.plan_id for seg in self._segments if seg.end_ns > t_ns]
+        return list(dict.fromkeys(ids))
+
     def install(self, plan: Plan, start_ns: int) -> None:
         """Run ``plan`` from ``start_ns`` on; what was planned from then on is replaced (the caller made the plan
         start from ``sample(start_ns)``, so z_d stays C4)."""

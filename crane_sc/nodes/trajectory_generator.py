@@ -19,6 +19,11 @@ or rope end than the controller's travel margin (crane_sc.core.params.TRAVEL_MAR
 cannot reach them. Plans are refused while another node's ``limits.*`` are tighter than this node's
 (crane_sc.nodes.limits_sync).
 
+Controller: /crane/controller_state (feedback_controller, latched). While the controller is known not to track, a
+goal or request waits (status ``waiting``) up to ``planning.hold_time`` for it to track (``~/enable``), then it is
+planned, or refused with the controller's state; a stop while a plan runs fails that plan at once. A plan sent
+before ``~/enable`` used to be accepted, streamed and reported while the crane stood still.
+
 Re-synchronisation (std_srvs/Trigger ``~/resync``): after a stop the crane is at rest somewhere off the plan.
 The service drops every plan and holds the reference at rest where the crane's load is now (from
 /crane/state_estimate, Eq. 50), so that tracking resumes from the current state and a new goal is planned from
@@ -84,6 +89,8 @@ class TrajectoryGenerator(CraneNode):
         self.board = LimitsBoard(self, v["topics.limits"], limit_values(v))
         self.create_subscription(JointState, v["topics.state_estimate"], self._on_estimate,
                                  subscription_qos("state_estimate"))
+        self.create_subscription(String, v["topics.controller_state"], self._on_controller_state,
+                                 subscription_qos("controller_state"))
         self.create_service(Trigger, "~/resync", self._on_resync)
         self.diag = NodeDiagnostics(self, v["topics.diagnostics"], _COUNTERS, v["diagnostics.period"],
                                     extra=self._diag_extra)
@@ -133,6 +140,9 @@ class TrajectoryGenerator(CraneNode):
                 jumps = self.runtime.counts["clock_jumps"]
                 for ref in self.runtime.on_tick(now):
                     self.pub_ref.publish(reference_msg(ref, self.dt_ns))
+                held = self.runtime.release(now) if self.runtime.held is not None else None
+                if held is not None:
+                    self._plan(*held)
                 self._flush()
             if self.runtime.counts["clock_jumps"] != jumps:
                 self.get_logger().warn("clock jumped back; plan shifted to continue smoothly",
@@ -183,6 +193,11 @@ class TrajectoryGenerator(CraneNode):
         if self.runtime.on_estimate(now, est) is not None:   # a stale or future estimate must not
             self.diag.count("invalid_messages")                       # decide where to resync
 
+    def _on_controller_state(self, msg: String) -> None:
+        with self._lock:
+            self.runtime.on_controller_state(self.get_clock().now().nanoseconds, str(msg.data))
+            self._flush()
+
     def _on_resync(self, _request, response):
         with self._lock:
             response.success, response.message = self.runtime.resync(self.get_clock().now().nanoseconds)
@@ -206,15 +221,21 @@ class TrajectoryGenerator(CraneNode):
                 self._refuse(pid, f"{what}: limits inconsistent across nodes (set limits.* equal on every node, "
                                   "the /** section of the parameters file): " + "; ".join(wider))
                 return
-            rt = self.runtime
-            prepared = rt.schedule(self.get_clock().now().nanoseconds, pid, what, need_rest)
+            if self.runtime.admit(self.get_clock().now().nanoseconds, pid, what, job, need_rest):
+                self._plan(pid, what, job, need_rest)
             self._flush()
-            if prepared is None:
-                return
-            initial, t_start, generation = prepared
-            t_submit = time.perf_counter()
-            fut = self.worker.submit(plan_job, job[0], job[1], initial, rt.crane, rt.limits, rt.options, self.dt)
-            fut.add_done_callback(lambda f: self._finish_plan(generation, pid, what, f, t_start, t_submit))
+
+    def _plan(self, pid: int, what: str, job: tuple, need_rest: bool) -> None:
+        """Start the planning of an admitted ``job`` (under the lock)."""
+        rt = self.runtime
+        prepared = rt.schedule(self.get_clock().now().nanoseconds, pid, what, need_rest)
+        self._flush()
+        if prepared is None:
+            return
+        initial, t_start, generation = prepared
+        t_submit = time.perf_counter()
+        fut = self.worker.submit(plan_job, job[0], job[1], initial, rt.crane, rt.limits, rt.options, self.dt)
+        fut.add_done_callback(lambda f: self._finish_plan(generation, pid, what, f, t_start, t_submit))
 
     def _finish_plan(self, generation, pid, what, fut, t_start, t_submit) -> None:
         """The planning process answered (runs in the worker pool's thread): install the plan if it is still
