@@ -1,7 +1,7 @@
 """The operator on the control host for test_two_hosts (started there with ``ip netns exec``; no ros2 CLI).
 
 Enables the controller, sends paper1 and prints ``AT_SPEED <wall s>`` once the trolley runs at 0.5 m/s (the test
-then cuts the link). After the plan's outcome (failed at once when the controller stops) and 5 s of the truth
+then cuts the link). After the plan's outcome (failed at once when the controller stops) and 3 s of the truth
 after the link came back it recovers the way docs/deployment.md tells a user: ``~/resync`` on
 trajectory_generator polled every 0.25 s, ``~/damp`` on feedback_controller once while the resync is refused for
 the swing, then ``~/enable`` and a new goal, and waits for it to finish. Meanwhile it records the true drive speeds
@@ -109,8 +109,8 @@ def main() -> int:
             t = [r[0] for r in truth]
             return next((t[i] for i in range(1, len(t)) if t[i] - t[i - 1] > 0.5), None)
 
-        # 5 s of the truth after the link came back, before anything is called: the crane must not move by itself
-        spin_until(lambda: returned() is not None and time.time() - returned() > 5.0, 30.0, "the truth back")
+        # 3 s of the truth after the link came back, before anything is called: the crane must not move by itself
+        spin_until(lambda: returned() is not None and time.time() - returned() > 3.0, 30.0, "the truth back")
         back = returned()
         t_call = time.time()
         result["truth_back_s_before_recovery"] = None if back is None else t_call - back

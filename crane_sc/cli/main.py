@@ -1,28 +1,38 @@
-"""``crane-sc``: tools of the crane_sc package; all but ``demo`` run offline without ROS."""
+"""``crane-sc``: tools of the crane_sc package; all but ``demo`` and ``op`` run offline without ROS."""
 from __future__ import annotations
 
 import argparse
 import sys
 
-from ..core.feasibility import InfeasibleTrajectoryError
-from ..core.params import ParameterError
-from ..core.solvers import SolverError
-from ..core.trajectory import TrajectoryError
-from . import compare, demo, feedforward, identify, plot, reproduce, simulate
 from .common import CLIError
 
-SUBCOMMANDS = (feedforward, simulate, reproduce, compare, identify, plot, demo)
+#: the sub-command modules, imported when the parser is built (``op`` alone imports none of the offline tools:
+#: an operator's call answers within a fraction of a second instead of one)
+SUBCOMMAND_MODULES = ("feedforward", "simulate", "reproduce", "compare", "identify", "plot", "demo", "op")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only=None) -> argparse.ArgumentParser:
+    import importlib
     ap = argparse.ArgumentParser(prog="crane-sc", description=__doc__)
     sub = ap.add_subparsers(dest="command", required=True)
-    for mod in SUBCOMMANDS:
-        mod.add_parser(sub)
+    for name in SUBCOMMAND_MODULES if only is None else (only,):
+        importlib.import_module(f"{__package__}.{name}").add_parser(sub)
     return ap
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["op"]:
+        args = build_parser("op").parse_args(argv)
+        try:
+            return args.run(args)
+        except CLIError as exc:
+            print(f"crane-sc: error: {exc}", file=sys.stderr)
+            return 2
+    from ..core.feasibility import InfeasibleTrajectoryError
+    from ..core.params import ParameterError
+    from ..core.solvers import SolverError
+    from ..core.trajectory import TrajectoryError
     args = build_parser().parse_args(argv)
     try:
         return args.run(args)
