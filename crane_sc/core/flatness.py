@@ -6,6 +6,8 @@ The load position z = (x2, z2) is a flat output. With a = x2'', b = g - z2'' and
     u_s = tau_s s'' + s',  u_l = tau_l l'' + l'    (Eq. 3, 4),
 
 so u_flat needs the load trajectory up to its 4th derivative (which the timing law Eq. 52 provides).
+
+Conventions and what this reference is used for: docs/numerics.md.
 """
 from __future__ import annotations
 

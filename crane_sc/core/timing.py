@@ -10,6 +10,8 @@ symmetric about r = 1/2); the derivatives use their factored forms with w = r (1
     P' = 630 w^4, P'' = 2520 w^3 w', P''' = 2520 (3 w^2 w'^2 - 2 w^3), P'''' = 15120 w w' (w'^2 - 3 w),
 
 with w' = 1 - 2 r.
+
+Why the stable form: docs/numerics.md (traps).
 """
 from __future__ import annotations
 

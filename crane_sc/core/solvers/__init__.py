@@ -4,6 +4,8 @@ gc3 - generalized coordinates, projected index 3 (Eq. 21-26), the paper's real-t
 rc3 - redundant coordinates, index 3 (Eq. 28-30), the paper's other real-time choice
 gc5 - generalized coordinates, index 5 (Eq. 17-19), for comparison; unstable while hoisting
 rc5 - redundant coordinates, index 5 (Eq. 13-15, 27), for comparison
+
+The numbers a correct solver gives, and the traps (GC5 while hoisting, the time alignment of u): docs/numerics.md.
 """
 from .base import FeedforwardSolution, ServoConstraintSolver, SolverDivergedError, SolverError, StepResult
 from .gc3 import GC3Solver
