@@ -11,7 +11,8 @@
 It talks to the graph over its topics and services (names from crane_sc.interfaces), in the environment it is
 started in (ROS_DOMAIN_ID, ROS_AUTOMATIC_DISCOVERY_RANGE as for the nodes). Every step has ``--timeout``; no graph
 within it is an error naming what was not found. Exit code 0: done (accepted, finished, succeeded, every node
-seen without an error); 1: refused, failed or a node missing or in error; 2: usage, or no graph found.
+seen without an error); 1: refused, failed or a node missing or in error; 2: usage, or no graph found; 130:
+Ctrl-C.
 """
 from __future__ import annotations
 
@@ -61,14 +62,17 @@ def run(args) -> int:
         raise CLIError(f"--timeout must be positive, got {args.timeout!r}")
     if args.op == "set":
         value = _checked_value(args.node, args.param, args.value)   # before any ROS start-up
-    with _Session(args.timeout) as s:
-        if args.op in ("status", "watch"):
-            return _status(s, args)
-        if args.op in _SERVICES:
-            return _service(s, args.op)
-        if args.op == "set":
-            return _set(s, args.node, args.param, value)
-        return _plan(s, args)
+    try:
+        with _Session(args.timeout) as s:
+            if args.op in ("status", "watch"):
+                return _status(s, args)
+            if args.op in _SERVICES:
+                return _service(s, args.op)
+            if args.op == "set":
+                return _set(s, args.node, args.param, value)
+            return _plan(s, args)
+    except KeyboardInterrupt:   # Ctrl-C ends a watch or a wait (the graph is not touched)
+        return 130
 
 
 class _Session:
