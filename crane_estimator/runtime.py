@@ -227,6 +227,10 @@ class EstimatorRuntime:
         self.diverged = 0
         self._rest_check = None           # RestCheck of an initialisation 'at rest', while it runs
         self._swing = None                # the swing sensor's reading of the sample being handled (rad)
+        # how far a drive that gets the commands may be from the prediction (_drives_disagree): a tau + 6 sigma
+        alim, noise, p = estimator.accel_limits, estimator.measurement_noise, estimator.p
+        self._lag_tol = None if alim is None else (alim[0] * p.tau_s + 6.0 * noise.ds,
+                                                   alim[1] * p.tau_l + 6.0 * noise.dl)
         self.weigher = None if settings.weighing is None else LoadWeigher(
             settings.weighing, estimator.p.g, estimator.p.load_mass, estimator.measurement_std("rope_force"))
 
@@ -568,12 +572,11 @@ class EstimatorRuntime:
         |v|; acceleration limit, time constant, velocity noise): a drive that got the commands the prediction used
         follows it closer (a time constant off by half costs a tau / 2), one its driver's watchdog braked is
         slower by a (silence - command_timeout) - tau."""
-        est = self.ukf
-        if est.accel_limits is None:
+        tol = self._lag_tol
+        if tol is None:
             return False
-        noise = est.measurement_noise
-        tol = (est.accel_limits[0] * est.p.tau_s + 6.0 * noise.ds, est.accel_limits[1] * est.p.tau_l + 6.0 * noise.dl)
-        return any(abs(float(w) - p) > e + slack * abs(p) for w, p, e in zip(vel, v[:2], tol))
+        return (abs(float(vel[0]) - v[0]) > tol[0] + slack * abs(v[0])
+                or abs(float(vel[1]) - v[1]) > tol[1] + slack * abs(v[1]))
 
     def _reinit_unseen(self, t: int, pos, vel, publish: bool = True):
         """After a silence beyond the driver's watchdog the sample contradicts the prediction: the drives did not

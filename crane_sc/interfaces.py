@@ -40,7 +40,8 @@ from .registry import NODE_NAMES as _REGISTERED
 __all__ = [
     "QosIntent", "TopicSpec", "TOPICS", "topic", "NODE_NAMES",
     "REFERENCE_JOINTS", "REFERENCE_POINTS", "FEEDFORWARD_JOINTS", "FEEDFORWARD_EFFORT", "ESTIMATE_JOINTS",
-    "COMMAND_JOINTS", "MEASURED_JOINTS", "STATUS_EVENTS", "CONTROLLER_STATES", "REQUEST_GRAMMAR",
+    "COMMAND_JOINTS", "MEASURED_JOINTS", "STATUS_EVENTS", "CONTROLLER_STATES", "controller_state_text",
+    "controller_state_of", "REQUEST_GRAMMAR",
     "DIAGNOSTIC_HARDWARE_ID",
     "QOS_STREAM", "QOS_SENSOR_PUB", "QOS_SENSOR_SUB", "QOS_COMMAND_PUB", "QOS_COMMAND_SUB", "QOS_REQUEST",
     "QOS_STATUS", "QOS_LIMITS", "QOS_LIMITS_SUB", "QOS_DIAGNOSTICS", "QOS_CLOCK", "Rejected", "rejection_kinds",
@@ -87,6 +88,16 @@ CONTROLLER_STATES = {
     "stopped": "the command is zero (or the damped hold); nothing moves the crane until ~/enable",
     "armed": "stopped, autostart: tracking starts with the first consistent inputs",
 }
+
+
+def controller_state_text(state: str, reason: str) -> str:
+    """The /crane/controller_state text of ``state`` (CONTROLLER_STATES) and its reason."""
+    return state if reason == state else f"{state}: {reason}"
+
+
+def controller_state_of(text: str) -> str:
+    """The state word of a /crane/controller_state text."""
+    return text.partition(":")[0].strip()
 
 #: Grammar of /crane/trajectory_request (whitespace separated, case-insensitive; the load must be at rest).
 REQUEST_GRAMMAR = """\

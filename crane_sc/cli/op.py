@@ -238,31 +238,22 @@ def _service(s: _Session, name: str) -> int:
 
 # ------------------------------------------------------------------------------------------ parameters
 def _checked_value(node: str, name: str, text: str):
-    """VALUE parsed as the node's parameter ``name`` takes it (its table: crane_sc.registry), or CLIError."""
-    specs = {sp.name: sp for sp in entry(node).specs()}
-    spec = specs.get(name)
+    """VALUE parsed (YAML, as in a parameters file) and checked as the node checks it (its table:
+    crane_sc.registry; crane_sc.nodes.parameters.spec_values), or CLIError."""
+    from ..nodes.parameters import ConfigurationError, spec_values
+    specs = entry(node).specs()
+    spec = next((sp for sp in specs if sp.name == name), None)
     if spec is None:
         raise CLIError(f"{node} has no parameter {name!r} (its parameters: the README's table of {node})")
     if spec.read_only:
         raise CLIError(f"{node} {name} is read-only (set it in the parameters file and restart the node)")
     try:
-        value = yaml.safe_load(text)
+        value = text if isinstance(spec.default, str) else yaml.safe_load(text)
+        return spec_values(specs, {name: value}, node)[name]
     except yaml.YAMLError as exc:
         raise CLIError(f"{name}: cannot read {text!r}: {exc}") from None
-    want = type(spec.default)
-    if want is float and isinstance(value, int) and not isinstance(value, bool):
-        value = float(value)
-    if want is str:
-        value = text
-    if type(value) is not want and not (isinstance(spec.default, (list, tuple)) and isinstance(value, list)):
-        raise CLIError(f"{node} {name} takes a {want.__name__}, got {text!r}")
-    lo_hi = spec.range
-    if lo_hi is not None and isinstance(value, (int, float)) and not lo_hi[0] <= value <= lo_hi[1]:
-        raise CLIError(f"{node} {name} must be within [{lo_hi[0]}, {lo_hi[1]}], got {value!r}")
-    reason = spec.check(value)
-    if reason:
-        raise CLIError(reason)
-    return value
+    except ConfigurationError as exc:
+        raise CLIError(str(exc)) from None
 
 
 def _set(s: _Session, node: str, name: str, value) -> int:

@@ -39,7 +39,7 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from ..core.control import FeedbackLaw
-from ..interfaces import rejection_kinds
+from ..interfaces import controller_state_text, rejection_kinds
 from .base import CraneNode
 from .conversions import (MessageError, command_msg, disturbance_from_msg, drive_from_msg, estimate_from_msg,
                           feedforward_from_msg, seconds_ns)
@@ -253,8 +253,8 @@ class FeedbackController(CraneNode):
         now = (sup.state, sup.reason, sup.armed)
         if now != self._state_sent:
             self._state_sent = now
-            state = "armed" if sup.armed else sup.state
-            self.pub_state.publish(String(data=state if sup.reason == state else f"{state}: {sup.reason}"))
+            self.pub_state.publish(String(data=controller_state_text("armed" if sup.armed else sup.state,
+                                                                     sup.reason)))
 
     def _report(self) -> None:
         """Log every change of state or reason once (a trip seen in any callback; issue 10, case 12)."""

@@ -29,6 +29,7 @@ import math
 
 from ..core.model import load_state, output
 from ..core.records import Estimate, ReferenceSample
+from ..interfaces import controller_state_of
 from .generator_params import planning_options
 from .parameters import crane_params, limits
 from .reference_planner import ReferencePlanner, goal_range_reason, is_at_rest
@@ -164,7 +165,7 @@ class GeneratorRuntime:
     def on_controller_state(self, now_ns: int, text: str) -> None:
         """The feedback controller's state ('<state>: <reason>', crane_sc.interfaces.CONTROLLER_STATES); a stop
         fails the plans that run or wait to start at once."""
-        state = text.partition(":")[0].strip()
+        state = controller_state_of(text)
         self.controller = (state, text)
         if state in ("stopping", "stopped"):
             for pid in self.planner.plan_ids(now_ns):
