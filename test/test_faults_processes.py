@@ -27,17 +27,43 @@ from test_one_process import _Crane
 _STAMP = r"\[(\d+\.\d+)\] \[feedback_controller\]: "
 
 
+def _outputs(crane, procs) -> str:
+    """Every process's output, for a failure message: which one stalled or complained."""
+    return "\n".join(f"--- {name}:\n{p.output}" for name, p in {"crane_sim": crane.sim, **procs}.items())
+
+
+def _crane_at_speed(ros, launcher):  # noqa: F811
+    """crane_sim (real time) and the four control nodes as processes, paper1 running at > 0.5 m/s: (crane, every
+    command, processes). A shared machine can stall a process for longer than input_timeout before the kill; the
+    controller's answer is then the designed one (a watchdog stop, swing-aware), but not what this test is about:
+    that is reported and the setup runs once more (a second stall fails the test)."""
+    for attempt in (1, 2):
+        crane = _Crane(ros, launcher)   # crane_sim in real time: the driver
+        # every command, to check the rate limit across the stop (reliable and deep: the publisher is reliable)
+        every_cmd = ros.recorder(Float64MultiArray, "/velocity_controller/commands",
+                                 QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE))
+        args = ["--params-file", str(params_file()), "-p", "feedback_controller:autostart:=true"]
+        procs = {n.name: launcher.start(n.module, args, deadline_s=90.0) for n in NODES if n.name != "crane_sim"}
+        ctl = procs["feedback_controller"]
+        try:
+            crane.start_paper1(ctl)
+            assert ros.wait_for(lambda: crane.speed() > 0.5, 20.0), "paper1 did not reach 0.5 m/s"
+            assert "stopping:" not in ctl.output, "the controller stopped before the kill"
+            return crane, every_cmd, procs
+        except AssertionError as exc:
+            stalled = attempt == 1 and re.search(r"stopping: watchdog: .* older than", ctl.output)
+            if not stalled:
+                raise AssertionError(f"{exc}\n{_outputs(crane, procs)}") from None
+            print(f"\nthe machine stalled a process before the kill, the controller stopped the crane by its "
+                  f"watchdog ({stalled.group(0)}); setting up once more")
+            for p in [crane.sim, *procs.values()]:
+                p.stop()
+
+
 @pytest.mark.parametrize("victim, reason", [("swing_estimator", "state estimate"), ("sc_feedforward", "feedforward")])
 def test_a_killed_node_process_is_noticed_within_the_timeout_and_the_crane_stops_swing_aware(
         ros, launcher, victim, reason):  # noqa: F811
-    crane = _Crane(ros, launcher)   # crane_sim in real time: the driver
-    # every command, to check the rate limit across the stop (reliable and deep: the publisher is reliable)
-    every_cmd = ros.recorder(Float64MultiArray, "/velocity_controller/commands",
-                             QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE))
-    args = ["--params-file", str(params_file()), "-p", "feedback_controller:autostart:=true"]
-    procs = {n.name: launcher.start(n.module, args, deadline_s=90.0) for n in NODES if n.name != "crane_sim"}
-    crane.start_paper1(procs["feedback_controller"])
-    assert ros.wait_for(lambda: crane.speed() > 0.5, 20.0), procs["feedback_controller"].output
+    crane, every_cmd, procs = _crane_at_speed(ros, launcher)
     v_kill, t_kill = crane.speed(), time.time()
     procs[victim].send(signal.SIGKILL)
     ctl = procs["feedback_controller"]
