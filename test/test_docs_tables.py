@@ -57,8 +57,8 @@ def test_replace_and_check_find_a_stale_block(tmp_path):
 
 def test_readme_tables_match_the_code():
     text = README.read_text(encoding="utf-8")
-    if "<!-- BEGIN " not in text:
-        pytest.skip("README.md has no generated-table markers yet: paste the output of "
-                    "`python -m crane_sc.docs_tables` into it (the blocks carry their markers)")
+    # (a README without the markers fails too: the tables must be there to be checked)
+    assert "<!-- BEGIN " in text, ("README.md has lost its generated-table markers: paste the output of "
+                                   "`python -m crane_sc.docs_tables` into it (the blocks carry their markers)")
     problems = docs_tables.check(text)
     assert not problems, "README.md: " + "; ".join(problems) + " - run python -m crane_sc.docs_tables --write README.md"

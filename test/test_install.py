@@ -1,4 +1,5 @@
 """The package is really installed: code from site-packages, data files in share/, ament index marker."""
+import importlib
 import os
 import sys
 
@@ -22,8 +23,32 @@ def test_share_directory_found_through_the_ament_index():
     assert os.path.isfile(os.path.join(share, "package.xml"))
 
 
-def test_core_imports_without_rclpy():
+#: the modules that talk to ROS: the node adapters and what they share, and the bringup's recorder and report
+#: (live subscriptions). Every other module of the three packages is the ROS-free core and must import without
+#: rclpy: the offline simulator, the tools and the embedded controller run on it alone.
+ROS_SIDE = {"crane_sc.nodes." + m for m in ("base", "conversions", "diagnostics", "executor", "feedback_controller",
+                                            "limits_sync", "peers", "qos", "runner", "sc_feedforward",
+                                            "trajectory_generator")} | {
+    "crane_sim.node", "crane_estimator.node", "crane_sc.bringup.recorder", "crane_sc.bringup.report",
+    "crane_sc.bringup.__main__"}   # (__main__ runs crane_bringup)
+_ROS_LOADED = ("import sys, importlib\nfor m in sys.argv[1:]: importlib.import_module(m)\n"
+               "ros = sorted(k for k in sys.modules if k.split('.')[0] == 'rclpy' or k.startswith(('rcl_', 'rosidl', "
+               "'rmw')))\nsys.exit(f'loaded {ros[:3]}' if ros else 0)")
+
+
+def test_every_core_module_imports_without_rclpy():
+    import pkgutil
     import subprocess
-    code = ("import sys; import crane_sc.core.solvers, crane_sc.core.feasibility, crane_sc.analysis.accuracy; "
-            "sys.exit(1 if 'rclpy' in sys.modules else 0)")
-    assert subprocess.run([sys.executable, "-c", code], timeout=60).returncode == 0
+    mods = []
+    for pkg in ("crane_sc", "crane_sim", "crane_estimator"):
+        mods += [pkg] + [m.name for m in pkgutil.walk_packages(importlib.import_module(pkg).__path__, pkg + ".")]
+    core = [m for m in mods if m not in ROS_SIDE]
+    assert len(core) > 60 and not ROS_SIDE - set(mods), (len(core), ROS_SIDE - set(mods))   # the list is current
+    run = subprocess.run([sys.executable, "-c", _ROS_LOADED, *core], capture_output=True, text=True, timeout=120)
+    if run.returncode != 0:   # which one: each alone
+        culprits = [m for m in core if subprocess.run([sys.executable, "-c", _ROS_LOADED, m], capture_output=True,
+                                                      timeout=60).returncode != 0]
+        pytest.fail(f"these modules import ROS (add them to ROS_SIDE only if they are node adapters): {culprits}; "
+                    f"{run.stderr.strip()[-500:]}")
+
+

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
+from rclpy.exceptions import InvalidParameterValueException
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -291,10 +292,12 @@ def test_real_time_factor_caps_the_speed(ros):  # noqa: F811
     ({"plant.tau_s": 0.0, "crane.tau_s": 0.0}, None),        # type-ranged: refused by rclpy (below 1e-4)
 ])
 def test_configuration_is_refused_with_a_reason(ros, params, match):  # noqa: F811
-    with pytest.raises(Exception) as exc:
+    with pytest.raises((ConfigurationError, InvalidParameterValueException)) as exc:
         ros.add(CraneSimNode, **params)
     if match:
         assert isinstance(exc.value, ConfigurationError) and match in str(exc.value)
+    else:
+        assert isinstance(exc.value, InvalidParameterValueException) and "tau_s" in str(exc.value), exc.value
 
 
 def test_plant_parameters_default_to_the_shared_ones(ros):  # noqa: F811
