@@ -38,7 +38,7 @@ bench: install
 
 # 10 minutes of sim time, about 5 minutes of wall time: random goals, gusts, noise (issue 5; opt-in, not in `test`)
 soak: install
-	cd test && CRANE_SC_REQUIRE_INSTALLED=1 CRANE_SC_SOAK=1 ../$(VENV)/bin/python -m pytest -q -s -p no:cacheprovider -m soak test_soak.py
+	cd test && CRANE_SC_REQUIRE_INSTALLED=1 CRANE_SC_SOAK=1 ../$(VENV)/bin/python -m pytest -q -s -p no:cacheprovider -m soak graph/test_soak.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -2,7 +2,7 @@
 # Guide: docs/real_crane.md. Load with:
 #   ros2 run crane_sc <node> --ros-args --params-file real_crane.yaml
 # Every value states its SI unit. Float parameters need float literals (0.5, not 1/2 or 5); a misspelled key is
-# ignored by ROS without a warning: test/test_real_crane_config.py checks that each key here is declared.
+# ignored by ROS without a warning: test/node/test_real_crane_config.py checks that each key here is declared.
 # Parameters not listed keep their defaults (README parameter tables, `ros2 param describe <node> <name>`).
 
 /**:

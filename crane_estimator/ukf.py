@@ -52,7 +52,7 @@ F_S = m (g cos(phi) - s'' sin(phi) - l'' + l phi'^2) (model.rope_force) depends 
 Observability trap: near rest F_S is even in phi, so the rope force alone gives |phi| but not its sign; the
 sign comes from the coupling with the trolley acceleration (the -m s'' sin(phi) term of F_S and the
 -cos(phi) s'' / l term of phi''). A swing that starts while the trolley stands still is therefore only
-resolved once the trolley moves (see test/test_ukf.py).
+resolved once the trolley moves (see test/unit/test_ukf.py).
 
 The swing angle is a plain real number (no wrap-around): the model holds for a taut rope with the load below
 the trolley, |phi| < pi/2, and an estimate outside that range counts as divergence.

@@ -7,7 +7,7 @@ ParamSpec rows: name, default, range or choices, read-only, description with SI 
 ROS-free params modules (crane_sc.registry NodeEntry.params): no rclpy needed.
 
 In README.md each table sits between marker comments, ``<!-- BEGIN topics -->`` ... ``<!-- END topics -->``,
-``<!-- BEGIN params:shared -->`` ... and ``<!-- BEGIN params:<node> -->`` ...; test/test_docs_tables.py checks
+``<!-- BEGIN params:shared -->`` ... and ``<!-- BEGIN params:<node> -->`` ...; test/unit/test_docs_tables.py checks
 that the text between them is exactly what this module generates.
 
     python -m crane_sc.docs_tables                  # print every block with its markers

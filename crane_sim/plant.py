@@ -24,7 +24,7 @@ cos(phi) Delta s' + l Delta phi' = 0, so the load swings on. The axis stays bloc
 into the stop.
 
 Integration: fixed-step classic RK4 with ``substeps`` per period (verified against solve_ivp DOP853 in
-test/test_plant.py); the right-hand side is smooth inside a period unless a limit switches.
+test/unit/test_plant.py); the right-hand side is smooth inside a period unless a limit switches.
 """
 from __future__ import annotations
 

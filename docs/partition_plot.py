@@ -1,8 +1,8 @@
 """The figure of a partition between the control host and the driver host (docs/deployment.md).
 
 Reads the CSV that ``crane_bringup --without crane_sim`` wrote on the control host while the link was cut (as
-test/test_two_hosts.py does it) and draws the drives' speeds, the commands the recorder saw and the swing, with the
-cut shaded (nothing is drawn inside it: no sample of the driver's crossed the link then):
+test/graph/test_two_hosts.py does it) and draws the drives' speeds, the commands the recorder saw and the swing, with
+the cut shaded (nothing is drawn inside it: no sample of the driver's crossed the link then):
 
     python docs/partition_plot.py RUN.csv --cut 4.03 5.08 --out docs/figures/partition.png
 

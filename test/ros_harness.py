@@ -229,6 +229,11 @@ class Process:
         with self._cond:
             return "\n".join(self.lines)
 
+    def tail(self, n: int) -> str:
+        """The last ``n`` lines of the output so far."""
+        with self._cond:
+            return "\n".join(self.lines[-n:])
+
     def wait_line(self, pattern: str, timeout: float = 10.0):
         """The first ``re.search(pattern, line)`` match of the output; waits up to ``timeout`` s for it (None if
         it did not come, or the process ended without it)."""
@@ -297,13 +302,18 @@ class ProcessLauncher:
 
 
 @pytest.fixture
-def launcher():
-    """A ProcessLauncher whose processes are stopped (SIGTERM, then SIGKILL) after the test."""
+def launcher(request):
+    """A ProcessLauncher whose processes are stopped (SIGTERM, then SIGKILL) after the test; when the test failed,
+    the end of every process's output is printed (pytest shows it with the failure), to tell which one went wrong."""
     lp = ProcessLauncher()
     try:
         yield lp
     finally:
         lp.close()
+        report = getattr(request.node, "rep_call", None)
+        if report is not None and report.failed:
+            for p in lp.procs:
+                print(f"----- {' '.join(map(str, p.cmd))[-160:]} (exit {p.proc.returncode})\n{p.tail(80)}")
 
 
 # ------------------------------------------------------------------------------------------- node objects

@@ -79,8 +79,8 @@ class FlatnessStream(_Stream):
     u_flat over the interval; the midpoint rule gets that mean to O(dt^2) with an error that is symmetric and
     does not accumulate into a time shift, whereas the value at an end point of the interval is the mean
     shifted by dt/2 - a half-period lead or lag of the whole motion. On trajectory 1 at dt = 10 ms, u_flat(t_k+1)
-    held gives 6.2 mm load error, u_flat(t_k + dt/2) gives 2 um (measured by a colleague; re-measured in
-    test/test_baselines.py). The midpoint reference comes from the Hermite interpolant of the two samples.
+    held gives 6.2 mm load error, u_flat(t_k + dt/2) gives 2 um (measured in test/unit/test_baselines.py).
+    The midpoint reference comes from the Hermite interpolant of the two samples.
 
     The desired state is the flat state at t_k (exact for the continuous motion), dv the difference of the flat
     velocities at t_k+1 and t_k; the rope force is F_S(t_k+1). A slack-rope reference (z2'' >= g) stops the

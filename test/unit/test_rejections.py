@@ -8,7 +8,7 @@ from crane_sc.interfaces import Rejected, rejection_kinds
 from crane_sc.nodes.feedforward_matching import InputRejected
 from crane_sc.nodes.feedforward_stream import ReferenceRejected
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))   # (test/unit/ -> the checkout)
 CLASSES = {"MeasurementRejected": MeasurementRejected, "InputRejected": InputRejected,
            "ReferenceRejected": ReferenceRejected}
 #: helpers that raise a rejection with a kind passed in: name -> (class, position of the kind argument)

@@ -15,7 +15,7 @@ from crane_sc.core.trajectory import paper_trajectory
 from crane_sc.nodes.conversions import point_msg, reference_from_msg, stamp_ns
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
 from crane_sc.nodes.trajectory_generator import TrajectoryGenerator
-from ros_harness import SimClock, diag_statuses, ros  # noqa: F401 - fixture
+from ros_harness import SimClock, diag_statuses
 
 DT = 10_000_000          # ns, 100 Hz
 T0 = 100 * 1_000_000_000  # ns, sim start time (on the dt grid)

@@ -17,7 +17,7 @@ from crane_sim.params import SPECS as SIM_SPECS
 from crane_sim.params import initial_state, plant_config_from_params
 from crane_sim.plant import CranePlant
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))   # (test/unit/ -> the checkout)
 DT = 0.01
 
 

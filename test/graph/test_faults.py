@@ -28,7 +28,7 @@ from crane_sc.nodes.base import CraneNode
 from crane_sc.nodes.conversions import (estimate_from_msg, feedforward_msg, joint_state_msg,
                                         point_msg, reference_msg, stamp_ns, wrench_msg)
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
-from ros_harness import node_classes, ros  # noqa: F401 - fixture
+from ros_harness import node_classes
 
 DT_NS = 10_000_000
 DT = DT_NS * 1e-9

@@ -26,7 +26,6 @@ from crane_sc.interfaces import MEASURED_JOINTS
 from crane_sc.nodes.base import CraneNode
 from crane_sc.nodes.conversions import joint_state_from_msg, joint_state_msg, stamp_ns, wrench_msg
 from crane_sc.nodes.qos import publisher_qos
-from ros_harness import ros  # noqa: F401 - fixture
 from test_faults import DT_NS, LIM, RELIABLE, S_NS, CraneGraph, assert_commands_safe, assert_state_within_limits
 from test_faults_recovery import FAST_TIMEOUT, recover
 

@@ -11,7 +11,7 @@ import pytest
 
 from crane_sc.bringup.recorder import CSV_COLUMNS
 from crane_sc.registry import NODE_NAMES
-from ros_harness import bringup_cmd, launcher  # noqa: F401 - fixture
+from ros_harness import bringup_cmd
 
 
 @pytest.fixture

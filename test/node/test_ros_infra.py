@@ -28,7 +28,7 @@ from crane_sc.nodes.runner import EXIT_CONFIG
 from crane_sc.nodes.sc_feedforward import ScFeedforward
 from crane_sc.nodes.trajectory_generator import TrajectoryGenerator
 from crane_sim.node import CraneSimNode
-from ros_harness import REPO, launcher, ros  # noqa: F401 - fixtures
+from ros_harness import REPO
 
 
 # ------------------------------------------------------------------------------------------ parameters

@@ -14,7 +14,7 @@ import textwrap
 import pytest
 from rclpy.parameter import Parameter
 
-from ros_harness import node_classes, ros, launcher  # noqa: F401 - fixtures
+from ros_harness import node_classes
 
 CAN_RT = hasattr(os, "SCHED_FIFO") and os.geteuid() == 0
 needs_rt = pytest.mark.skipif(not CAN_RT, reason="SCHED_FIFO needs root or CAP_SYS_NICE")

@@ -22,7 +22,7 @@ from crane_sc.nodes.conversions import feedforward_from_msg, feedforward_msg, jo
 from crane_sc.nodes.feedback_controller import FeedbackController
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
 from crane_sim.plant import CranePlant
-from ros_harness import SimClock, last_status, ros  # noqa: F401 - fixture
+from ros_harness import SimClock, last_status
 
 DT_NS = 10_000_000
 DT = DT_NS * 1e-9

@@ -14,7 +14,7 @@ from crane_sc.core.records import ReferenceSample
 from crane_sc.nodes.conversions import duration_msg, feedforward_from_msg, reference_msg
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
 from crane_sc.nodes.sc_feedforward import ScFeedforward
-from ros_harness import last_status, ros  # noqa: F401 - fixture
+from ros_harness import last_status
 
 DT_NS = 10_000_000
 DT = DT_NS * 1e-9

@@ -25,7 +25,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from crane_sc.nodes.qos import subscription_qos
 from crane_sc.registry import GRAPH_EXECUTABLE, NODE_NAMES
-from ros_harness import REPO, ros  # noqa: F401 - fixture
+from ros_harness import REPO
 
 EXECUTABLES = (*NODE_NAMES, GRAPH_EXECUTABLE, "crane_bringup", "crane-sc")
 SOURCES = ("setup.py", "setup.cfg", "package.xml", "resource", "config", "launch", "crane_sc", "crane_sim",

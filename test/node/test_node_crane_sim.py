@@ -27,7 +27,7 @@ from crane_sc.nodes.parameters import ConfigurationError
 from crane_sc.nodes.qos import publisher_qos, qos_profile, subscription_qos
 from crane_sim.node import SPECS, CraneSimNode, initial_state, plant_config_from_params
 from crane_sim.plant import CranePlant, Gust
-from ros_harness import last_status, shipped_config_diff, SimClock, ros  # noqa: F401 - fixture
+from ros_harness import last_status, shipped_config_diff, SimClock
 
 DT_NS = 10_000_000
 DT = DT_NS * 1e-9

@@ -10,7 +10,7 @@ from std_msgs.msg import Float64MultiArray
 
 from crane_sc.nodes.base import CraneNode
 from crane_sc.nodes.peers import PeerBoard, watched_qos
-from ros_harness import node_in_context, ros  # noqa: F401 - fixture
+from ros_harness import node_in_context
 
 _PLAIN = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)   # as a ros2_control endpoint: no deadline
 _DEADLINE, _LEASE = 0.05, 0.3

@@ -9,7 +9,7 @@ import sys
 import time
 
 from crane_sc.bringup.processes import params_file
-from ros_harness import INSTALLED, REPO, launcher  # noqa: F401 - fixture
+from ros_harness import INSTALLED, REPO
 from test_one_process import _graph_cmd
 
 

@@ -1,13 +1,14 @@
 """The README's topic and parameter tables are the ones crane_sc.docs_tables generates from the code."""
 import importlib
 import re
+from pathlib import Path
 
-import pytest
 
 from crane_sc import docs_tables
 from crane_sc.registry import entry
 from crane_sc.interfaces import NODE_NAMES, TOPICS
-from ros_harness import REPO
+
+REPO = Path(__file__).resolve().parents[2]   # (ROS-free: not from ros_harness)
 
 README = REPO / "README.md"
 

@@ -21,7 +21,7 @@ from crane_sc.bringup import graph
 from crane_sc.cli.main import main as crane_sc
 from crane_sc.core.params import Limits
 from crane_sc.interfaces import TOPICS
-from ros_harness import REPO, Process, bringup_cmd, ros  # noqa: F401 - fixture
+from ros_harness import REPO, Process, bringup_cmd
 
 #: the paper's trajectory 1 (10 s: 4 m travel, 3 m lowering: enough excitation to identify both drives), then
 #: 1 s of settling; about 1150 periods in sim time

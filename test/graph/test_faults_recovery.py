@@ -25,7 +25,6 @@ from rclpy.parameter_client import AsyncParameterClient
 from std_srvs.srv import SetBool, Trigger
 
 from crane_sc.core.model import output
-from ros_harness import ros  # noqa: F401 - fixture
 from test_faults import DT_NS, GRAPH, LIM, S_NS, CraneGraph, assert_commands_safe, assert_state_within_limits, check_stop
 
 #: lockstep timeout (wall s) while a node is dead: its missing answers cost this much each, 10x the answer time

@@ -24,7 +24,6 @@ from crane_sc.nodes.trajectory_generator import TrajectoryGenerator
 from crane_sim.node import CraneSimNode
 from crane_sim.params import SPECS as SIM_SPECS
 from crane_sim.params import offline_driver
-from ros_harness import ros  # noqa: F401 - fixture
 
 DT_NS = 10_000_000
 #: the controller as crane_bringup runs it in sim time: starts by itself, no coasting (the lockstep waits)

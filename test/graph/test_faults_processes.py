@@ -19,7 +19,6 @@ from std_msgs.msg import Float64MultiArray
 
 from crane_sc.bringup.processes import params_file
 from crane_sc.registry import NODES
-from ros_harness import launcher, ros  # noqa: F401 - fixtures
 from test_faults import assert_commands_safe
 from test_one_process import _Crane
 

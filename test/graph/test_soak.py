@@ -23,7 +23,6 @@ import numpy as np
 import pytest
 from std_srvs.srv import Trigger
 
-from ros_harness import ros  # noqa: F401 - fixture
 from test_faults import LIM, S_NS, CraneGraph, assert_commands_safe, assert_state_within_limits
 
 pytestmark = [pytest.mark.soak,

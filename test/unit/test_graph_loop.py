@@ -10,7 +10,7 @@ from crane_sc.cli.main import main
 from crane_sc.core.trajectory import line, paper_trajectory
 from crane_sc.nodes.reference_planner import PlanRefused
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))   # (test/unit/ -> the checkout)
 LAB = os.path.join(ROOT, "config", "crane_sc.yaml")
 INDUSTRIAL = os.path.join(ROOT, "config", "industrial_crane.yaml")
 

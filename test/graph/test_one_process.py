@@ -28,7 +28,7 @@ from crane_sc.interfaces import NODE_NAMES as INTERFACE_NODE_NAMES
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
 from crane_sc.nodes.runner import EXIT_CONFIG, EXIT_ERROR, _safe_stop
 from crane_sc.registry import GRAPH_EXECUTABLE, NODE_NAMES, NODES, console_scripts
-from ros_harness import INSTALLED, REPO, launcher, ros  # noqa: F401 - fixtures
+from ros_harness import INSTALLED, REPO
 from test_faults import CraneGraph, check_stop
 from test_faults_recovery import FAST_TIMEOUT, swing_amplitude
 

@@ -27,7 +27,7 @@ from crane_sc.nodes.conversions import (command_msg, estimate_from_msg, joint_st
 from crane_sc.nodes.qos import publisher_qos, qos_profile, subscription_qos
 from crane_sim.node import CraneSimNode
 from crane_sim.plant import CranePlant, PlantConfig
-from ros_harness import diag_statuses, shipped_config_diff, SimClock, ros  # noqa: F401 - fixture
+from ros_harness import diag_statuses, shipped_config_diff, SimClock
 
 P, L = CraneParams(), Limits()
 DT_NS = 10_000_000

@@ -14,7 +14,6 @@ import numpy as np
 from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool, Trigger
 
-from ros_harness import ros  # noqa: F401 - fixture
 from test_faults import LIM, S_NS, CraneGraph, assert_commands_safe, check_stop
 from test_faults_recovery import FAST_TIMEOUT, swing_amplitude
 
