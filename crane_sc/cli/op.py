@@ -6,6 +6,7 @@
     crane-sc op run REQUEST [--wait]   a trajectory request ("paper1", "semicircle ...") on /crane/trajectory_request
     crane-sc op enable | stop | damp   feedback_controller's ~/enable (true), ~/stop, ~/damp
     crane-sc op resync                 trajectory_generator's ~/resync
+    crane-sc op lifecycle [TRANSITION] feedback_controller's lifecycle state, or a transition (activate, ...)
     crane-sc op set NODE PARAM VALUE   a run-time parameter, checked against the node's table first
 
 It talks to the graph over its topics and services (names from crane_sc.interfaces), in the environment it is
@@ -32,6 +33,14 @@ _SERVICES = {"enable": ("feedback_controller", "enable"), "stop": ("feedback_con
              "damp": ("feedback_controller", "damp"), "resync": ("trajectory_generator", "resync")}
 
 
+#: the lifecycle transitions an operator asks for by name (lifecycle_msgs/msg/Transition ids)
+_TRANSITIONS = {"configure": 1, "cleanup": 2, "activate": 3, "deactivate": 4, "shutdown": 6}
+#: the primary state each of them reaches
+_REACHES = {"configure": "inactive", "cleanup": "unconfigured", "activate": "active", "deactivate": "inactive",
+            "shutdown": "finalized"}
+_MANAGED = "feedback_controller"
+
+
 def add_parser(sub) -> None:
     p = sub.add_parser("op", help="operate a running graph: status, goals, enable/stop, parameters",
                        description=__doc__.split("\n\n")[0])
@@ -50,6 +59,8 @@ def add_parser(sub) -> None:
         q.add_argument("--wait", action="store_true", help="until the plan finished or failed")
     for name, (node, srv) in _SERVICES.items():
         ops.add_parser(name, help=f"{node} ~/{srv}")
+    lc = ops.add_parser("lifecycle", help="feedback_controller's lifecycle state, or a transition of it")
+    lc.add_argument("transition", nargs="?", choices=tuple(_TRANSITIONS))
     s = ops.add_parser("set", help="a run-time parameter of a node")
     s.add_argument("node", choices=NODE_NAMES)
     s.add_argument("param")
@@ -70,6 +81,8 @@ def run(args) -> int:
                 return _service(s, args.op)
             if args.op == "set":
                 return _set(s, args.node, args.param, value)
+            if args.op == "lifecycle":
+                return _lifecycle(s, args.transition)
             return _plan(s, args)
     except KeyboardInterrupt:   # Ctrl-C ends a watch or a wait (the graph is not touched)
         return 130
@@ -167,7 +180,10 @@ def _print_status(latest: dict, state: list, plan: list, est: list) -> int:
         print(f"load (estimate): x {x:.3f} m, z {z:.3f} m, swing {swing}")
     else:
         print(f"load (estimate): nothing on {topic('state_estimate').name} yet")
-    print(f"controller: {state[-1].data if state else 'no /crane/controller_state'}")
+    ctrl = latest.get(_MANAGED)
+    lifecycle = next((kv.value for kv in ctrl.values if kv.key == "lifecycle"), None) if ctrl else None
+    print(f"controller: {state[-1].data if state else 'no /crane/controller_state'}"
+          + (f" (lifecycle {lifecycle})" if lifecycle else ""))
     print(f"last plan status: {plan[-1].data if plan else '-'}")
     return code
 
@@ -224,16 +240,65 @@ def _service(s: _Session, name: str) -> int:
     from std_srvs.srv import SetBool, Trigger
     node, srv = _SERVICES[name]
     typ, req = (SetBool, SetBool.Request(data=True)) if name == "enable" else (Trigger, Trigger.Request())
-    client = s.node.create_client(typ, f"/{node}/{srv}")
-    if not client.wait_for_service(timeout_sec=s.timeout):
-        raise _no_graph(f"no service /{node}/{srv}", s.timeout)
-    fut = client.call_async(req)
-    if not s.spin_until(fut.done):
-        print(f"{name}: no answer from /{node}/{srv} within {s.timeout:g} s", file=sys.stderr)
+    res = _call(s, typ, f"/{node}/{srv}", req)
+    if res is None:
         return 1
-    res = fut.result()
     print(f"{name}: {'ok' if res.success else 'refused'}: {res.message}")
     return 0 if res.success else 1
+
+
+def _call(s: _Session, typ, name: str, request, quiet: bool = False):
+    """The answer of service ``name`` (None: no answer in time, said on stderr unless ``quiet``); no such service:
+    no graph."""
+    client = s.node.create_client(typ, name)
+    if not client.wait_for_service(timeout_sec=s.timeout):
+        raise _no_graph(f"no service {name}", s.timeout)
+    fut = client.call_async(request)
+    if not s.spin_until(fut.done):
+        if not quiet:
+            print(f"no answer from {name} within {s.timeout:g} s", file=sys.stderr)
+        return None
+    return fut.result()
+
+
+def _state(s: _Session) -> str | None:
+    from lifecycle_msgs.srv import GetState
+    res = _call(s, GetState, f"/{_MANAGED}/get_state", GetState.Request())
+    return None if res is None else res.current_state.label
+
+
+def _transition(s: _Session, transition: str) -> bool:
+    """Ask the managed node for ``transition``; True if it took place (said on stdout either way)."""
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+    before = _state(s)
+    if before is None:
+        return False
+    if before == _REACHES[transition]:
+        print(f"{transition}: refused (the node is {before} already)")
+        return False
+    res = _call(s, ChangeState, f"/{_MANAGED}/change_state",
+                ChangeState.Request(transition=Transition(id=_TRANSITIONS[transition])), quiet=True)
+    if res is not None:
+        print(f"{transition}: " + ("ok" if res.success else
+                                   "refused (the reason is in the node's log and on /crane/controller_state)"))
+        return res.success
+    # DDS may drop the answer to a client it has not matched yet (each call is a new process): the state the node
+    # is in now tells whether the transition took place
+    ok = _state(s) == _REACHES[transition]
+    print(f"{transition}: " + ("ok (its answer was lost; the node's state shows it)" if ok else
+                               f"no answer within {s.timeout:g} s"))
+    return ok
+
+
+def _lifecycle(s: _Session, transition: str | None) -> int:
+    """Print the managed node's lifecycle state, after ``transition`` if one is given (exit 1: refused)."""
+    ok = True if transition is None else _transition(s, transition)
+    state = _state(s)
+    if state is None:
+        return 1
+    print(f"{_MANAGED}: {state}")
+    return 0 if ok else 1
 
 
 # ------------------------------------------------------------------------------------------ parameters

@@ -24,6 +24,18 @@ horizontal force on the load; the law then holds the leaned load, not the trolle
 integral action on the load position (``integral.*``; FeedbackLaw). An estimate older than
 ``disturbance.timeout`` is not used (a_d = 0, counted, a warning on /diagnostics).
 
+Lifecycle (lifecycle_msgs services ~/change_state, ~/get_state, ...; the ros2_control convention): a managed node.
+It builds everything in its constructor and brings itself to ``lifecycle.start`` (default active, so that `ros2
+run` alone gives a working controller; unconfigured leaves it to a lifecycle manager). The crane is moved only by
+an active controller: ``activate`` allows ~/enable, ~/damp and ``autostart`` (re-armed); ``deactivate`` (also
+``shutdown`` and an error) stops the crane as ~/stop does - swing-aware where the inputs allow it - and once the
+command reached an exact zero nothing more is published, not even the held zero (a JointGroupVelocityController
+keeps its last command; in sim time crane_sim then steps at its lockstep timeout). ``configure`` checks the limits
+against the other nodes'; ``cleanup`` leaves it unconfigured. The services stay the operator's short cut: ~/enable
+true and ~/damp activate an inactive controller first; ~/stop and ~/enable false stop the crane and leave the
+controller active (its damped hold may still move the crane to damp the swing). The command publisher is a plain
+one, not a lifecycle publisher, which would drop the end of the stop ramp.
+
 Drives (``drives.use_estimate``): /crane/drive_estimate gives the time constants the estimator identified; the SMC's
 drive inverse takes them (FeedbackLaw.set_drive_time_constants), the model's when none is fresh.
 """
@@ -36,6 +48,8 @@ from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.lifecycle import LifecycleNodeMixin, TransitionCallbackReturn
 from trajectory_msgs.msg import JointTrajectory
 
 from ..core.control import FeedbackLaw
@@ -59,11 +73,12 @@ _COUNTERS = ("estimates", "feedforwards", "disturbance_estimates", "disturbance_
              *rejection_counters("dropped", _DROP_KINDS), "disturbance_invalid", "drive_invalid")
 
 
-class FeedbackController(CraneNode):
-    """/crane/feedforward + /crane/state_estimate -> /velocity_controller/commands (one per estimate)."""
+class FeedbackController(LifecycleNodeMixin, CraneNode):
+    """/crane/feedforward + /crane/state_estimate -> /velocity_controller/commands (one per estimate); a lifecycle
+    node (module docstring)."""
 
     def __init__(self, **node_kwargs):
-        super().__init__("feedback_controller", **node_kwargs)
+        CraneNode.__init__(self, "feedback_controller", **node_kwargs)
         self.supervisor = self.board = None
         self._sim_time = bool(self.get_parameter("use_sim_time").value)
         self._candidate = None     # (law-key values, FeedbackLaw) built by the last successful validation
@@ -72,7 +87,8 @@ class FeedbackController(CraneNode):
         v = self.params.values
         self.dt_ns = dt_ns(v)
         self.supervisor = FeedbackSupervisor(self._take_law(v), self.dt_ns, seconds_ns(v["stamp_tolerance"]),
-                                             autostart=v["autostart"], **supervisor_settings(v, self._sim_time))
+                                             autostart=v["autostart"], active=False,
+                                             **supervisor_settings(v, self._sim_time))
 
         # offers DDS's deadline and liveliness, which the driver may watch (crane_sc.nodes.peers)
         self.pub = self.create_publisher(Float64MultiArray, v["topics.commands"],
@@ -110,9 +126,80 @@ class FeedbackController(CraneNode):
         self._last_u = None        # the last command published (halted)
         self._window_start = (time.monotonic(), 0)   # (wall s, supervisor commands) at the window's start
         self.timer = self.create_timer(self.dt_ns * 1e-9, self._tick)
+        LifecycleNodeMixin.__init__(self)
+        self._service_change_state.callback = self._guarded(self._service_change_state.callback)
+        for transition, reached in ((self.trigger_configure, "inactive"), (self.trigger_activate, "active")):
+            if v["lifecycle.start"] == "unconfigured" or transition() != TransitionCallbackReturn.SUCCESS:
+                break
+            if v["lifecycle.start"] == reached:
+                break
         self.get_logger().info(f"mode {v['mode']} at {v['rate_hz']:g} Hz: {v['topics.feedforward']} + "
-                               f"{v['topics.state_estimate']} -> {v['topics.commands']}; "
+                               f"{v['topics.state_estimate']} -> {v['topics.commands']}; {self.lifecycle_state}, "
                                f"{'autostart' if v['autostart'] else 'disabled until ~/enable'}")
+
+    # ------------------------------------------------------------------------------------- lifecycle
+    @property
+    def lifecycle_state(self) -> str:
+        """The primary lifecycle state: unconfigured, inactive, active or finalized (rclpy 7 has no public
+        getter; its own trigger_shutdown reads the state machine the same way)."""
+        return self._state_machine.current_state[1]
+
+    def _guarded(self, change_state):
+        """rclpy's ~/change_state handler, answering success = false to a transition the current state does not
+        have: rclpy 7 raises out of the executor there, which would take the node down (and stop the crane)."""
+        def handler(request, response):
+            try:
+                return change_state(request, response)
+            except _rclpy.RCLError as exc:
+                self.get_logger().warn(f"lifecycle transition {request.transition.id} "
+                                       f"'{request.transition.label}' refused in state {self.lifecycle_state}: {exc}")
+                response.success = False
+                return response
+        return handler
+
+    def _transition(self, what: str, ok: bool, text: str) -> TransitionCallbackReturn:
+        self._report()
+        if ok:
+            self.get_logger().info(f"lifecycle {what}: {text}")
+            return TransitionCallbackReturn.SUCCESS
+        self.get_logger().error(f"lifecycle {what} refused: {text}")
+        return TransitionCallbackReturn.FAILURE
+
+    def on_configure(self, state) -> TransitionCallbackReturn:
+        conflicts = self._limit_conflicts(self.params.values)
+        return self._transition("configure", not conflicts, "limits inconsistent with the other nodes': "
+                                + "; ".join(conflicts) if conflicts else "parameters consistent")
+
+    def on_activate(self, state) -> TransitionCallbackReturn:
+        return self._transition("activate", *self.supervisor.activate())
+
+    def _deactivate(self, what: str) -> TransitionCallbackReturn:
+        moving = self.supervisor.moving
+        self.supervisor.deactivate(f"{what} (lifecycle)")
+        return self._transition(what, True, "stopping, then silent" if moving else "silent")
+
+    def on_deactivate(self, state) -> TransitionCallbackReturn:
+        return self._deactivate("deactivated")
+
+    def on_shutdown(self, state) -> TransitionCallbackReturn:
+        return self._deactivate("shut down")
+
+    def on_error(self, state) -> TransitionCallbackReturn:
+        return self._deactivate("lifecycle error")
+
+    def on_cleanup(self, state) -> TransitionCallbackReturn:
+        return self._transition("cleanup", True, "unconfigured")
+
+    def _activated(self) -> str | None:
+        """Activate an inactive controller for an operator's ~/enable or ~/damp: None when active, else why not."""
+        state = self.lifecycle_state
+        if state == "active":
+            return None
+        if state != "inactive":
+            return f"the controller is {state} (lifecycle): configure and activate it"
+        if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+            return self.supervisor.activate()[1] if self.supervisor.halted else "lifecycle activate failed"
+        return None
 
     # ------------------------------------------------------------------------------------- parameters
     def _law_values(self, v: dict) -> tuple:
@@ -314,7 +401,9 @@ class FeedbackController(CraneNode):
         return response
 
     def _srv_damp(self, request, response):
-        response.success, response.message = self.supervisor.damp(self.get_clock().now().nanoseconds)
+        why = self._activated()
+        response.success, response.message = (False, why) if why else \
+            self.supervisor.damp(self.get_clock().now().nanoseconds)
         if response.success:   # (rclpy loggers refuse two severities from one call site)
             self.get_logger().info(f"~/damp: {response.message}")
         else:
@@ -328,7 +417,9 @@ class FeedbackController(CraneNode):
             self.supervisor.stop("disabled by ~/enable false")
             response.success, response.message = True, self.supervisor.reason
         else:
-            response.success, response.message = self.supervisor.enable(self.get_clock().now().nanoseconds)
+            why = self._activated()
+            response.success, response.message = (False, why) if why else \
+                self.supervisor.enable(self.get_clock().now().nanoseconds)
         self._reported = (self.supervisor.state, self.supervisor.reason)
         self._send_state()
         if response.success:   # (rclpy loggers refuse two severities from one call site)
@@ -357,7 +448,8 @@ class FeedbackController(CraneNode):
         rate = (commands - self._window_start[1]) / max(now - self._window_start[0], 1e-9)
         self._window_start = (now, commands)
         peak = sup.swing_peak_speed()
-        return [("mode", self.params["mode"]), ("state", sup.state), ("enabled", str(sup.state == TRACKING)),
+        return [("mode", self.params["mode"]), ("lifecycle", self.lifecycle_state), ("state", sup.state),
+                ("enabled", str(sup.state == TRACKING)),
                 ("reason", sup.reason), ("command rate [Hz]", f"{rate:.2f}"),
                 ("last command [m/s]", "{:.4f}, {:.4f}".format(*sup.previous)),
                 ("swing peak load speed [m/s]", "-" if peak is None else f"{peak:.4f}"),

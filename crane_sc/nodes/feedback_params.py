@@ -29,6 +29,10 @@ SPECS = (
               "changeable only while stopped", choices=MODES),
     ParamSpec("autostart", False, "start tracking by itself as soon as the inputs are fresh and consistent "
               "(once; after a stop ~/enable is needed)", read_only=True),
+    ParamSpec("lifecycle.start", "active", "the lifecycle state the node brings itself to at start: active "
+              "(configured and activated, what `ros2 run` alone needs; tracking still waits for ~/enable unless "
+              "autostart), inactive (configured; the lifecycle's activate or ~/enable activates it) or unconfigured "
+              "(a lifecycle manager configures it)", choices=("active", "inactive", "unconfigured"), read_only=True),
     ParamSpec("hold_when_stopped", True, "keep publishing zero commands while stopped (feeds the driver's command "
               "watchdog and the simulator's lockstep); false: silent once the ramp reached zero"),
     ParamSpec("stop.damp_swing", True, "after a stop from tracking, once the command ramped to zero and while "

@@ -53,6 +53,12 @@ the feedforward u_d, dv of now (a late feedforward costs about 12 mm per period 
 in which a tick already commanded (coast, stop plan, ramp) gets no second command from an estimate arriving in it in
 sim time (the lockstep simulator would step twice; in real time the driver simply takes the newer command).
 
+Activation (``activate`` / ``deactivate``; the node's lifecycle, crane_sc.nodes.feedback_controller): an inactive
+supervisor may not move the crane. ``deactivate`` stops it as ``stop`` does (swing-aware where the inputs allow it)
+and lets the command end on an exact zero; from then on nothing is emitted - not the held zero, no damped hold,
+no arming - and ``enable`` and ``damp`` are refused until ``activate``. A supervisor is active from construction
+unless ``active`` is false.
+
 Disturbance (``a_d``, m/s^2, set by the caller from the estimator's disturbance estimate; 0: none): the law holds
 the leaned load on the path (FeedbackLaw), and ``enable`` compares the estimate with the leaned desired state.
 
@@ -74,6 +80,7 @@ __all__ = ["FeedbackSupervisor", "EnableTolerances", "Supervision", "DampSetting
            "STOPPED", "TRACKING", "STOPPING"]
 
 STOPPED, TRACKING, STOPPING = "stopped", "tracking", "stopping"
+_INACTIVE = "the controller is not active (lifecycle inactive): activate it first"
 _KINDS = ("track", "stop", "coast", "ramp", "damp", "probe")
 _COUNT_OF_KIND = {k: f"{k}_commands" for k in _KINDS} | {"track": "tracking_commands"}
 #: supervision and stop reasons counted by kind
@@ -144,7 +151,7 @@ class FeedbackSupervisor:
     def __init__(self, law, dt_ns: int, tol_ns: int, input_timeout_ns: int, future_tol_ns: int,
                  tolerances: EnableTolerances = EnableTolerances(), autostart: bool = False,
                  hold_when_stopped: bool = True, damp_swing: bool = True, driver_timeout_ns: int = 100_000_000,
-                 supervision: Supervision = Supervision(), damp: DampSettings = DampSettings()):
+                 supervision: Supervision = Supervision(), damp: DampSettings = DampSettings(), active: bool = True):
         self.law = law
         self.dt_ns, self.tol_ns, self.autostart = int(dt_ns), int(tol_ns), bool(autostart)
         self.rest = None             # _Rest of the damped hold, once it began
@@ -156,7 +163,8 @@ class FeedbackSupervisor:
         # keep the samples of twice the input timeout: a late estimate still finds the sample of its stamp
         self.buffer = FeedforwardBuffer(max(16, 2 * self.timeout_ns // self.dt_ns + 2))
         self.state, self.reason, self.faulted = STOPPED, "disabled (waiting for ~/enable)", False
-        self._armed = self.autostart
+        self.active = bool(active)   # may move the crane (module docstring, Activation)
+        self._armed = self.autostart and self.active
         self.pending = None          # (t_ns, y, v, late) waiting for its feedforward
         self.last_estimate = None    # (t_ns, y, v)
         self.last_std = None         # std (s, l, phi) of the last estimate, None if its publisher gives none
@@ -519,7 +527,7 @@ class FeedbackSupervisor:
             self.counts["stop_plan_failures"] += 1
 
     def _damping(self) -> bool:
-        return (self.state == STOPPED and self.damp_swing and self._damp_ok and not self.halted
+        return (self.state == STOPPED and self.damp_swing and self._damp_ok and not self.halted and self.active
                 and self.law.mode != "sc"
                 and not self.foreign and self._swing_known()
                 and (self.rest is not None or self.law.limiter.previous == (0.0, 0.0)))
@@ -572,7 +580,7 @@ class FeedbackSupervisor:
     def _ramp(self, t_ns) -> Command | None:
         was_zero = self.law.limiter.previous == (0.0, 0.0)
         u = self.law.limiter.apply(0.0, 0.0)
-        if was_zero and not self.hold:
+        if was_zero and not (self.hold and self.active):
             return None
         return self._emit(u, "ramp", t_ns)
 
@@ -619,6 +627,8 @@ class FeedbackSupervisor:
         """Request tracking: (True, message) or (False, reason)."""
         if self.halted:
             return False, f"halted for good: {self.halted}"
+        if not self.active:
+            return False, _INACTIVE
         if self.state == TRACKING:
             return True, "already tracking"
         if self.state == STOPPING:
@@ -643,6 +653,8 @@ class FeedbackSupervisor:
         """The operator's damp-only request (module docstring): (True, message) or (False, reason)."""
         if self.halted:
             return False, f"halted for good: {self.halted}"
+        if not self.active:
+            return False, _INACTIVE
         if self.moving:
             return False, f"the controller is {self.state}; ~/damp is for a stopped crane"
         if self.law.mode == "sc":
@@ -670,6 +682,30 @@ class FeedbackSupervisor:
         if self.state == STOPPING:
             return
         self._stop(reason, fault=False, t_ns=self._grid_now(self._now_ns) if self._now_ns is not None else None)
+
+    def deactivate(self, reason: str) -> None:
+        """No longer allowed to move the crane (module docstring, Activation): a stop as ``stop``, then silence."""
+        self.active = False
+        self.rest, self.damp_request, self._damp_ok, self._armed = None, None, False, False
+        if self.state == STOPPING:
+            self.reason = f"{self.reason}; {reason}"
+        elif self.state == TRACKING:
+            self._stop(reason, fault=False, t_ns=self._grid_now(self._now_ns) if self._now_ns is not None else None)
+        else:
+            self.reason = f"{self.reason}; {reason}" if self.faulted else reason
+
+    def activate(self) -> tuple:
+        """Allowed to move the crane again: (True, message), or (False, reason) when halted for good. Tracking
+        still starts only with ``enable`` (or ``autostart``, armed again here)."""
+        if self.halted:
+            return False, f"halted for good: {self.halted}"
+        self.active = True
+        if self.state == STOPPED:
+            self._armed = self.autostart
+            if not self.faulted:
+                self.reason = "disabled (waiting for ~/enable)"
+        return True, "active: " + ("armed, follows the plan once the inputs are consistent" if self.armed else
+                                   "waiting for ~/enable")
 
     def halt(self, reason: str) -> None:
         """Stop for good: part of the graph failed and the process ends after this stop (crane_sc.nodes.runner).
