@@ -17,6 +17,7 @@ setup(
         (os.path.join("share", package_name), ["package.xml"]),
         (os.path.join("share", package_name, "config"), glob("config/*.yaml")),
         (os.path.join("share", package_name, "launch"), glob("launch/*.py")),
+        (os.path.join("share", package_name, "docs"), ["docs/crane_sc.rviz", "docs/foxglove_layout.json"]),
     ],
     install_requires=["setuptools", "numpy", "scipy", "control", "filterpy", "matplotlib", "rosbags", "pyyaml"],
     zip_safe=True,

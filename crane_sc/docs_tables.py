@@ -22,7 +22,10 @@ import re
 import sys
 
 from .interfaces import NODE_NAMES, REQUEST_GRAMMAR, STATUS_EVENTS, TOPICS, QosIntent
-from .registry import NODES
+from .registry import NODES, VIEWER_NAMES, VIEWERS
+
+#: every node with a parameter table: the graph's, then the viewers
+_TABLED = NODE_NAMES + VIEWER_NAMES
 
 __all__ = ["topic_table", "shared_table", "param_table", "blocks", "extract_blocks", "replace_blocks",
            "check", "main"]
@@ -80,7 +83,7 @@ def topic_table() -> str:
 
 def _node_specs() -> dict:
     """node name -> its SPECS tuple (the ROS-free params modules of crane_sc.registry)."""
-    return {n.name: n.specs() for n in NODES}
+    return {n.name: n.specs() for n in NODES + VIEWERS}
 
 
 def _shared() -> dict:
@@ -122,7 +125,7 @@ def shared_table() -> str:
     """The shared rows (Table 1 crane parameters, Table 2 limits, hardware ratings) with the nodes declaring them."""
     specs = _node_specs()
     declared = {name: {s.name: s for s in sp} for name, sp in specs.items()}
-    groups = {g: [n for n in NODE_NAMES if any(_is_shared(s) and _shared()[s.name][0] == g for s in specs[n])]
+    groups = {g: [n for n in _TABLED if any(_is_shared(s) and _shared()[s.name][0] == g for s in specs[n])]
               for g in _SHARED_GROUPS}
     lines = ["Declared by " + "; ".join(f"`{_SHARED_GROUPS[g].replace(', ', '`, `')}`: {', '.join(nodes)}"
                                         for g, nodes in groups.items()) + ".", "", ""]
@@ -154,7 +157,7 @@ def param_table(node: str) -> str:
 def blocks() -> dict:
     """marker name -> generated markdown, in README order."""
     out = {"topics": topic_table(), "params:shared": shared_table()}
-    out.update({f"params:{n}": param_table(n) for n in NODE_NAMES})
+    out.update({f"params:{n}": param_table(n) for n in _TABLED})
     return out
 
 

@@ -35,16 +35,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .core.params import JOINT_NAMES, SWING_JOINT
-from .registry import NODE_NAMES as _REGISTERED
+from .registry import NODE_NAMES as _REGISTERED, VIEWER_NAMES
 
 __all__ = [
-    "QosIntent", "TopicSpec", "TOPICS", "topic", "NODE_NAMES",
+    "QosIntent", "TopicSpec", "TOPICS", "topic", "NODE_NAMES", "VIEW_FRAME",
     "REFERENCE_JOINTS", "REFERENCE_POINTS", "FEEDFORWARD_JOINTS", "FEEDFORWARD_EFFORT", "ESTIMATE_JOINTS",
     "COMMAND_JOINTS", "MEASURED_JOINTS", "STATUS_EVENTS", "CONTROLLER_STATES", "controller_state_text",
     "controller_state_of", "REQUEST_GRAMMAR",
     "DIAGNOSTIC_HARDWARE_ID",
     "QOS_STREAM", "QOS_SENSOR_PUB", "QOS_SENSOR_SUB", "QOS_COMMAND_PUB", "QOS_COMMAND_SUB", "QOS_REQUEST",
-    "QOS_STATUS", "QOS_LIMITS", "QOS_LIMITS_SUB", "QOS_DIAGNOSTICS", "QOS_CLOCK", "Rejected", "rejection_kinds",
+    "QOS_STATUS", "QOS_VIEW", "QOS_LIMITS", "QOS_LIMITS_SUB", "QOS_DIAGNOSTICS", "QOS_CLOCK", "Rejected",
+    "rejection_kinds",
 ]
 
 # ------------------------------------------------------------------------------------------------ joints
@@ -65,6 +66,10 @@ COMMAND_JOINTS = tuple(JOINT_NAMES)
 
 #: Node names (the keys of their sections in config/crane_sc.yaml): crane_sc.registry.
 NODE_NAMES = _REGISTERED
+#: frame of the markers and the planned path (what RViz's fixed frame is set to): x along the rail (= the trolley
+#: position s, m), y across it, z *up*, origin at the rail's zero on the rope's suspension height; the crane's own
+#: load coordinates (x2, z2 down) are (x, 0, -z) in it
+VIEW_FRAME = "crane"
 #: hardware_id of every DiagnosticStatus crane_sc publishes.
 DIAGNOSTIC_HARDWARE_ID = "crane_sc"
 
@@ -144,6 +149,9 @@ QOS_REQUEST = QosIntent("reliable", "volatile", 10, (
     "(volatile: transient_local would re-execute an old goal and move the crane unexpectedly)."))
 QOS_STATUS = QosIntent("reliable", "transient_local", 1, (
     "Latched: a tool started later still sees the latest plan status; a volatile reader is compatible too."))
+QOS_VIEW = QosIntent("reliable", "transient_local", 1, (
+    "For viewers: latched, so RViz, Foxglove or a tool started later gets the latest scene or plan at once; RViz's "
+    "and Foxglove's default readers (reliable or best-effort, volatile) are compatible."))
 QOS_LIMITS = QosIntent("reliable", "transient_local", 1, (
     "Each node's operating limits, published at start and on a change: latched so that a node started later (or "
     "restarted) still compares with every other's; one sample per writer."))
@@ -173,7 +181,7 @@ class TopicSpec:
 
 _TOPIC_LIST = (
     TopicSpec("reference", "/crane/reference", "trajectory_msgs/msg/JointTrajectory", QOS_STREAM, QOS_STREAM,
-              ("trajectory_generator",), ("sc_feedforward",),
+              ("trajectory_generator",), ("sc_feedforward", "crane_markers"),
               "load_x, load_z (m, z down); 3 points at 0, dt, 2 dt: z, z', z'' (m, m/s, m/s^2); stamp = t_k"),
     TopicSpec("feedforward", "/crane/feedforward", "trajectory_msgs/msg/JointTrajectory", QOS_STREAM, QOS_STREAM,
               ("sc_feedforward",), ("feedback_controller",),
@@ -190,7 +198,7 @@ _TOPIC_LIST = (
               "'<state>: <reason>' (or '<state>' alone), states CONTROLLER_STATES; at start and on every change "
               "(latched)"),
     TopicSpec("joint_states", "/joint_states", "sensor_msgs/msg/JointState", QOS_SENSOR_PUB, QOS_SENSOR_SUB,
-              ("driver", "crane_sim"), ("swing_estimator",),
+              ("driver", "crane_sim"), ("swing_estimator", "crane_markers"),
               "trolley s (m, m/s), hoist = rope length l (m, m/s), optionally swing = rope angle phi of a swing "
               "sensor (rad, rad/s); matched by name, any order"),
     TopicSpec("rope_force", "/rope_force", "geometry_msgs/msg/WrenchStamped", QOS_SENSOR_PUB, QOS_SENSOR_SUB,
@@ -199,9 +207,10 @@ _TOPIC_LIST = (
               QOS_COMMAND_SUB, ("feedback_controller",), ("driver", "crane_sim", "swing_estimator"),
               "data = [u_s, u_l] in m/s (JointGroupVelocityController, joints trolley, hoist)"),
     TopicSpec("true_state", "/crane_sim/true_state", "sensor_msgs/msg/JointState", QOS_SENSOR_PUB, QOS_SENSOR_SUB,
-              ("crane_sim",), ("evaluation",), "trolley, hoist, swing: y (m, m, rad), v (m/s, m/s, rad/s)"),
+              ("crane_sim",), ("evaluation", "crane_markers"),
+              "trolley, hoist, swing: y (m, m, rad), v (m/s, m/s, rad/s)"),
     TopicSpec("state_estimate", "/crane/state_estimate", "sensor_msgs/msg/JointState", QOS_SENSOR_PUB,
-              QOS_SENSOR_SUB, ("swing_estimator",), ("feedback_controller", "trajectory_generator"),
+              QOS_SENSOR_SUB, ("swing_estimator",), ("feedback_controller", "trajectory_generator", "crane_markers"),
               "trolley, hoist, swing: estimated y (m, m, rad), v (m/s, m/s, rad/s); effort = their standard "
               "deviations (m, m, rad), the swing's including an unresolved side (crane_estimator.runtime)"),
     TopicSpec("disturbance_estimate", "/crane/disturbance_estimate", "geometry_msgs/msg/WrenchStamped",
@@ -223,8 +232,16 @@ _TOPIC_LIST = (
               ("trajectory_generator", "feedback_controller"),
               "one DiagnosticStatus per node (crane_sc/<node>), key-values limits.<name> = value in SI units; "
               "plans and tracking are refused while they conflict (crane_sc.nodes.limits_sync)"),
+    TopicSpec("planned_path", "/crane/planned_path", "nav_msgs/msg/Path", QOS_VIEW, QOS_VIEW,
+              ("trajectory_generator",), ("crane_markers", "operator"),
+              "the load path of the plan last accepted, frame VIEW_FRAME (x along the rail, z up = -z2, m), one pose "
+              "per 0.1 s of the plan stamped with its planned time; empty poses when the generator resynced"),
+    TopicSpec("markers", "/crane/markers", "visualization_msgs/msg/MarkerArray", QOS_VIEW, QOS_VIEW,
+              ("crane_markers",), ("operator",),
+              "rail with end stops, trolley, rope, estimated and true load, desired load, planned path, limit "
+              "violations (red, with a text), frame VIEW_FRAME, m; a few Hz (crane_sc.nodes.crane_markers)"),
     TopicSpec("diagnostics", "/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", QOS_DIAGNOSTICS,
-              QOS_DIAGNOSTICS, NODE_NAMES, ("operator",), "one DiagnosticStatus per node, 1 Hz"),
+              QOS_DIAGNOSTICS, NODE_NAMES + VIEWER_NAMES, ("operator",), "one DiagnosticStatus per node, 1 Hz"),
     TopicSpec("clock", "/clock", "rosgraph_msgs/msg/Clock", QOS_CLOCK, QOS_CLOCK, ("crane_sim",), NODE_NAMES,
               "simulated time (nodes follow it when use_sim_time is true)"),
 )

@@ -12,7 +12,8 @@ from __future__ import annotations
 import importlib
 from typing import NamedTuple
 
-__all__ = ["NodeEntry", "NODES", "NODE_NAMES", "GRAPH_EXECUTABLE", "GRAPH_ENTRY_POINT", "entry", "console_scripts"]
+__all__ = ["NodeEntry", "NODES", "NODE_NAMES", "VIEWERS", "VIEWER_NAMES", "GRAPH_EXECUTABLE", "GRAPH_ENTRY_POINT",
+           "entry", "console_scripts"]
 
 
 class NodeEntry(NamedTuple):
@@ -49,6 +50,14 @@ NODES = (
               "the simulated crane behind a ros2_control driver's interface", "crane_sim.params"),
 )
 NODE_NAMES = tuple(n.name for n in NODES)
+#: nodes that only look at the graph: not part of the control loop (crane_graph does not run them, their failure
+#: never stops the crane); ``crane_bringup --markers`` (or ``--bag``) starts them as processes of their own
+VIEWERS = (
+    NodeEntry("crane_markers", "crane_sc.nodes.crane_markers", "CraneMarkers",
+              "visualization_msgs/MarkerArray of the crane for RViz and Foxglove (rail, trolley, rope, loads, plan)",
+              "crane_sc.nodes.markers_params"),
+)
+VIEWER_NAMES = tuple(n.name for n in VIEWERS)
 #: the one-process graph: every node above (or those not left out) on one executor (crane_sc.nodes.one_process)
 GRAPH_EXECUTABLE = "crane_graph"
 GRAPH_ENTRY_POINT = "crane_sc.nodes.one_process:main"
@@ -56,12 +65,12 @@ GRAPH_ENTRY_POINT = "crane_sc.nodes.one_process:main"
 
 def entry(name: str) -> NodeEntry:
     """The entry of node ``name``; KeyError naming the known nodes."""
-    for n in NODES:
+    for n in NODES + VIEWERS:
         if n.name == name:
             return n
-    raise KeyError(f"unknown node {name!r} (crane_sc nodes: {', '.join(NODE_NAMES)})")
+    raise KeyError(f"unknown node {name!r} (crane_sc nodes: {', '.join(NODE_NAMES + VIEWER_NAMES)})")
 
 
 def console_scripts() -> list:
     """setup.py's console scripts of the nodes and the one-process graph (``name = module:main``)."""
-    return [f"{n.name} = {n.module}:main" for n in NODES] + [f"{GRAPH_EXECUTABLE} = {GRAPH_ENTRY_POINT}"]
+    return [f"{n.name} = {n.module}:main" for n in NODES + VIEWERS] + [f"{GRAPH_EXECUTABLE} = {GRAPH_ENTRY_POINT}"]

@@ -8,7 +8,8 @@ the generator's /crane/plan_status must say ``accepted``), record until the plan
 the controller's stop has ended) plus ``--settle``
 (or ``--duration`` after acceptance; node clock, so sim time under ``--sim-time``), stop every process, evaluate
 (crane_sc.bringup.recorder) and write CSV + JSON + PNG; ``--bag DIR`` also records every crane topic into a
-rosbag2 bag (crane_sc.bringup.bag). A hard wall-clock ``--deadline`` bounds everything;
+rosbag2 bag (crane_sc.bringup.bag), with the markers of crane_markers (``--markers``: the viewers run as processes
+of their own; one that dies fails the run like a node). A hard wall-clock ``--deadline`` bounds everything;
 Ctrl-C / SIGTERM stop the run in order. Exit code 0: the plan ran and no node died; 1: a node died, the plan was
 refused or did not finish, the controller stopped on a fault or the run could not be evaluated; 130: interrupted.
 """
@@ -28,7 +29,7 @@ from ..core.params import Limits
 from ..core.trajectory import PAPER_TRAJECTORIES
 from ..interfaces import DIAGNOSTIC_HARDWARE_ID, NODE_NAMES
 from ..nodes.one_process import selected_nodes
-from ..registry import GRAPH_ENTRY_POINT, GRAPH_EXECUTABLE
+from ..registry import GRAPH_ENTRY_POINT, GRAPH_EXECUTABLE, VIEWERS
 from .processes import NODE_MODULES, GraphProcesses, cpu_seconds, limit_values, params_file, write_limit_values
 
 __all__ = ["CONTROLLERS", "add_arguments", "build_parser", "run", "main", "node_arguments", "graph_arguments"]
@@ -120,7 +121,10 @@ def add_arguments(ap: argparse.ArgumentParser, out_dir: str = "results/bringup")
                     "the plan is accepted")
     ap.add_argument("--bag", metavar="DIR", default=None, help="also record every crane topic of the run, from "
                     "the start of the nodes, into a new rosbag2 bag (MCAP) in DIR (crane_sc.bringup.bag); "
-                    "ros2 bag play, Foxglove, PlotJuggler and `crane-sc plot DIR` read it")
+                    "ros2 bag play, Foxglove, PlotJuggler and `crane-sc plot DIR` read it; with the crane's "
+                    "markers (--markers)")
+    ap.add_argument("--markers", action="store_true", help="also run crane_markers (/crane/markers for RViz or "
+                    "Foxglove, a viewer: its own process, never part of the control loop); on with --bag")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -296,6 +300,11 @@ class _Run:
         else:
             for name in names:
                 self.procs.start(name, NODE_MODULES[name], node_arguments(name, args, params))
+        if getattr(args, "markers", False) or getattr(args, "bag", None):
+            for viewer in VIEWERS:   # a process of their own in both modes: a viewer never shares the loop's executor
+                sim = "true" if args.sim_time else "false"
+                self.procs.start(viewer.name, viewer.module,
+                                 ["--params-file", str(params), "-p", f"use_sim_time:={sim}"])
         print(f"crane_bringup: started {', '.join(f'{n} ({p})' for n, p in self.procs.pids().items())}; "
               f"params {params}; logs in {out / 'logs'}", flush=True)
         if args.goal is None:

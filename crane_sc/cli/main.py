@@ -8,7 +8,7 @@ from .common import CLIError
 
 #: the sub-command modules, imported when the parser is built (``op`` alone imports none of the offline tools:
 #: an operator's call answers within a fraction of a second instead of one)
-SUBCOMMAND_MODULES = ("feedforward", "simulate", "reproduce", "compare", "identify", "plot", "demo", "op")
+SUBCOMMAND_MODULES = ("feedforward", "simulate", "reproduce", "compare", "identify", "plot", "scene", "demo", "op")
 
 
 def build_parser(only=None) -> argparse.ArgumentParser:

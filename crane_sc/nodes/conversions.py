@@ -13,7 +13,8 @@ import math
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
-from geometry_msgs.msg import PointStamped, Vector3Stamped, WrenchStamped
+from geometry_msgs.msg import PointStamped, PoseStamped, Vector3Stamped, WrenchStamped
+from nav_msgs.msg import Path
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -22,7 +23,8 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from ..core.records import Estimate, FeedforwardSample, ForceSample, JointSample, ReferenceSample
 from .parameters import seconds_ns  # noqa: F401 - re-exported: the nodes convert durations here
 from ..interfaces import Rejected
-from ..interfaces import COMMAND_JOINTS, ESTIMATE_JOINTS, FEEDFORWARD_JOINTS, REFERENCE_JOINTS, REFERENCE_POINTS
+from ..interfaces import (COMMAND_JOINTS, ESTIMATE_JOINTS, FEEDFORWARD_JOINTS, REFERENCE_JOINTS, REFERENCE_POINTS,
+                          VIEW_FRAME)
 
 __all__ = [
     "MessageError", "seconds_ns", "publication_sequence", "stamp_ns", "time_msg", "duration_ns", "duration_msg",
@@ -32,6 +34,7 @@ __all__ = [
     "drive_msg", "drive_from_msg",
     "command_msg", "command_from_msg", "point_msg", "point_from_msg",
     "wrench_msg", "rope_force_from_msg", "estimate_msg", "estimate_from_msg", "clock_msg",
+    "path_msg", "path_from_msg", "reference_position",
 ]
 
 
@@ -115,6 +118,34 @@ def reference_from_msg(msg: JointTrajectory, dt_ns: int, tol_ns: int = 0) -> Ref
             raise MessageError("timing", f"reference point {j} at {duration_ns(pt.time_from_start) * 1e-9:.6f} s, "
                                          f"expected {j * dt_ns * 1e-9:.6f} s (dt mismatch)")
     return ReferenceSample(stamp_ns(msg.header.stamp), np.array(rows))
+
+
+def reference_position(msg: JointTrajectory) -> tuple:
+    """z_d(t_k) = (x2, z2 down) in m of a /crane/reference message (its first point), checked for size and NaN."""
+    if not msg.points:
+        raise MessageError("size", "reference without points")
+    return _finite(_sized(msg.points[0].positions, 2, "reference point 0 positions"), "reference point 0")
+
+
+# ------------------------------------------------------------------------------------------------ path
+def path_msg(stamp_ns_: int, times_ns, loads) -> Path:
+    """/crane/planned_path: the load positions ``loads`` (x2, z2 down) at the node times ``times_ns``, as poses
+    (x, 0, -z2) in VIEW_FRAME (z up)."""
+    msg = Path()
+    msg.header.stamp, msg.header.frame_id = time_msg(stamp_ns_), VIEW_FRAME
+    for t, (x, z) in zip(times_ns, loads):
+        p = PoseStamped()
+        p.header.stamp, p.header.frame_id = time_msg(int(t)), VIEW_FRAME
+        p.pose.position.x, p.pose.position.z, p.pose.orientation.w = float(x), -float(z), 1.0
+        msg.poses.append(p)
+    return msg
+
+
+def path_from_msg(msg: Path) -> tuple:
+    """((x, z up), ...) of a /crane/planned_path message in VIEW_FRAME."""
+    if msg.header.frame_id != VIEW_FRAME:
+        raise MessageError("names", f"planned path in frame {msg.header.frame_id!r}, expected {VIEW_FRAME!r}")
+    return tuple(_finite((p.pose.position.x, p.pose.position.z), "planned path pose") for p in msg.poses)
 
 
 # ----------------------------------------------------------------------------------------- feedforward

@@ -49,7 +49,8 @@ SPECS = (
               (0.0, 60.0)),
     DIAGNOSTICS_SPEC, *REALTIME_SPECS,
     *CRANE_SPECS, *LIMIT_SPECS,
-    topic_spec("reference"), topic_spec("goal"), topic_spec("trajectory_request"), topic_spec("plan_status"),
+    topic_spec("reference"), topic_spec("planned_path"), topic_spec("goal"), topic_spec("trajectory_request"),
+    topic_spec("plan_status"),
     topic_spec("state_estimate"), topic_spec("limits"), topic_spec("diagnostics"), topic_spec("controller_state"),
 )
 

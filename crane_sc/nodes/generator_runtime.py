@@ -20,6 +20,9 @@
 - ``resync``: hold the reference where the load rests now (after a stop away from the plan), only with a recent
   estimate of a load at rest (its speed and the peak speed of its swing below resync.max_speed, its swing known).
 
+- ``path``: the load path of a plan just installed (/crane/planned_path, for viewers): one sample per
+  PATH_STEP_NS, at most PATH_POSES, and its end; an empty path after a resync.
+
 Every outcome is a status (event, plan id, text) in ``statuses``, drained by the node (/crane/plan_status).
 Times are integer ns on the node clock.
 """
@@ -34,7 +37,10 @@ from .generator_params import planning_options
 from .parameters import crane_params, limits
 from .reference_planner import ReferencePlanner, goal_range_reason, is_at_rest
 
-__all__ = ["GeneratorRuntime", "COUNTERS"]
+__all__ = ["GeneratorRuntime", "COUNTERS", "PATH_STEP_NS", "PATH_POSES"]
+
+#: the planned path's sampling: every 0.1 s, at most 200 poses (a long plan is sampled coarser)
+PATH_STEP_NS, PATH_POSES = 100_000_000, 200
 
 COUNTERS = ("published", "accepted", "refused", "superseded", "finished", "failed", "duplicate_ticks",
             "missed_ticks", "caught_up_ticks", "clock_jumps", "resyncs")
@@ -58,6 +64,7 @@ class GeneratorRuntime:
         self.controller = None       # (state, text) of the controller's last /crane/controller_state, None: unknown
         self.held = None             # (deadline ns, pid, what, job, need_rest) of the request waiting for it
         self._failed = set()         # plans failed before their end (the controller stopped): no outcome then
+        self.path = None             # (times ns, loads) of the plan installed last, () after a resync; node takes it
 
     def configure(self, v: dict) -> None:
         """The values that may change at run time."""
@@ -247,6 +254,7 @@ class GeneratorRuntime:
             return None
         plan.plan_id = pid
         self.planner.install(plan, t_start)
+        self.path = self._path(t_start, int(round(plan.tf * 1e9)))
         self.status("accepted", pid, f"{plan.description}; starts at t = {t_start * 1e-9:.3f} s (planned in "
                                      f"{elapsed_s * 1e3:.0f} ms)")
         return t_start
@@ -275,9 +283,15 @@ class GeneratorRuntime:
             return False, "load outside the workspace: " + outside
         self.generation += 1   # plans being computed refer to the old reference
         self.planner.hold(est[1])
+        self.path = ((), ())
         self.counts["resyncs"] += 1
         self.status("accepted", self.new_id(), "resync: at rest at ({:.3f}, {:.3f}) m".format(*est[1]), count=False)
         return True, "holding at ({:.3f}, {:.3f}) m".format(*est[1])
+
+    def _path(self, t_start: int, duration_ns: int) -> tuple:
+        step = max(PATH_STEP_NS, -(-duration_ns // PATH_POSES))
+        times = [t_start + min(k * step, duration_ns) for k in range(-(-duration_ns // step) + 1)]
+        return times, [tuple(map(float, self.planner.sample(t)[0])) for t in times]
 
     def drain_statuses(self):
         """The statuses since the last call (the node asks every tick: nothing allocated when there are none)."""

@@ -144,10 +144,14 @@ def run_node(node_factory, args=None, **kwargs) -> int:
 
 
 def run_nodes(node_factories, args=None, *, poll_s: float = 0.1, shutdown_deadline_s: float = 5.0,
-              stop_deadline_s: float = 30.0) -> int:
+              stop_deadline_s: float = 30.0, pace_s: float = 0.0, burst: int = 32) -> int:
     """Create every node of ``node_factories`` in order, spin them on one executor (make_executor) until SIGINT /
     SIGTERM, shut down in order; returns the process exit code. A callback that raises ends the process with
-    EXIT_ERROR after a safe stop of the crane (``_safe_stop``, within ``stop_deadline_s``)."""
+    EXIT_ERROR after a safe stop of the crane (``_safe_stop``, within ``stop_deadline_s``).
+
+    ``pace_s`` > 0 (a viewer, never a controller): instead of waking for every message, wake every ``pace_s``, run
+    up to ``burst`` ready callbacks and sleep again - with depth-1 subscriptions a 100 Hz stream then costs a few
+    callbacks a second instead of a hundred wake-ups."""
     stop = threading.Event()
     rclpy.init(args=sys.argv if args is None else args, signal_handler_options=SignalHandlerOptions.NO)
     previous = _install_handlers(stop)
@@ -168,7 +172,12 @@ def run_nodes(node_factories, args=None, *, poll_s: float = 0.1, shutdown_deadli
             node.get_logger().info("running")
         while not stop.is_set() and rclpy.ok():
             try:
-                executor.spin_once(timeout_sec=poll_s)
+                if pace_s > 0.0:
+                    for _ in range(burst):
+                        executor.spin_once(timeout_sec=0.0)
+                    stop.wait(pace_s)
+                else:
+                    executor.spin_once(timeout_sec=poll_s)
             except Exception as exc:  # noqa: BLE001 - a failed callback: safe stop, then end the process
                 code = EXIT_ERROR
                 _safe_stop(executor, nodes, exc, stop, poll_s, stop_deadline_s)

@@ -2,7 +2,8 @@
 
 Publishes /crane/reference (crane_sc.interfaces: 3 samples z_d(t_k), z_d(t_k + dt), z_d(t_k + 2 dt)) on an exact
 grid t_k = origin + k dt of the node clock (so under use_sim_time the timer and the stamps follow /clock), and
-/crane/plan_status. At rest it streams the rest reference at the current position.
+/crane/plan_status. At rest it streams the rest reference at the current position. Each plan it installs is also
+published once, latched, as the load path /crane/planned_path (nav_msgs/Path, for RViz and crane_markers).
 
 Planning (crane_sc.nodes.reference_planner) runs in a process of its own (crane_sc.nodes.planning_worker) at
 low priority, so that a min-time search never delays the 100 Hz stream (in a thread it held the GIL and starved
@@ -43,13 +44,14 @@ import threading
 import time
 
 from geometry_msgs.msg import PointStamped
+from nav_msgs.msg import Path
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from .base import CraneNode
-from .conversions import MessageError, estimate_from_msg, point_from_msg, reference_msg
+from .conversions import MessageError, estimate_from_msg, path_msg, point_from_msg, reference_msg
 from .diagnostics import ERROR, NodeDiagnostics
 from .generator_params import SPECS, validate
 from .generator_runtime import COUNTERS, GeneratorRuntime
@@ -83,6 +85,7 @@ class TrajectoryGenerator(CraneNode):
 
         self.pub_ref = self.create_publisher(JointTrajectory, v["topics.reference"], publisher_qos("reference"))
         self.pub_status = self.create_publisher(String, v["topics.plan_status"], publisher_qos("plan_status"))
+        self.pub_path = self.create_publisher(Path, v["topics.planned_path"], publisher_qos("planned_path"))
         self.create_subscription(PointStamped, v["topics.goal"], self._on_goal, subscription_qos("goal"))
         self.create_subscription(String, v["topics.trajectory_request"], self._on_request,
                                  subscription_qos("trajectory_request"))
@@ -151,6 +154,9 @@ class TrajectoryGenerator(CraneNode):
     def _flush(self) -> None:
         """Publish the runtime's plan statuses (under the lock); refusals are logged (throttled), acceptances and
         outcomes once."""
+        if self.runtime.path is not None:   # a plan installed or a resync: the viewers' path (once per plan)
+            (times, loads), self.runtime.path = self.runtime.path, None
+            self.pub_path.publish(path_msg(self.get_clock().now().nanoseconds, times, loads))
         for event, pid, text in self.runtime.drain_statuses():
             line = f"{event} {pid}: {text}"
             self.pub_status.publish(String(data=line))

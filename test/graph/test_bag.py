@@ -163,6 +163,27 @@ def test_crane_sc_plot_reads_the_bag(recorded, tmp_path, capsys):
     assert "load error along the path: max" in capsys.readouterr().out
 
 
+def test_the_bag_holds_the_crane_markers_and_crane_sc_scene_draws_them(recorded, tmp_path, capsys):
+    """Issue 14: crane_markers runs with --bag; its /crane/markers show the crane in the view frame through the
+    run (5 Hz), the planned path of paper1 is latched once, and crane-sc scene draws the recorded markers."""
+    _, _, _, bag, res, _ = _ok(recorded)
+    rows = bagmod.read_bag(bag, (TOPICS["markers"].name, TOPICS["planned_path"].name))
+    markers, paths = rows[TOPICS["markers"].name], rows[TOPICS["planned_path"].name]
+    stamp = [arr.markers[0].header.stamp.sec + 1e-9 * arr.markers[0].header.stamp.nanosec for _, arr in markers]
+    span = stamp[-1] - stamp[0]   # sim time (the run goes faster than real time)
+    assert span > 10.0 and len(markers) >= 4.0 * span, (len(markers), span)   # 5 Hz of the node clock
+    drawn = {m.ns for _, arr in markers[len(markers) // 2:] for m in arr.markers if m.action == 0}
+    assert {"rail", "end_stops", "trolley", "rope", "load", "load_true", "load_desired", "planned_path"} <= drawn
+    assert len(paths) == 1 and len(paths[0][1].poses) > 50 and paths[0][1].header.frame_id == "crane"
+    end = paths[0][1].poses[-1].pose.position
+    assert abs(end.x - 11.0) < 1e-6 and abs(end.z + 7.0) < 1e-6   # paper1 ends at (11, 7) m, z down
+    png = tmp_path / "scene.png"
+    assert crane_sc(["scene", str(bag), "--at", "1", "5", "--out", str(png)]) == 0
+    assert png.stat().st_size > 20000 and str(png) in capsys.readouterr().out
+    assert crane_sc(["scene", str(bag), "--at", "999", "--out", str(png)]) == 2
+    assert "after the last /crane/markers" in capsys.readouterr().err
+
+
 def test_a_bag_is_judged_against_the_limits_of_its_run(recorded, tmp_path, capsys):
     """The bringup stores the run's limits.* in the bag (LIMITS_FILE); plot and run_from_bag judge violations
     against them, or against an explicit --params-file (a bag recorded on another crane)."""

@@ -24,11 +24,11 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from crane_sc.nodes.qos import subscription_qos
-from crane_sc.registry import GRAPH_EXECUTABLE, NODE_NAMES
+from crane_sc.registry import GRAPH_EXECUTABLE, NODE_NAMES, VIEWER_NAMES
 from ros_harness import REPO
 
-EXECUTABLES = (*NODE_NAMES, GRAPH_EXECUTABLE, "crane_bringup", "crane-sc")
-SOURCES = ("setup.py", "setup.cfg", "package.xml", "resource", "config", "launch", "crane_sc", "crane_sim",
+EXECUTABLES = (*NODE_NAMES, *VIEWER_NAMES, GRAPH_EXECUTABLE, "crane_bringup", "crane-sc")
+SOURCES = ("setup.py", "setup.cfg", "package.xml", "resource", "config", "launch", "docs", "crane_sc", "crane_sim",
            "crane_estimator")
 SITE = f"lib/python{sys.version_info.major}.{sys.version_info.minor}/site-packages"
 

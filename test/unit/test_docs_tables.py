@@ -3,9 +3,8 @@ import importlib
 import re
 from pathlib import Path
 
-
 from crane_sc import docs_tables
-from crane_sc.registry import entry
+from crane_sc.registry import VIEWER_NAMES, entry
 from crane_sc.interfaces import NODE_NAMES, TOPICS
 
 REPO = Path(__file__).resolve().parents[2]   # (ROS-free: not from ros_harness)
@@ -20,10 +19,10 @@ def _names(table: str) -> set:
 
 def test_every_topic_and_every_declared_parameter_has_a_row():
     gen = docs_tables.blocks()
-    assert list(gen) == ["topics", "params:shared"] + [f"params:{n}" for n in NODE_NAMES]
+    assert list(gen) == ["topics", "params:shared"] + [f"params:{n}" for n in NODE_NAMES + VIEWER_NAMES]
     assert _names(gen["topics"]) == {t.name for t in TOPICS.values()}
     shared = _names(gen["params:shared"])
-    for node in NODE_NAMES:
+    for node in NODE_NAMES + VIEWER_NAMES:
         declared = {s.name for s in importlib.import_module(entry(node).module).SPECS}
         own = _names(gen[f"params:{node}"])
         # every declared parameter is in the node's table or in the shared table (which the node's table names)

@@ -26,9 +26,9 @@ def test_share_directory_found_through_the_ament_index():
 #: the modules that talk to ROS: the node adapters and what they share, and the bringup's recorder and report
 #: (live subscriptions). Every other module of the three packages is the ROS-free core and must import without
 #: rclpy: the offline simulator, the tools and the embedded controller run on it alone.
-ROS_SIDE = {"crane_sc.nodes." + m for m in ("base", "conversions", "diagnostics", "executor", "feedback_controller",
-                                            "limits_sync", "peers", "qos", "runner", "sc_feedforward",
-                                            "trajectory_generator")} | {
+ROS_SIDE = {"crane_sc.nodes." + m for m in ("base", "conversions", "crane_markers", "diagnostics", "executor",
+                                            "feedback_controller", "limits_sync", "peers", "qos", "runner",
+                                            "sc_feedforward", "trajectory_generator")} | {
     "crane_sim.node", "crane_estimator.node", "crane_sc.bringup.recorder", "crane_sc.bringup.report",
     "crane_sc.bringup.__main__"}   # (__main__ runs crane_bringup)
 _ROS_LOADED = ("import sys, importlib\nfor m in sys.argv[1:]: importlib.import_module(m)\n"
