@@ -50,7 +50,7 @@ def _crane_at_speed(ros, launcher):  # noqa: F811
             assert "stopping:" not in ctl.output, "the controller stopped before the kill"
             return crane, every_cmd, procs
         except AssertionError as exc:
-            stalled = attempt == 1 and re.search(r"stopping: watchdog: .* older than", ctl.output)
+            stalled = attempt == 1 and re.search(r"(stopping|stopped): watchdog: .* older than", ctl.output)
             if not stalled:
                 raise AssertionError(f"{exc}\n{_outputs(crane, procs)}") from None
             print(f"\nthe machine stalled a process before the kill, the controller stopped the crane by its "

@@ -178,11 +178,25 @@ class _Crane:
         return abs(m.velocity[0]) if m is not None and len(m.velocity) else 0.0
 
     def start_paper1(self, graph, timeout: float = 40.0) -> None:
-        """Wait until crane_graph tracks (autostart), send paper1 and wait until the trolley moves at 0.2 m/s."""
-        assert graph.wait_output("tracking", timeout), graph.output
+        """Wait until crane_graph tracks (autostart), send paper1 and wait until the trolley moves at 0.2 m/s.
+
+        A process of the graph stalled for 0.2-0.35 s (seen on these shared machines when a DDS participant joins,
+        as this test's own; README, Safety) trips the controller's watchdog before the motion: the designed answer,
+        but not what these tests are about, so the controller is enabled again and paper1 sent once more."""
+        assert graph.wait_line(r"\[feedback_controller\]: tracking$", timeout), graph.output
         assert self.ros.wait_matched(self.request, 10.0)
-        self.request.publish(String(data="paper1"))
-        assert self.ros.wait_for(lambda: self.speed() > 0.2, 20.0), graph.output
+        for attempt in (1, 2):
+            trips = graph.output.count("watchdog:")
+            stopped = lambda: graph.output.count("watchdog:") > trips  # noqa: E731
+            self.request.publish(String(data="paper1"))
+            assert self.ros.wait_for(lambda: self.speed() > 0.2 or stopped(), 20.0), graph.output
+            if not stopped():
+                return
+            assert attempt == 1 and self.speed() < 0.05, "the controller stopped: " + graph.output
+            print("a graph process stalled before the motion (watchdog stop); enabling once more")
+            enable = self.ros.helper.create_client(SetBool, "/feedback_controller/enable")
+            assert self.ros.wait_for(lambda: self.ros.call(enable, SetBool.Request(data=True)).success, 10.0), \
+                graph.output
 
     def rest_after(self, seconds: float) -> tuple:
         """Record ``seconds`` more; (largest trolley / hoist speed over the last 0.3 s, swing amplitude in rad)."""
