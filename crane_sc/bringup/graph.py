@@ -27,7 +27,7 @@ from pathlib import Path
 from ..cli.common import point
 from ..core.params import Limits
 from ..core.trajectory import PAPER_TRAJECTORIES
-from ..interfaces import DIAGNOSTIC_HARDWARE_ID, NODE_NAMES
+from ..interfaces import DIAGNOSTIC_HARDWARE_ID, NODE_NAMES, controller_state_of
 from ..nodes.one_process import selected_nodes
 from ..registry import GRAPH_ENTRY_POINT, GRAPH_EXECUTABLE, VIEWERS
 from .processes import NODE_MODULES, GraphProcesses, cpu_seconds, limit_values, params_file, write_limit_values
@@ -359,7 +359,7 @@ class _Run:
             if end.startswith("failed"):
                 self.plan_failed = end
                 # failed at once when the controller stopped: record the stop to its end
-                self.spin_until(lambda: not str(rec.controller_state).startswith("stopping"), 60.0,
+                self.spin_until(lambda: controller_state_of(str(rec.controller_state)) != "stopping", 60.0,
                                 "the controller's stop to end", clock="node")
             t_stop = rec.get_clock().now().nanoseconds + int(args.settle * 1e9)
             self.spin_until(lambda: rec.get_clock().now().nanoseconds >= t_stop, args.settle * 10 + 60,

@@ -93,6 +93,7 @@ class _Session:
 
     def __init__(self, timeout: float):
         self.timeout = timeout
+        self.clients: dict = {}   # service name -> its client, made once (a new one would race discovery again)
 
     def __enter__(self):
         import rclpy
@@ -116,6 +117,11 @@ class _Session:
                 return False
             self.ex.spin_once(timeout_sec=0.02)
         return True
+
+    def client(self, typ, name: str):
+        if name not in self.clients:
+            self.clients[name] = self.node.create_client(typ, name)
+        return self.clients[name]
 
     def subscribe(self, key: str, msg_type, store: list):
         from ..nodes.qos import subscription_qos
@@ -247,23 +253,26 @@ def _service(s: _Session, name: str) -> int:
     return 0 if res.success else 1
 
 
-def _call(s: _Session, typ, name: str, request, quiet: bool = False):
+def _call(s: _Session, typ, name: str, request, quiet: bool = False, attempts: int = 1):
     """The answer of service ``name`` (None: no answer in time, said on stderr unless ``quiet``); no such service:
-    no graph."""
-    client = s.node.create_client(typ, name)
+    no graph. ``attempts`` > 1 only for a question (asking twice changes nothing): a new client's first request or
+    its answer can be lost while DDS still matches the two sides (seen on a busy machine), the next one gets through."""
+    client = s.client(typ, name)
     if not client.wait_for_service(timeout_sec=s.timeout):
         raise _no_graph(f"no service {name}", s.timeout)
-    fut = client.call_async(request)
-    if not s.spin_until(fut.done):
-        if not quiet:
-            print(f"no answer from {name} within {s.timeout:g} s", file=sys.stderr)
-        return None
-    return fut.result()
+    for _ in range(attempts):
+        fut = client.call_async(request)
+        if s.spin_until(fut.done, s.timeout / attempts):
+            return fut.result()
+        client.remove_pending_request(fut)
+    if not quiet:
+        print(f"no answer from {name} within {s.timeout:g} s", file=sys.stderr)
+    return None
 
 
 def _state(s: _Session) -> str | None:
     from lifecycle_msgs.srv import GetState
-    res = _call(s, GetState, f"/{_MANAGED}/get_state", GetState.Request())
+    res = _call(s, GetState, f"/{_MANAGED}/get_state", GetState.Request(), attempts=3)
     return None if res is None else res.current_state.label
 
 
@@ -277,18 +286,23 @@ def _transition(s: _Session, transition: str) -> bool:
     if before == _REACHES[transition]:
         print(f"{transition}: refused (the node is {before} already)")
         return False
-    res = _call(s, ChangeState, f"/{_MANAGED}/change_state",
-                ChangeState.Request(transition=Transition(id=_TRANSITIONS[transition])), quiet=True)
-    if res is not None:
-        print(f"{transition}: " + ("ok" if res.success else
-                                   "refused (the reason is in the node's log and on /crane/controller_state)"))
-        return res.success
-    # DDS may drop the answer to a client it has not matched yet (each call is a new process): the state the node
-    # is in now tells whether the transition took place
-    ok = _state(s) == _REACHES[transition]
-    print(f"{transition}: " + ("ok (its answer was lost; the node's state shows it)" if ok else
-                               f"no answer within {s.timeout:g} s"))
-    return ok
+    request = ChangeState.Request(transition=Transition(id=_TRANSITIONS[transition]))
+    for attempt in (1, 2):
+        res = _call(s, ChangeState, f"/{_MANAGED}/change_state", request, quiet=True)
+        if res is not None:
+            print(f"{transition}: " + ("ok" if res.success else
+                                       "refused (the reason is in the node's log and on /crane/controller_state)"))
+            return res.success
+        # DDS may drop a new client's request or its answer while it still matches the two sides (each call is a
+        # new process): the node's state tells which - the transition took place, or nothing happened (ask again)
+        after = _state(s)
+        if after == _REACHES[transition]:
+            print(f"{transition}: ok (its answer was lost; the node's state shows it)")
+            return True
+        if after != before:
+            break
+    print(f"{transition}: no answer within {s.timeout:g} s (the node is {after})")
+    return False
 
 
 def _lifecycle(s: _Session, transition: str | None) -> int:
