@@ -33,9 +33,10 @@ def _outputs(crane, procs) -> str:
 
 def _crane_at_speed(ros, launcher):  # noqa: F811
     """crane_sim (real time) and the four control nodes as processes, paper1 running at > 0.5 m/s: (crane, every
-    command, processes). A shared machine can stall a process for longer than input_timeout before the kill; the
-    controller's answer is then the designed one (a watchdog stop, swing-aware), but not what this test is about:
-    that is reported and the setup runs once more (a second stall fails the test)."""
+    command, processes). A process stalled for longer than input_timeout before the kill (DDS shared memory when
+    processes join: README, Known limitation) gets the designed answer - a watchdog stop, or no start from an estimate
+    that went stale - but that is not what this test is about: it is reported and the setup runs once more (a
+    second stall fails the test)."""
     for attempt in (1, 2):
         crane = _Crane(ros, launcher)   # crane_sim in real time: the driver
         # every command, to check the rate limit across the stop (reliable and deep: the publisher is reliable)
@@ -50,11 +51,13 @@ def _crane_at_speed(ros, launcher):  # noqa: F811
             assert "stopping:" not in ctl.output, "the controller stopped before the kill"
             return crane, every_cmd, procs
         except AssertionError as exc:
-            stalled = attempt == 1 and re.search(r"(stopping|stopped): watchdog: .* older than", ctl.output)
+            # a stall at speed trips the watchdog; one at the start (every process joining at once: README, Known
+            # limitation) leaves the estimator re-initialised with the swing unknown, so tracking never starts
+            stalled = attempt == 1 and re.search(r"(stopping|stopped): watchdog: .* older than|"
+                                                 r"state estimate dropped \(stamp_stale\)", ctl.output)
             if not stalled:
                 raise AssertionError(f"{exc}\n{_outputs(crane, procs)}") from None
-            print(f"\nthe machine stalled a process before the kill, the controller stopped the crane by its "
-                  f"watchdog ({stalled.group(0)}); setting up once more")
+            print(f"\nthe machine stalled a process before the kill ({stalled.group(0)}); setting up once more")
             for p in [crane.sim, *procs.values()]:
                 p.stop()
 

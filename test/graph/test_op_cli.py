@@ -56,16 +56,13 @@ def test_the_operator_command_line_drives_the_graph(launcher):  # noqa: F811
     assert r.returncode == 0 and r.stdout.startswith("stop: ok"), r.stdout + r.stderr
     r = op("set", "feedback_controller", "mode", "smc")
     assert r.returncode == 0 and "ok" in r.stdout, r.stdout + r.stderr
-    # the controller's lifecycle through its standard services: deactivate, then activate twice (the second is
-    # not a transition of an active node: refused, and the node lives on)
+    # the controller's lifecycle through its standard services (a refused or lost transition:
+    # test_op_lifecycle_answers, and an invalid one at the node: test_node_feedback_lifecycle)
     r = op("lifecycle", "deactivate")
     assert r.returncode == 0 and r.stdout.startswith("deactivate: ok") and \
         r.stdout.endswith("feedback_controller: inactive\n"), r.stdout + r.stderr
     r = op("lifecycle", "activate")
     assert r.returncode == 0 and r.stdout.endswith("feedback_controller: active\n"), r.stdout + r.stderr
-    r = op("lifecycle", "activate")
-    assert r.returncode == 1 and "activate: refused (the node is active already)" in r.stdout and \
-        "feedback_controller: active" in r.stdout, r.stdout + r.stderr
     # no graph (domain 0: the test runs pick 1-101, conftest): a clear error naming what was not found
     env = {**os.environ, "ROS_DOMAIN_ID": "0"}
     r = op("--timeout", "1", "status", env=env)

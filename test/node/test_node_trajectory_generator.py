@@ -5,6 +5,7 @@ import threading
 import time
 
 import numpy as np
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
@@ -323,9 +324,11 @@ def test_reference_stamps_stay_contiguous_while_goals_are_planned(ros):  # noqa:
     four goals planned back to back (min-time searches while moving): every period has its reference."""
     gen = ros.add(TrajectoryGenerator)
     arrivals = []
+    # a deep reliable queue: what is judged is the generator's stamps, not whether this test's reader kept up (on a
+    # loaded CI machine its 10-deep queue once lost two samples while the test process stalled)
     ros.helper.create_subscription(JointTrajectory, "/crane/reference",
                                    lambda m: arrivals.append((time.monotonic(), stamp_ns(m.header.stamp))),
-                                   subscription_qos("reference"))
+                                   QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
     status = ros.recorder(String, "/crane/plan_status", subscription_qos("plan_status"))
     pub = ros.publisher(PointStamped, "/crane/goal", publisher_qos("goal"))
     assert ros.wait_matched(pub) and gen.worker.wait_ready(30.0)
