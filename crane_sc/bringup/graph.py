@@ -27,7 +27,7 @@ from pathlib import Path
 from ..cli.common import point
 from ..core.params import Limits
 from ..core.trajectory import PAPER_TRAJECTORIES
-from ..interfaces import DIAGNOSTIC_HARDWARE_ID, NODE_NAMES, controller_state_of
+from ..interfaces import DIAGNOSTIC_HARDWARE_ID, NODE_NAMES, controller_state_of, topic
 from ..nodes.one_process import selected_nodes
 from ..registry import GRAPH_ENTRY_POINT, GRAPH_EXECUTABLE, VIEWERS
 from .processes import NODE_MODULES, GraphProcesses, cpu_seconds, limit_values, params_file, write_limit_values
@@ -300,7 +300,8 @@ class _Run:
         else:
             for name in names:
                 self.procs.start(name, NODE_MODULES[name], node_arguments(name, args, params))
-        if getattr(args, "markers", False) or getattr(args, "bag", None):
+        viewers = bool(getattr(args, "markers", False) or getattr(args, "bag", None))
+        if viewers:
             for viewer in VIEWERS:   # a process of their own in both modes: a viewer never shares the loop's executor
                 sim = "true" if args.sim_time else "false"
                 self.procs.start(viewer.name, viewer.module,
@@ -321,6 +322,10 @@ class _Run:
                         args.startup_timeout, "discovery of every stream")
         self.spin_until(lambda: rec.estimate and rec.commands and (rec.feedforward and rec.truth or not full),
                         args.startup_timeout, "feedforward, state estimate and command data")
+        if viewers and self.bag is not None:   # the bag holds the markers of the whole plan, not from when they came
+            markers = topic("markers").name
+            self.spin_until(lambda: self.bag.counts.get(markers, 0) > 0, args.startup_timeout,
+                            f"the first {markers} of crane_markers")
         enable = rec.create_client(SetBool, "/feedback_controller/enable")
         reply = None
         while reply is None or not reply.success:
