@@ -38,6 +38,7 @@ from .runner import run_node
 __all__ = ["CraneMarkers", "SPECS", "to_markers", "from_markers", "main"]
 
 _KIND = {"line": Marker.LINE_STRIP, "sphere": Marker.SPHERE, "cube": Marker.CUBE, "text": Marker.TEXT_VIEW_FACING}
+_SHAPE_KIND = {v: k for k, v in _KIND.items()}
 _INPUTS = ("measured", "estimate", "true", "desired")
 _COUNTERS = ("published", *(f"{k}_received" for k in (*_INPUTS, "path")), "dropped")
 
@@ -86,12 +87,11 @@ def to_markers(shapes, frame: str = VIEW_FRAME, stamp=None, lifetime: Duration |
 def from_markers(markers) -> list:
     """The shapes of a MarkerArray's markers that are drawn (ADD), back in the view frame's x-z plane: what a
     recorded /crane/markers showed (crane_sc.viz.render draws them)."""
-    kinds = {v: k for k, v in _KIND.items()}
     out = []
     for m in markers:
-        if m.action != Marker.ADD or m.type not in kinds:
+        if m.action != Marker.ADD or m.type not in _SHAPE_KIND:
             continue
-        kind = kinds[m.type]
+        kind = _SHAPE_KIND[m.type]
         pts = tuple((p.x, p.z) for p in m.points) if kind == "line" else ((m.pose.position.x, m.pose.position.z),)
         out.append(Shape(m.ns, kind, pts, m.scale.x if kind != "text" else m.scale.z,
                          (m.color.r, m.color.g, m.color.b, m.color.a), m.text))
@@ -109,13 +109,12 @@ class CraneMarkers(CraneNode):
         self._latest = dict.fromkeys(_INPUTS)   # name -> (arrival ns, value)
         self._raw = dict.fromkeys(_INPUTS)      # name -> (arrival ns, serialized message) not yet read
         self._path = None
-        self._arrival = 0
         self._pool: dict = {}
         period = 1.0 / v["publish_rate"]
         self._lifetime = Duration(sec=int(3 * period), nanosec=int((3 * period % 1.0) * 1e9))
         self.pub = self.create_publisher(MarkerArray, v["topics.markers"], publisher_qos("markers"))
-        self._parse = {"measured": (JointState, self._on_joints), "estimate": (JointState, self._on_estimate),
-                       "true": (JointState, self._on_true), "desired": (JointTrajectory, self._on_reference)}
+        self._parse = {"measured": (JointState, self._joints), "estimate": (JointState, self._state),
+                       "true": (JointState, self._state), "desired": (JointTrajectory, reference_position)}
         for name, key in (("measured", "joint_states"), ("estimate", "state_estimate"), ("true", "true_state"),
                           ("desired", "reference")):
             qos = subscription_qos(key)
@@ -134,46 +133,30 @@ class CraneMarkers(CraneNode):
         return keep
 
     def _read(self) -> None:
-        """Deserialize and check the newest message of each stream that came since the last scene."""
+        """Deserialize and check the newest message of each stream that came since the last scene; an invalid one
+        is dropped and counted (the one before stays until it is stale)."""
         for name, got in self._raw.items():
             if got is not None:
                 self._raw[name] = None
                 msg_type, parse = self._parse[name]
-                self._arrival = got[0]
-                parse(deserialize_message(got[1], msg_type))
-
-    def _keep(self, name: str, value) -> None:
-        self._latest[name] = (self._arrival, value)
-        self.diag.count(f"{name}_received")
+                try:
+                    self._latest[name] = (got[0], parse(deserialize_message(got[1], msg_type)))
+                    self.diag.count(f"{name}_received")
+                except MessageError as exc:
+                    self._drop(name, exc)
 
     def _drop(self, what: str, exc: MessageError) -> None:
         self.diag.count("dropped")
         self.get_logger().warn(f"{what} dropped: {exc}", throttle_duration_sec=5.0)
 
-    def _on_joints(self, msg: JointState) -> None:
-        try:
-            _, pos, vel = joint_state_from_msg(msg, MEASURED_JOINTS, need_velocity=False)
-            self._keep("measured", (tuple(pos), tuple(vel) if vel is not None else (0.0, 0.0)))
-        except MessageError as exc:
-            self._drop("joint_states", exc)
+    @staticmethod
+    def _joints(msg: JointState) -> tuple:
+        _, pos, vel = joint_state_from_msg(msg, MEASURED_JOINTS, need_velocity=False)
+        return tuple(pos), tuple(vel) if vel is not None else (0.0, 0.0)
 
-    def _on_state(self, msg: JointState, name: str) -> None:
-        try:
-            self._keep(name, tuple(estimate_from_msg(msg).y))
-        except MessageError as exc:
-            self._drop(name, exc)
-
-    def _on_estimate(self, msg: JointState) -> None:
-        self._on_state(msg, "estimate")
-
-    def _on_true(self, msg: JointState) -> None:
-        self._on_state(msg, "true")
-
-    def _on_reference(self, msg: JointTrajectory) -> None:
-        try:
-            self._keep("desired", reference_position(msg))
-        except MessageError as exc:
-            self._drop("reference", exc)
+    @staticmethod
+    def _state(msg: JointState) -> tuple:
+        return tuple(estimate_from_msg(msg).y)
 
     def _on_path(self, msg: Path) -> None:
         try:

@@ -198,7 +198,8 @@ class FeedbackController(LifecycleNodeMixin, CraneNode):
         if state != "inactive":
             return f"the controller is {state} (lifecycle): configure and activate it"
         if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
-            return self.supervisor.activate()[1] if self.supervisor.halted else "lifecycle activate failed"
+            return f"halted for good: {self.supervisor.halted}" if self.supervisor.halted else \
+                "lifecycle activate failed"
         return None
 
     # ------------------------------------------------------------------------------------- parameters

@@ -343,7 +343,7 @@ class FeedbackSupervisor:
         follows a plan that one of the nodes cannot execute."""
         if why and not self.limits_conflict and self.state == TRACKING:
             self.counts["limits_conflict_stops"] += 1
-            self._stop(why, fault=True, t_ns=self._grid_now(self._now_ns) if self._now_ns is not None else None)
+            self._stop(why, fault=True, t_ns=self._stop_t())
         self.limits_conflict = why or None
 
     def tick(self, now_ns: int) -> Command | None:
@@ -681,18 +681,12 @@ class FeedbackSupervisor:
         self.damp_request = None
         if self.state == STOPPING:
             return
-        self._stop(reason, fault=False, t_ns=self._grid_now(self._now_ns) if self._now_ns is not None else None)
+        self._stop(reason, fault=False, t_ns=self._stop_t())
 
     def deactivate(self, reason: str) -> None:
         """No longer allowed to move the crane (module docstring, Activation): a stop as ``stop``, then silence."""
         self.active = False
-        self.rest, self.damp_request, self._damp_ok, self._armed = None, None, False, False
-        if self.state == STOPPING:
-            self.reason = f"{self.reason}; {reason}"
-        elif self.state == TRACKING:
-            self._stop(reason, fault=False, t_ns=self._grid_now(self._now_ns) if self._now_ns is not None else None)
-        else:
-            self.reason = f"{self.reason}; {reason}" if self.faulted else reason
+        self._withdraw(reason, fault=False)
 
     def activate(self) -> tuple:
         """Allowed to move the crane again: (True, message), or (False, reason) when halted for good. Tracking
@@ -712,11 +706,22 @@ class FeedbackSupervisor:
         A fault stop, swing-aware when the inputs allow it (one in progress goes on), and no damped hold or
         ~/damp after it: the command ends on an exact zero whatever the swing; ``enable`` is refused."""
         self.halted = reason
+        self._withdraw(reason, fault=True)
+
+    def _withdraw(self, reason: str, fault: bool) -> None:
+        """The stop of ``halt`` and ``deactivate``: no damped hold, ~/damp or arming after it; a stop in progress goes
+        on (with ``reason`` added), a tracking crane stops (swing-aware where it can), a stopped one keeps its zero."""
         self.rest, self.damp_request, self._damp_ok, self._armed = None, None, False, False
         if self.state == STOPPING:
-            self.reason, self.faulted = f"{self.reason}; {reason}", True
-            return
-        self._stop(reason, fault=True, t_ns=self._grid_now(self._now_ns) if self._now_ns is not None else None)
+            self.reason, self.faulted = f"{self.reason}; {reason}", self.faulted or fault
+        elif self.state == TRACKING or fault:
+            self._stop(reason, fault=fault, t_ns=self._stop_t())
+        else:
+            self.reason = f"{self.reason}; {reason}" if self.faulted else reason
+
+    def _stop_t(self) -> int | None:
+        """The period a stop asked for now starts at (on the estimates' grid), None before the first call."""
+        return self._grid_now(self._now_ns) if self._now_ns is not None else None
 
     def _start(self) -> None:
         self.law.reset(self.law.limiter.previous)
