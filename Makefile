@@ -30,8 +30,13 @@ install: $(PKG)
 demo: install
 	$(VENV)/bin/crane-sc demo
 
+# The ROS-free unit layer is CPU-bound and shares nothing: it runs on TEST_JOBS workers (pytest-xdist). The node
+# and graph layers start DDS participants and real-time processes whose timing the tests judge: one at a time.
+TEST_JOBS ?= 2
+
 test: install
-	cd test && CRANE_SC_REQUIRE_INSTALLED=1 ../$(VENV)/bin/python -m pytest -q -p no:cacheprovider --durations=15
+	cd test && CRANE_SC_REQUIRE_INSTALLED=1 ../$(VENV)/bin/python -m pytest -q -p no:cacheprovider -n $(TEST_JOBS) --durations=5 unit
+	cd test && CRANE_SC_REQUIRE_INSTALLED=1 ../$(VENV)/bin/python -m pytest -q -p no:cacheprovider --durations=15 node graph
 
 bench: install
 	$(PY) bench/run.py

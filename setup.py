@@ -25,7 +25,7 @@ setup(
     maintainer_email="maintainers@crane-sc.org",
     description="Servo-constraint load trajectory control of an overhead crane (ROS 2 Jazzy)",
     license="Apache-2.0",
-    extras_require={"test": ["pytest"]},
+    extras_require={"test": ["pytest", "pytest-xdist"]},
     entry_points={
         "console_scripts": ["crane-sc = crane_sc.cli.main:main", "crane_bringup = crane_sc.bringup:main",
                             *_registry["console_scripts"]()],
