@@ -1,0 +1,90 @@
+"""Analytic flatness inverse of the bridge crane: the reference the spatial servo-constraint solvers are checked
+against (the spatial form of crane_sc.core.flatness).
+
+The load position r = (x2, y2, z2) is a flat output. Newton's law m r'' = m g e_z - F_S n puts the rope along
+w = g e_z - r'', so with |w| > 0 and w_z > 0 (the load does not fall faster than gravity: a taut rope)
+
+    n = w / |w|,   F_S = m |w|,   l = z2 |w| / w_z,   (s_x, s_y) = (x2, y2) - l (n_x, n_y),
+    phi_x = atan2(w_x, w_z),   phi_y = atan2(w_y, sqrt(w_x^2 + w_z^2)),
+    u = (tau_x s_x'' + s_x', tau_y s_y'' + s_y', tau_l l'' + l'),
+
+so the input needs r up to its 4th derivative, like the planar inverse. The derivatives of the states are
+carried as second-order Taylor jets (value, first, second time derivative) through the few operations above.
+In the x-z plane (y2 constant) this is crane_sc.core.flatness.flat_state.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .model import BridgeParams
+
+__all__ = ["BridgeFlatState", "bridge_flat_state"]
+
+
+@dataclass(frozen=True)
+class BridgeFlatState:
+    """Everything the flat parameterisation gives at one instant (SI units, orders of crane_sc.core.bridge)."""
+
+    u: tuple       #: (u_x, u_y, u_l) in m/s
+    y: tuple       #: (s_x, s_y, l, phi_x, phi_y)
+    v: tuple       #: y'
+    dv: tuple      #: y''
+    rope_force: float  #: F_S in N
+
+
+# second-order jets (f, f', f'') ------------------------------------------------------------------------------
+def _mul(a, b):
+    return a[0] * b[0], a[1] * b[0] + a[0] * b[1], a[2] * b[0] + 2.0 * a[1] * b[1] + a[0] * b[2]
+
+
+def _div(a, b):
+    q0 = a[0] / b[0]
+    q1 = (a[1] - q0 * b[1]) / b[0]
+    return q0, q1, (a[2] - 2.0 * q1 * b[1] - q0 * b[2]) / b[0]
+
+
+def _add(a, b):
+    return a[0] + b[0], a[1] + b[1], a[2] + b[2]
+
+
+def _sub(a, b):
+    return a[0] - b[0], a[1] - b[1], a[2] - b[2]
+
+
+def _sqrt(a):
+    r0 = math.sqrt(a[0])
+    r1 = a[1] / (2.0 * r0)
+    return r0, r1, (a[2] - 2.0 * r1 * r1) / (2.0 * r0)
+
+
+def _atan2(a, b):
+    d = a[0] * a[0] + b[0] * b[0]
+    n = b[0] * a[1] - a[0] * b[1]
+    dn, dd = b[0] * a[2] - a[0] * b[2], 2.0 * (a[0] * a[1] + b[0] * b[1])
+    return math.atan2(a[0], b[0]), n / d, (dn * d - n * dd) / (d * d)
+
+
+def bridge_flat_state(ref, p: BridgeParams) -> BridgeFlatState:
+    """Inputs, states, their derivatives and the rope force from a (5, 3) reference sample (r .. r'''')."""
+    ref = np.asarray(ref, dtype=float)
+    if ref.shape != (5, 3) or not np.all(np.isfinite(ref)):
+        raise ValueError(f"reference must be a finite (5, 3) array, got shape {ref.shape}")
+    r = [tuple(float(c) for c in ref[0:3, i]) for i in range(3)]          # jets of x2, y2, z2
+    w = [tuple(-float(c) for c in ref[2:5, i]) for i in range(3)]         # jets of g e_z - r''
+    w[2] = (p.g + w[2][0], w[2][1], w[2][2])
+    if not w[2][0] > 0.0:
+        raise ValueError(f"infeasible reference: vertical load acceleration {ref[2, 2]:.4g} m/s^2 >= g (slack rope)")
+    hxz = _sqrt(_add(_mul(w[0], w[0]), _mul(w[2], w[2])))
+    norm = _sqrt(_add(_mul(hxz, hxz), _mul(w[1], w[1])))
+    length = _div(_mul(r[2], norm), w[2])
+    s_x = _sub(r[0], _div(_mul(length, w[0]), norm))
+    s_y = _sub(r[1], _div(_mul(length, w[1]), norm))
+    phi_x, phi_y = _atan2(w[0], w[2]), _atan2(w[1], hxz)
+    jets = (s_x, s_y, length, phi_x, phi_y)
+    taus = (p.tau_x, p.tau_y, p.tau_l)
+    u = tuple(tau * j[2] + j[1] for tau, j in zip(taus, jets[:3]))
+    return BridgeFlatState(u, tuple(j[0] for j in jets), tuple(j[1] for j in jets), tuple(j[2] for j in jets),
+                           p.load_mass * norm[0])
