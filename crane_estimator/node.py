@@ -37,7 +37,7 @@ from std_msgs.msg import Float64MultiArray
 
 from crane_sc.core.params import SWING_JOINT
 from crane_sc.interfaces import MEASURED_JOINTS, rejection_kinds
-from crane_sc.nodes.base import CraneNode
+from crane_sc.nodes.base import CraneNode, RuntimeEvents
 from crane_sc.nodes.conversions import (MessageError, command_from_msg, disturbance_msg, drive_msg, estimate_msg,
                                         joint_position, joint_sample, point_msg, publication_sequence,
                                         rope_force_from_msg, seconds_ns)
@@ -65,7 +65,7 @@ CLOCK_BEHIND_MS = 20.0
 _COUNTERS = (*COUNTERS, *rejection_counters("dropped", _DROP_KINDS), "rope_force_invalid", "commands_invalid")
 
 
-class SwingEstimatorNode(CraneNode):
+class SwingEstimatorNode(RuntimeEvents, CraneNode):
     """/joint_states + /rope_force + command -> /crane/state_estimate, /crane/load_estimate."""
 
     def __init__(self, **node_kwargs):
@@ -121,12 +121,6 @@ class SwingEstimatorNode(CraneNode):
                                f"{v['topics.rope_force']}, {v['topics.commands']} -> {v['topics.state_estimate']}")
 
     sub_js = property(lambda self: self.js_peer.sub)   # (made again if the driver offers no DDS watch)
-
-    def _on_peer(self, watch, level: str, text: str) -> None:
-        """DDS lost or found the driver again (crane_sc.nodes.peers): logged once, on /diagnostics at once."""
-        self.runtime.events.append((level, text))
-        self._events()
-        self.diag.publish()
 
     def _on_params(self, changed: dict) -> None:
         v = self.params.values
@@ -212,23 +206,6 @@ class SwingEstimatorNode(CraneNode):
             self.pub_dist.publish(disturbance_msg(est.t_ns, f, self.estimator.load_mass * self.estimator.p.g, f_std))
         if self.estimator.nis is not None:
             self.nis.add(self.estimator.nis)
-
-    def _events(self) -> None:
-        """Log the runtime's events once each; a fault publishes /diagnostics at once."""
-        if not self.runtime.events:
-            return
-        error, log = False, self.get_logger()
-        for level, text in self.runtime.drain_events():
-            # one call site per severity: rclpy refuses a severity change at one call site
-            if level == "error":
-                log.error(text)
-                error = True
-            elif level == "warn":
-                log.warn(text)
-            else:
-                log.info(text)
-        if error:
-            self.diag.publish()
 
     # ------------------------------------------------------------------------------- diagnostics
     def _diag_extra(self):

@@ -42,7 +42,7 @@ from std_srvs.srv import Trigger
 
 from crane_sc.core.params import SWING_JOINT
 from crane_sc.interfaces import MEASURED_JOINTS
-from crane_sc.nodes.base import CraneNode
+from crane_sc.nodes.base import CraneNode, RuntimeEvents
 from crane_sc.nodes.conversions import (MessageError, clock_msg, command_from_msg, estimate_msg, joint_state_msg,
                                         publication_sequence, seconds_ns, wrench_msg)
 from crane_sc.nodes.diagnostics import ERROR, OK, WARN, NodeDiagnostics, rejection_counters
@@ -67,7 +67,7 @@ _COUNTERS = ("published", "commands_received", *rejection_counters("invalid_comm
              *COUNTERS, "gusts", "foreign_publisher_events")
 
 
-class CraneSimNode(CraneNode):
+class CraneSimNode(RuntimeEvents, CraneNode):
     """Velocity command -> simulated crane -> /joint_states, /rope_force, /crane_sim/true_state (and /clock)."""
 
     def __init__(self, **node_kwargs):
@@ -147,26 +147,6 @@ class CraneSimNode(CraneNode):
     def _disturbance(self, t: float) -> float:
         gust = self.gust
         return 0.0 if gust is None else gust(t)
-
-    def _on_peer(self, watch, level: str, text: str) -> None:
-        """DDS lost or found the controller again (crane_sc.nodes.peers): logged, on /diagnostics at once."""
-        self.runtime.events.append((level, text))
-        self._events()
-        self.diag.publish()
-
-    def _events(self) -> None:
-        log = self.get_logger()
-        for level, text in self.runtime.drain_events():
-            # one call site per severity: rclpy refuses a severity change at one call site (it raised inside the
-            # callback: a warning then an error, or the re-arm's info after the watchdog's warning, killed crane_sim)
-            if level == "warn_throttled":
-                log.warn(text, throttle_duration_sec=1.0)
-            elif level == "warn":
-                log.warn(text)
-            elif level == "error":
-                log.error(text)
-            else:
-                log.info(text)
 
     # ------------------------------------------------------------------------------ command
     def _on_command(self, msg: Float64MultiArray, info) -> None:

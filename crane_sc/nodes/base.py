@@ -18,7 +18,25 @@ from __future__ import annotations
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 
-__all__ = ["CraneNode"]
+__all__ = ["CraneNode", "RuntimeEvents", "log_events"]
+
+
+def log_events(logger, events) -> bool:
+    """Log a runtime's ``(level, text)`` events (level info, warn, warn_throttled - a warning at most once a second
+    - or error); True if one was an error. One call site per severity: rclpy refuses a change of severity at one
+    call site (it raises, inside the callback: a warning then an error would take the node down)."""
+    error = False
+    for level, text in events:
+        if level == "error":
+            logger.error(text)
+            error = True
+        elif level == "warn":
+            logger.warn(text)
+        elif level == "warn_throttled":
+            logger.warn(text, throttle_duration_sec=1.0)
+        else:
+            logger.info(text)
+    return error
 
 
 class CraneNode(Node):
@@ -33,3 +51,20 @@ class CraneNode(Node):
         if kwargs.get("event_callbacks") is None:
             kwargs["event_callbacks"] = SubscriptionEventCallbacks(use_default_callbacks=False)
         return super().create_subscription(*args, **kwargs)
+
+
+class RuntimeEvents:
+    """For a node whose policy lives in a ROS-free runtime (``self.runtime``: ``events``, a list of ``(level,
+    text)``, and ``drain_events()``) and that publishes ``self.diag`` (crane_sc.nodes.diagnostics)."""
+
+    def _events(self) -> None:
+        """Log what the runtime reported since the last call, once each; an error publishes /diagnostics at once.
+        Called after every input, so nothing is allocated when there is nothing to say."""
+        if self.runtime.events and log_events(self.get_logger(), self.runtime.drain_events()):
+            self.diag.publish()
+
+    def _on_peer(self, watch, level: str, text: str) -> None:
+        """DDS lost or found the peer of a watched topic (crane_sc.nodes.peers): logged, on /diagnostics at once."""
+        self.runtime.events.append((level, text))
+        self._events()
+        self.diag.publish()
