@@ -19,14 +19,17 @@ class CLIError(Exception):
 
 
 def point(text: str):
-    """'X,Z' -> (x, z) in m."""
+    """'X,Z' -> (x, z) in m; 'X,Y,Z' -> (x, y, z) (the bridge crane's points)."""
     try:
-        x, z = (float(c) for c in text.split(","))
+        p = tuple(float(c) for c in text.split(","))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected X,Z in metres (e.g. 15,4), got {text!r}") from None
-    if not (math.isfinite(x) and math.isfinite(z)):
+        p = ()
+    if len(p) not in (2, 3):
+        raise argparse.ArgumentTypeError(f"expected X,Z (or X,Y,Z for --crane bridge) in metres (e.g. 15,4), "
+                                         f"got {text!r}") from None
+    if not all(math.isfinite(c) for c in p):
         raise argparse.ArgumentTypeError(f"point must be finite, got {text!r}")
-    return x, z
+    return p
 
 
 def positive(text: str) -> float:
@@ -62,15 +65,20 @@ def add_trajectory_args(ap: argparse.ArgumentParser, default: str = "paper1") ->
     g.add_argument("--rail", type=point, metavar="S_MIN,S_MAX", default=None,
                    help="trolley rail range in m (default: the crane's; the lab crane's is 0,20: Table 2 says 0,13 "
                         "but the paper's own trajectories 1 and 2 reach 15 m)")
-    g.add_argument("--crane", default="lab", metavar="lab|industrial|FILE",
-                   help="the crane: a shipped one (lab: the paper's, industrial: 5 t, config/industrial_crane.yaml) "
-                        "or a node parameters file (crane_sc.cranes; default %(default)s)")
+    g.add_argument("--crane", default="lab", metavar="lab|industrial|bridge|FILE",
+                   help="the crane: a shipped one (lab: the paper's, industrial: 5 t, config/industrial_crane.yaml; "
+                        "bridge: the spatial bridge crane, points X,Y,Z, in feedforward, simulate and compare) or a "
+                        "node parameters file (crane_sc.cranes; default %(default)s)")
 
 
 def crane_from_args(args):
     """(Crane, model params, limits) of --crane and --rail (CLIError with the reason if the file is bad)."""
     from ..cranes import load_crane
 
+    if args.crane == "bridge":
+        raise CLIError("--crane bridge (the spatial crane) is in feedforward, simulate and compare only, so far")
+    if args.rail is not None and len(args.rail) != 2:
+        raise CLIError(f"--rail takes S_MIN,S_MAX in m, got {args.rail!r}")
     try:
         crane = load_crane(args.crane)
         lim = crane.limits if args.rail is None else crane.limits.with_(s=tuple(args.rail))
@@ -85,6 +93,8 @@ def trajectory_from_args(args, params: CraneParams, limits: Limits, dt: float, t
     from ..core.feasibility import min_transition_time
 
     kind = args.trajectory
+    if any(p is not None and len(p) != 2 for p in (args.p0, args.pf)):
+        raise CLIError("X,Y,Z points are the bridge crane's (--crane bridge); the planar crane takes X,Z")
     if kind in PAPER_TRAJECTORIES:
         if args.p0 or args.pf or args.radius:
             raise CLIError(f"--p0/--pf/--radius do not apply to {kind}; use --trajectory line|semicircle")

@@ -44,9 +44,12 @@ def add_parser(sub) -> None:
     ap.add_argument("--conditions", help=f"comma-separated subset of {', '.join(compare.CONDITIONS)}")
     ap.add_argument("--methods", help=f"comma-separated subset of {', '.join(compare.METHODS)}")
     ap.add_argument("--feedback", help=f"comma-separated subset of {', '.join(compare.FEEDBACK)}")
-    ap.add_argument("--estimator", choices=("ukf", "truth"), default="ukf",
+    ap.add_argument("--estimator", choices=("ukf", "truth"), default=None,
                     help="state the feedback sees: the UKF (default) or the true state (to separate estimator "
                          "and controller effects)")
+    ap.add_argument("--crane", choices=("lab", "bridge"), default="lab",
+                    help="lab: the methods on the paper's crane (default); bridge: the spatial bridge crane's "
+                         "servo-constraints against one planar controller per axis (--quick: the fast move only)")
     ap.add_argument("--jobs", type=int, default=0, help="worker processes (default: up to 2)")
     ap.add_argument("--dt", type=time_step, default=0.01, help="control period in s, in (0, 1] (default %(default)s)")
     ap.add_argument("--settle", type=positive, default=5.0,
@@ -143,6 +146,10 @@ def write_rows(rows, out: str) -> None:
 
 
 def run(args) -> int:
+    if getattr(args, "crane", "lab") == "bridge":
+        from . import bridge
+        return bridge.run_compare(args)
+    args.estimator = args.estimator or "ukf"
     if args.robustness:
         from . import robustness
         return robustness.run(args)

@@ -10,6 +10,7 @@ from ..core.feasibility import check_trajectory
 from ..core.flatness import flat_state
 from ..core.params import CraneParams
 from ..core.solvers import FORMULATIONS, make_solver
+from . import bridge
 from .common import CLIError, add_trajectory_args, crane_from_args, output_file, positive, time_step, trajectory_from_args
 
 COLUMNS = ("t", "u_s", "u_l", "s", "l", "phi", "ds", "dl", "dphi", "rope_force")
@@ -46,6 +47,8 @@ def feedforward_table(traj, formulation: str, params: CraneParams, dt: float, ne
 
 
 def run(args) -> int:
+    if bridge.is_bridge(args):
+        return bridge.run_feedforward(args)
     _, params, limits = crane_from_args(args)
     if not 1 <= args.newton_max <= 100:
         raise CLIError("--newton-max must be in [1, 100]")

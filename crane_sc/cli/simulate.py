@@ -24,6 +24,7 @@ from ..core.feasibility import check_trajectory
 from ..core.params import CraneParams, Limits
 from ..core.solvers import FORMULATIONS
 from ..core.trajectory import PAPER_TRAJECTORIES
+from . import bridge
 from .common import (CLIError, add_trajectory_args, crane_from_args, ensure_dir, positive, time_step,
                      trajectory_from_args)
 
@@ -32,8 +33,10 @@ def add_parser(sub) -> None:
     ap = sub.add_parser("simulate", help="run the closed loop offline on the simulated crane",
                         description=closed_loop.__doc__.splitlines()[0])
     add_trajectory_args(ap)
-    ap.add_argument("--controller", choices=("sc", "sc+lqr", "smc"), default="sc+lqr")
-    ap.add_argument("--estimator", choices=("ukf", "truth"), default="ukf")
+    ap.add_argument("--controller", choices=("sc", "sc+lqr", "smc", "axes", "axes+lqr"), default="sc+lqr",
+                    help="axes, axes+lqr: one planar controller per horizontal axis (--crane bridge only)")
+    ap.add_argument("--estimator", choices=("ukf", "truth"), default=None,
+                    help="state the feedback sees (default: ukf; the bridge crane: truth)")
     ap.add_argument("--formulation", choices=sorted(FORMULATIONS), default="gc3")
     ap.add_argument("--dt", type=time_step, default=0.01, help="control period in s, in (0, 1] (default %(default)s)")
     ap.add_argument("--initial-trolley-error", type=float, default=None,
@@ -186,6 +189,11 @@ def run_graph(args, crane, params, limits) -> int:
 
 
 def run(args) -> int:
+    if bridge.is_bridge(args):
+        return bridge.run_simulate(args)
+    if args.controller.startswith("axes"):
+        raise CLIError(f"--controller {args.controller} is the bridge crane's (--crane bridge)")
+    args.estimator = args.estimator or "ukf"
     crane, params, limits = crane_from_args(args)
     if args.loop == "graph":
         return run_graph(args, crane, params, limits)

@@ -73,13 +73,14 @@ _LIMITS = (
 )
 
 
-def _evaluate(t, series: dict, limits: Limits, nan_is_slack: bool = False) -> FeasibilityReport:
-    """The report of ``series`` (quantity -> values at times ``t``). ``nan_is_slack``: NaN marks a sample where the
-    rope is slack and the state is undefined (flat_states); it is reported by the rope force only. Otherwise a
-    non-finite value is itself a violation (a diverged solution)."""
+def _evaluate(t, series: dict, limits, nan_is_slack: bool = False, table=_LIMITS) -> FeasibilityReport:
+    """The report of ``series`` (quantity -> values at times ``t``) against ``limits`` read through ``table``
+    (quantity, unit, limits -> (lo, hi)). ``nan_is_slack``: NaN marks a sample where the rope is slack and the state
+    is undefined (flat_states); it is reported by the rope force only. Otherwise a non-finite value is itself a
+    violation (a diverged solution)."""
     report = FeasibilityReport()
     t = np.asarray(t)
-    for name, unit, get in _LIMITS:
+    for name, unit, get in table:
         if name not in series:
             continue
         vals = np.asarray(series[name], dtype=float)

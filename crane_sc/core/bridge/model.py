@@ -89,13 +89,22 @@ def load_position(y):
     return y[0] + y[2] * n[0], y[1] + y[2] * n[1], y[2] * n[2]
 
 
-def accelerations(y, v, u, p: BridgeParams):
-    """v' = M^-1 (q - k + B u) in closed form: (s_x'', s_y'', l'', phi_x'', phi_y'')."""
+def accelerations(y, v, u, p: BridgeParams, accel_limits=None, force=None):
+    """v' = M^-1 (q - k + B u) in closed form: (s_x'', s_y'', l'', phi_x'', phi_y'').
+
+    ``accel_limits`` (|s_x''|, |s_y''|, |l''| max) in m/s^2 clip the drives' accelerations as their torque limits do
+    (the simulated crane); ``force`` (f_x, f_y) in m/s^2 is a horizontal force on the load per unit mass (wind,
+    a push), which enters the swing rows as f . n_x / cos phi_y and f . n_y (None: none; pure model)."""
     l, (dsx, dsy, dl, dpx, dpy) = y[2], v
     sx, cx, sy, cy = rope_frame(y[3], y[4])[3]
     ax, ay, al = (u[0] - dsx) / p.tau_x, (u[1] - dsy) / p.tau_y, (u[2] - dl) / p.tau_l
-    ddpx = -(cx * ax + 2.0 * dl * cy * dpx - 2.0 * l * sy * dpx * dpy + p.g * sx) / (l * cy)
-    ddpy = -(-sx * sy * ax + cy * ay + 2.0 * dl * dpy + l * cy * sy * dpx * dpx + p.g * cx * sy) / l
+    if accel_limits is not None:
+        ax, ay, al = (min(max(a, -lim), lim) for a, lim in zip((ax, ay, al), accel_limits))
+    fx = fy = 0.0
+    if force is not None:
+        fx, fy = force
+    ddpx = -(cx * (ax - fx) + 2.0 * dl * cy * dpx - 2.0 * l * sy * dpx * dpy + p.g * sx) / (l * cy)
+    ddpy = -(-sx * sy * (ax - fx) + cy * (ay - fy) + 2.0 * dl * dpy + l * cy * sy * dpx * dpx + p.g * cx * sy) / l
     return ax, ay, al, ddpx, ddpy
 
 
@@ -114,12 +123,13 @@ def load_acceleration(y, v, a):
             al * n[2] + 2.0 * dl * dn[2] + l * ddn[2])
 
 
-def rope_force(y, v, u, p: BridgeParams) -> float:
-    """F_S = m (g e_z - r'') . n in N (> 0: a taut rope)."""
-    a = accelerations(y, v, u, p)
+def rope_force(y, v, u, p: BridgeParams, accel_limits=None, force=None) -> float:
+    """F_S = m (g e_z + f - r'') . n in N (> 0: a taut rope); ``accel_limits``, ``force`` as in accelerations."""
+    a = accelerations(y, v, u, p, accel_limits, force)
     l, dpx, dpy = y[2], v[3], v[4]
     sx, cx, sy, cy = rope_frame(y[3], y[4])[3]
-    return float(p.load_mass * (p.g * cx * cy - sx * cy * a[0] - sy * a[1] - a[2]
+    fx, fy = (0.0, 0.0) if force is None else force
+    return float(p.load_mass * (p.g * cx * cy + sx * cy * (fx - a[0]) + sy * (fy - a[1]) - a[2]
                                 + l * (cy * cy * dpx * dpx + dpy * dpy)))
 
 

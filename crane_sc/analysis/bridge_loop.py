@@ -1,0 +1,155 @@
+"""The bridge crane's closed loop offline, and the comparison with the industrial practice (issue 15).
+
+One period k at t_k: the servo-constraint solver steps to t_{k+1} (u_{k+1}, held over [t_k, t_{k+1}); the desired
+state y_d(t_k), v_d(t_k) is that of the step before), the controller forms the command from the crane's state at
+t_k (the true state: the spatial estimator is not written yet), the simulated bridge crane (crane_sim.bridge_plant)
+holds it over the period.
+
+Controllers (CONTROLLERS):
+
+- ``sc``, ``sc+lqr``: the spatial servo-constraints (GC3 or RC3) alone / with the spatial LQR (crane_sc.core.bridge);
+- ``axes``, ``axes+lqr``: what bridge cranes run today, one planar controller per horizontal axis: the load path
+  projected into the x-z and the y-z plane, each solved by the planar solver of that axis (the same formulation,
+  its drive's time constant)
+  and fed back with the planar LQR on that axis' trolley position and its rope-angle encoder (the angle of the rope
+  projected into the axis' vertical plane); the hoist follows the x-axis solution.
+
+Metrics: the load's path error |r - r_d| during the motion (max, RMS), the final error after ``t_settle`` s, the
+residual swing (the rope's largest angle from the vertical after the motion) and the largest swing during it.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from crane_sim.bridge_plant import BridgePlant, BridgePlantConfig
+
+from ..core.bridge.control import BridgeLQR
+from ..core.bridge.flatness import bridge_flat_state
+from ..core.bridge.model import BridgeParams, rope_frame
+from ..core.bridge.solvers import make_bridge_solver
+from ..core.control.lqr import Deviations, linearize_rest, lqr_gain
+from ..core.solvers import make_solver
+
+__all__ = ["CONTROLLERS", "BridgeLoopResult", "run_bridge_loop", "projected_angles"]
+
+CONTROLLERS = ("sc", "sc+lqr", "axes", "axes+lqr")
+
+
+@dataclass
+class BridgeLoopResult:
+    t: np.ndarray          #: (N,) s from the start of the motion
+    load: np.ndarray       #: (N, 3) true load position, m
+    desired: np.ndarray    #: (N, 3) r_d
+    command: np.ndarray    #: (N, 3) m/s
+    swing_deg: np.ndarray  #: (N,) the rope's angle from the vertical
+    metrics: dict
+
+
+def projected_angles(y, v) -> tuple:
+    """((theta_x, theta_y), (theta_x', theta_y')): the rope's angles in the x-z and the y-z plane, what one
+    rope-angle encoder per axis reads (theta_x = phi_x; theta_y = atan2(n_y, n_z) differs from phi_y off the
+    axes)."""
+    (n, nx, ny, _) = rope_frame(y[3], y[4])
+    dn = [nx[i] * v[3] + ny[i] * v[4] for i in range(3)]
+    out, rates = [], []
+    for a in (0, 1):
+        d = n[a] ** 2 + n[2] ** 2
+        out.append(math.atan2(n[a], n[2]))
+        rates.append((n[2] * dn[a] - n[a] * dn[2]) / d)
+    return tuple(out), tuple(rates)
+
+
+class _Axes:
+    """One planar controller per horizontal axis (module docstring)."""
+
+    def __init__(self, traj, p: BridgeParams, dt: float, lqr: bool, deviations: Deviations, formulation: str,
+                 rope_range=(1.0, 20.0), grid_step: float = 0.5):
+        self.traj, self.lqr = traj, lqr
+        self.solvers = [make_solver(formulation, p.planar(ax), dt) for ax in ("x", "y")]
+        self.prev = [s.reset(0.0, self._plane(0.0, a)) for a, s in enumerate(self.solvers)]
+        # the planar gain schedule of each axis, on the grid of the spatial one (BridgeLQR)
+        lo, hi = rope_range
+        m = max(int(math.ceil((hi - lo) / grid_step)), 1)
+        self._grid = (lo, (hi - lo) / m)
+        self._gains = [[lqr_gain(*linearize_rest(lo + (hi - lo) * i / m, p.planar(ax)),
+                                 *deviations.weights(lo + (hi - lo) * i / m)) for i in range(m + 1)]
+                       for ax in ("x", "y")] if lqr else None
+
+    def _plane(self, t, axis):
+        r = self.traj.sample(t)
+        return r[:, [axis, 2]]
+
+    def command(self, t_next, y, v):
+        u, steps = [0.0, 0.0, 0.0], []
+        theta, dtheta = projected_angles(y, v)
+        for a, s in enumerate(self.solvers):
+            nxt = s.step(self._plane(t_next, a))
+            want = self.prev[a]
+            c = nxt.u[0]
+            if self.lqr:
+                lo, step = self._grid
+                table = self._gains[a]
+                K = table[min(max(int(round((want.y[1] - lo) / step)), 0), len(table) - 1)]
+                e = np.array([y[a] - want.y[0], y[2] - want.y[1], theta[a] - want.y[2],
+                              v[a] - want.v[0], v[2] - want.v[1], dtheta[a] - want.v[2]])
+                du = -K @ e
+                c += du[0]
+                if a == 0:
+                    u[2] = nxt.u[1] + du[1]
+            elif a == 0:
+                u[2] = nxt.u[1]
+            u[a] = c
+            steps.append(nxt)
+        self.prev = steps
+        return tuple(u)
+
+
+def run_bridge_loop(traj, controller: str = "sc+lqr", formulation: str = "rc3", params: BridgeParams | None = None,
+                    plant: BridgePlantConfig | None = None, dt: float = 0.01, t_settle: float = 5.0,
+                    deviations: Deviations = Deviations()) -> BridgeLoopResult:
+    """Track ``traj`` (a (5, 3) sampler with ``tf``) on the simulated bridge crane (module docstring). ``params``:
+    the controller's model (default: the plant's); ``plant``: the simulated crane (default BridgePlantConfig with
+    ideal sensors, its time step ``dt``)."""
+    if controller not in CONTROLLERS:
+        raise ValueError(f"unknown controller {controller!r}; choose one of {CONTROLLERS}")
+    cfg = plant or BridgePlantConfig(dt=dt)
+    p = params or cfg.params
+    sim = BridgePlant(cfg)
+    fs = bridge_flat_state(traj.sample(0.0), cfg.params)
+    sim.reset(fs.y, fs.v)
+    n = int(round((traj.tf + t_settle) / dt))
+    if controller.startswith("sc"):
+        solver = make_bridge_solver(formulation, p, dt)
+        prev = solver.reset(0.0, traj.sample(0.0))
+        lqr = BridgeLQR(p, dt, deviations=deviations, velocity_limits=cfg.velocity_limits or (1e9,) * 3,
+                        accel_limits=cfg.accel_limits or (1e9,) * 3) if controller == "sc+lqr" else None
+    else:
+        axes = _Axes(traj, p, dt, controller == "axes+lqr", deviations, formulation)
+    rows = []
+    for k in range(n):
+        t = k * dt
+        _, y, v = sim.true_state
+        if controller.startswith("sc"):
+            nxt = solver.step(traj.sample(t + dt))
+            u = nxt.u if lqr is None else lqr.command(y, v, prev.y, prev.v, nxt.u)
+            prev = nxt
+        else:
+            u = axes.command(t + dt, y, v)
+        n_z = math.cos(y[3]) * math.cos(y[4])
+        rows.append((t, sim.load_position(), traj.sample(t)[0], u, math.degrees(math.acos(min(1.0, n_z)))))
+        sim.step(u)
+    t = np.array([r[0] for r in rows])
+    load, desired = np.array([r[1] for r in rows]), np.array([r[2] for r in rows])
+    swing = np.array([r[4] for r in rows])
+    err = np.linalg.norm(load - desired, axis=1)
+    moving, after = t <= traj.tf, t > traj.tf
+    metrics = dict(controller=controller,
+                   formulation=formulation + ("" if controller.startswith("sc") else " per axis"),
+                   path_error_max_m=float(err[moving].max()),
+                   path_error_rms_m=float(np.sqrt(np.mean(err[moving] ** 2))),
+                   final_load_error_m=float(np.linalg.norm(load[-1] - traj.sample(traj.tf)[0])),
+                   residual_swing_deg=float(swing[after].max()), max_swing_deg=float(swing.max()))
+    return BridgeLoopResult(t, load, desired, np.array([r[3] for r in rows]), swing, metrics)

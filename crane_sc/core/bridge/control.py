@@ -1,0 +1,99 @@
+"""LQR feedback of the bridge crane around its servo-constraint feedforward (Sect. 5, Eq. 37-39 in space).
+
+State x = [y; v] = [s_x, s_y, l, phi_x, phi_y, s_x', s_y', l', phi_x', phi_y'], input u = [u_x, u_y, u_l]. A and B
+are the spatial model (crane_sc.core.bridge.model.accelerations) linearised at rest on rope length l by complex
+step - nothing derived by hand. At rest the linearisation splits into the two planar pendulums and the hoist (the
+axes couple only through swing, second order), so on a gain grid over the rope length the schedule is the planar
+one per axis; away from rest the feedback acts on the full spatial error of the servo-constraint solution.
+
+Weights from allowed deviations (crane_sc.core.control.lqr.Deviations, Bryson's rule): both horizontal axes get the
+position, speed and correction of the planar trolley, the hoist those of the planar rope, both swing angles the
+sideways sway of the load (sway / l, sway_speed / l), so one intent holds on every rope length.
+
+u = u_d - K [y - y_d; v - v_d] (our sign convention, as the planar LQRController), clipped to the drives' speed
+limits and rate-limited to their accelerations (per period, accel * dt).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..control.lqr import Deviations, lqr_gain
+from ..control.saturation import ControllerConfigError, ControllerInputError
+from .model import BridgeParams, accelerations
+
+__all__ = ["linearize_bridge_rest", "bridge_weights", "BridgeLQR"]
+
+_H = 1e-30
+
+
+def linearize_bridge_rest(l: float, p: BridgeParams) -> tuple:
+    """A (10, 10) and B (10, 3) of the spatial model at rest with rope length ``l`` in m (complex step)."""
+    if isinstance(l, bool) or not isinstance(l, (int, float)) or not math.isfinite(l) or l <= 0.0:
+        raise ControllerConfigError(f"operating-point rope length must be a positive finite length in m, got {l!r}")
+    x0, u0 = np.array([0.0, 0.0, float(l), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]), np.zeros(3)
+    A, B = np.zeros((10, 10)), np.zeros((10, 3))
+    A[0:5, 5:10] = np.eye(5)
+    for j in range(10):
+        x = x0 + 1j * _H * np.eye(10)[j]
+        A[5:10, j] = np.array(accelerations(x[0:5], x[5:10], u0, p)).imag / _H
+    for j in range(3):
+        u = u0 + 1j * _H * np.eye(3)[j]
+        B[5:10, j] = np.array(accelerations(x0[0:5], x0[5:10], u, p)).imag / _H
+    return A, B
+
+
+def bridge_weights(dev: Deviations, l: float) -> tuple:
+    """(Q (10, 10), R (3, 3)) at rope length ``l`` from the planar crane's allowed deviations (module docstring)."""
+    (ps, pl), (vs, vl), (cs, cl) = dev.position, dev.speed, dev.correction
+    d = (ps, ps, pl, dev.sway / l, dev.sway / l, vs, vs, vl, dev.sway_speed / l, dev.sway_speed / l)
+    return np.diag([1.0 / x ** 2 for x in d]), np.diag([1.0 / c ** 2 for c in (cs, cs, cl)])
+
+
+class BridgeLQR:
+    """u = u_d - K(l_d) [y - y_d; v - v_d] with K scheduled over the desired rope length (module docstring).
+
+    ``rope_range`` (l min, l max) in m spans the gain grid, ``grid_step`` its spacing; ``velocity_limits`` and
+    ``accel_limits`` are per drive (bridge, trolley, hoist) in m/s and m/s^2."""
+
+    def __init__(self, params: BridgeParams, dt: float, rope_range=(1.0, 20.0), deviations: Deviations = Deviations(),
+                 velocity_limits=(2.0, 2.0, 2.0), accel_limits=(3.0, 3.0, 5.0), grid_step: float = 0.5):
+        if not isinstance(params, BridgeParams):
+            raise ControllerConfigError("params must be a BridgeParams")
+        if not (math.isfinite(dt) and 0.0 < dt <= 1.0):
+            raise ControllerConfigError(f"control period must be in (0, 1] s, got {dt!r}")
+        lo, hi = (float(c) for c in rope_range)
+        if not (0.0 < lo < hi and math.isfinite(hi)) or not (math.isfinite(grid_step) and grid_step > 0.0):
+            raise ControllerConfigError(f"rope range {rope_range!r} / grid step {grid_step!r} unusable")
+        self.p, self.dt, self.dev = params, float(dt), deviations
+        n = max(int(math.ceil((hi - lo) / grid_step)), 1)
+        self._grid = (lo, (hi - lo) / n)
+        self._table = [lqr_gain(*linearize_bridge_rest(lo + (hi - lo) * i / n, params),
+                                *bridge_weights(deviations, lo + (hi - lo) * i / n)) for i in range(n + 1)]
+        self._vlim, self._step = tuple(velocity_limits), tuple(a * self.dt for a in accel_limits)
+        self._prev = None
+
+    def gain(self, l: float) -> np.ndarray:
+        """K (3, 10) at the grid point nearest to rope length ``l`` (clamped to the grid)."""
+        lo, step = self._grid
+        return self._table[min(max(int(round((l - lo) / step)), 0), len(self._table) - 1)]
+
+    def reset(self, u_prev=(0.0, 0.0, 0.0)) -> None:
+        """The rate limit starts from ``u_prev`` (m/s)."""
+        self._prev = tuple(float(c) for c in u_prev)
+
+    def command(self, y, v, y_d, v_d, u_d) -> tuple:
+        """(u_x, u_y, u_l) in m/s from the state (y, v), the desired state (y_d, v_d) and the feedforward u_d."""
+        e = np.concatenate([np.subtract(y, y_d), np.subtract(v, v_d)])
+        if e.shape != (10,) or len(u_d) != 3 or not (np.all(np.isfinite(e)) and all(map(math.isfinite, u_d))):
+            raise ControllerInputError("state, desired state and feedforward must be finite 5-, 5- and 3-vectors")
+        u = np.asarray(u_d, dtype=float) - self.gain(float(y_d[2])) @ e
+        out = []
+        for i in range(3):
+            c = min(max(float(u[i]), -self._vlim[i]), self._vlim[i])
+            if self._prev is not None:
+                c = min(max(c, self._prev[i] - self._step[i]), self._prev[i] + self._step[i])
+            out.append(c)
+        self._prev = tuple(out)
+        return self._prev

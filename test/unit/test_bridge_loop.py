@@ -1,0 +1,176 @@
+"""Issue 15: the simulated bridge crane, the spatial LQR, feasibility in space, the closed loop against one planar
+controller per axis (the industrial practice) on a diagonal move with hoisting, and ``--crane bridge`` of the CLI."""
+import csv
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from crane_sc.analysis.bridge_loop import projected_angles, run_bridge_loop
+from crane_sc.cli.bridge import COMPARE_SCENARIOS, compare_rows
+from crane_sc.core.bridge import (BridgeLimits, BridgeParams, bridge_min_transition_time, check_bridge_trajectory,
+                                  line3)
+from crane_sc.core.bridge.control import BridgeLQR, bridge_weights, linearize_bridge_rest
+from crane_sc.core.control.lqr import Deviations, linearize_rest, lqr_gain
+from crane_sc.core.feasibility import InfeasibleTrajectoryError
+from crane_sim.bridge_plant import BridgePlant, BridgePlantConfig
+from crane_sim.plant import PlantError
+
+B = BridgeParams()
+EXE = shutil.which("crane-sc", path=os.path.dirname(sys.executable))
+
+
+def run(*args, timeout=120):
+    assert EXE, "crane-sc is not installed next to this Python"
+    return subprocess.run([EXE, *args], capture_output=True, text=True, timeout=timeout)
+
+FAST = line3(*COMPARE_SCENARIOS["fast"])
+
+
+def test_the_simulated_bridge_crane_hangs_swings_and_stops_at_its_ends():
+    plant = BridgePlant(BridgePlantConfig())
+    m = plant.reset((10.0, 5.0, 4.0, 0.0, 0.0))
+    assert m.rope_force == pytest.approx(B.load_mass * B.g) and m.swing is None
+    for _ in range(100):
+        m = plant.step((0.0, 0.0, 0.0))
+    assert plant.load_position() == pytest.approx((10.0, 5.0, 4.0))
+    # a small swing in the y-z plane: the pendulum's period 2 pi sqrt(l / g), the x-z plane untouched
+    plant.reset((10.0, 5.0, 4.0, 0.0, 0.02))
+    phi_y = [plant.true_state[1][4]] + [plant.step((0.0, 0.0, 0.0)) and plant.true_state[1][4] for _ in range(800)]
+    ups = [k for k in range(1, len(phi_y)) if phi_y[k - 1] < 0.0 <= phi_y[k]]
+    period = (ups[-1] - ups[0]) * 0.01 / (len(ups) - 1)
+    assert period == pytest.approx(2 * math.pi * math.sqrt(4.0 / B.g), rel=2e-3)
+    assert max(abs(plant.true_state[1][3]), abs(plant.true_state[2][3])) < 1e-12
+    # the girder's end stop: the trolley stops there while its drive pushes into it
+    plant.reset((10.0, 19.9, 4.0, 0.0, 0.0))
+    for _ in range(100):
+        plant.step((0.0, 0.5, 0.0))
+    t, y, v = plant.true_state
+    assert y[1] == 20.0 and v[1] == 0.0
+    with pytest.raises(PlantError):
+        plant.reset((10.0, 25.0, 4.0, 0.0, 0.0))
+    with pytest.raises(PlantError):
+        plant.step((0.0, float("nan"), 0.0))
+    with pytest.raises(PlantError):
+        BridgePlantConfig(accel_limits=(1.0, 0.0, 1.0))
+
+
+def test_the_spatial_lqr_is_the_planar_one_per_axis_at_rest():
+    """At rest the spatial linearisation (complex step of the model) splits into the planar crane per axis and the
+    hoist; with the same intents (Deviations) the spatial gain is the planar gain of each axis."""
+    for l in (2.0, 7.5, 18.0):
+        A, Bm = linearize_bridge_rest(l, B)
+        K = lqr_gain(A, Bm, *bridge_weights(Deviations(), l))
+        for axis, (i_s, i_phi, i_u) in {"x": (0, 3, 0), "y": (1, 4, 1)}.items():
+            p2 = B.planar(axis)
+            A2, B2 = linearize_rest(l, p2)
+            idx = [i_s, 2, i_phi, 5 + i_s, 7, 5 + i_phi]
+            np.testing.assert_allclose(A[np.ix_(idx, idx)], A2, atol=1e-12)
+            np.testing.assert_allclose(Bm[np.ix_(idx, [i_u, 2])], B2, atol=1e-12)
+            K2 = lqr_gain(A2, B2, *Deviations().weights(l))
+            np.testing.assert_allclose(K[np.ix_([i_u], idx)], K2[[0]], rtol=1e-6, atol=1e-8)
+        np.testing.assert_allclose(K[1, [0, 3, 5, 8]], 0.0, atol=1e-8)   # the trolley ignores the bridge axis
+    lqr = BridgeLQR(B, 0.01, velocity_limits=(1.0, 1.0, 1.0), accel_limits=(2.0, 2.0, 2.0))
+    lqr.reset()
+    u = lqr.command((1.0, 0, 5, 0, 0), (0,) * 5, (0, 0, 5, 0, 0), (0,) * 5, (0.0, 0.0, 0.0))
+    assert u[0] == pytest.approx(-0.02) and abs(u[1]) < 1e-9   # 1 m off: the rate limit 2 m/s^2 x 10 ms
+    with pytest.raises(ValueError):
+        lqr.command((float("nan"), 0, 5, 0, 0), (0,) * 5, (0, 0, 5, 0, 0), (0,) * 5, (0.0, 0.0, 0.0))
+
+
+def test_projected_angles_are_the_encoders_of_each_axis():
+    y, v = (0.0, 0.0, 5.0, 0.2, 0.1), (0.0, 0.0, 0.0, 0.3, -0.2)
+    (tx, ty), (dtx, dty) = projected_angles(y, v)
+    assert tx == pytest.approx(0.2) and ty == pytest.approx(math.atan2(math.sin(0.1), math.cos(0.2) * math.cos(0.1)))
+    h = 1e-7
+    y2 = (0.0, 0.0, 5.0, 0.2 + h * 0.3, 0.1 - h * 0.2)
+    assert (projected_angles(y2, v)[0][1] - ty) / h == pytest.approx(dty, rel=1e-5)
+    assert dtx == pytest.approx(0.3)
+
+
+def test_feasibility_in_space_and_the_shortest_time():
+    L = BridgeLimits()
+    assert check_bridge_trajectory(FAST, B, L).ok
+    rep = check_bridge_trajectory(line3((10.0, 4.0, 6.0), (14.0, 8.0, 3.0), 2.0), B, L)
+    assert not rep.ok and {"u_x", "u_y", "u_l", "phi_x"} <= {v.quantity for v in rep.violations}
+    tf, rep = bridge_min_transition_time(lambda tf: line3((10.0, 4.0, 6.0), (14.0, 8.0, 3.0), tf), B, L)
+    assert rep.ok and 4.0 < tf < 5.0 and not check_bridge_trajectory(
+        line3((10.0, 4.0, 6.0), (14.0, 8.0, 3.0), tf - 0.1), B, L).ok
+    with pytest.raises(InfeasibleTrajectoryError, match="s_x"):
+        bridge_min_transition_time(lambda tf: line3((10.0, 4.0, 5.0), (43.0, 6.0, 4.0), tf), B, L)
+    with pytest.raises(InfeasibleTrajectoryError, match="below the trolley"):
+        check_bridge_trajectory(line3((10.0, 4.0, 1.0), (12.0, 4.0, -1.0), 6.0), B, L)
+
+
+def test_spatial_servo_constraints_beat_one_planar_controller_per_axis_on_a_fast_diagonal_hoist():
+    """The issue's comparison (README table): a diagonal move with hoisting, 13 % above the shortest feasible
+    time. Measured: SC+LQR 1.7 mm (nominal) / 3.2 mm (drives 50 % slow) of path error against 53 / 52 mm for the
+    two planar controllers with their LQR; residual swing 0.026 / 0.045 deg against 0.092 / 0.103 deg."""
+    rows, _ = compare_rows({"fast": COMPARE_SCENARIOS["fast"]})
+    by = {(r["condition"], r["controller"]): r for r in rows}
+    for cond in ("nominal", "drives x1.5"):
+        sc, axes = by[(cond, "sc+lqr")], by[(cond, "axes+lqr")]
+        assert sc["path_error_max_m"] < 5e-3 and axes["path_error_max_m"] > 10 * sc["path_error_max_m"]
+        assert sc["residual_swing_deg"] < 0.06 and sc["residual_swing_deg"] < 0.7 * axes["residual_swing_deg"]
+        assert sc["final_load_error_m"] < 1e-3
+    # the feedforward alone is exact on the model and the feedback pays for a drive mismatch
+    assert by[("nominal", "sc")]["path_error_max_m"] < 0.5e-3
+    assert by[("drives x1.5", "sc")]["path_error_max_m"] > 10 * by[("drives x1.5", "sc+lqr")]["path_error_max_m"]
+
+
+def test_gc3_and_rc3_close_the_loop_alike():
+    gc = run_bridge_loop(FAST, "sc+lqr", "gc3").metrics
+    rc = run_bridge_loop(FAST, "sc+lqr", "rc3").metrics
+    assert gc["path_error_max_m"] < 10e-3 and rc["path_error_max_m"] < 5e-3, (gc, rc)
+    assert max(gc["residual_swing_deg"], rc["residual_swing_deg"]) < 0.1
+
+
+def test_the_command_line_takes_the_bridge_crane(tmp_path):
+    out = tmp_path / "ff.csv"
+    r = run("feedforward", "--crane", "bridge", "--trajectory", "line", "--p0", "10,4,5", "--pf", "13,6,4",
+            "--tf", "6", "--formulation", "rc3", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    with open(out) as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0][:4] == ["t", "u_x", "u_y", "u_l"] and len(rows[0]) == 15 and len(rows) == 602
+    last = np.array(rows[-1], dtype=float)
+    assert last[4:7] == pytest.approx([13.0, 6.0, 4.0], abs=1e-6) and abs(last[14] - B.load_mass * B.g) < 1e-3
+    r = run("simulate", "--crane", "bridge", "--trajectory", "line", "--p0", "10,4,5", "--pf", "13,6,4",
+            "--min-time", "--controller", "axes+lqr", "--tau-factor", "1.5", "--settle", "2",
+            "--out-dir", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    m = json.loads((tmp_path / "bridge_axes-lqr.metrics.json").read_text())["metrics"]
+    assert m["crane"] == "bridge" and m["final_load_error_m"] < 0.01 and m["tau_factor"] == 1.5
+    assert {"residual_swing_deg", "path_error_max_m"} <= set(m)
+    r = run("compare", "--crane", "bridge", "--quick", "--out-dir", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    assert len(json.loads((tmp_path / "compare_bridge.json").read_text())["rows"]) == 8
+    assert (tmp_path / "compare_bridge.png").stat().st_size > 20000
+
+
+@pytest.mark.parametrize("args,text", [
+    (("feedforward", "--trajectory", "line", "--p0", "10,4,5", "--pf", "13,6,4", "--tf", "6"), "bridge crane's"),
+    (("feedforward", "--crane", "bridge", "--trajectory", "paper1"), "planar"),
+    (("feedforward", "--crane", "bridge", "--trajectory", "line", "--p0", "10,5", "--pf", "13,4", "--tf", "6"),
+     "X,Y,Z"),
+    (("simulate", "--crane", "bridge", "--trajectory", "line", "--p0", "10,4,5", "--pf", "13,6,4", "--tf", "6",
+      "--estimator", "ukf"), "estimator"),
+    (("simulate", "--trajectory", "paper1", "--controller", "axes"), "bridge crane's"),
+    (("identify", "--crane", "bridge"), None),
+])
+def test_what_the_bridge_crane_does_not_have_yet_is_refused_clearly(args, text):
+    r = run(*args)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    if text:
+        assert text in r.stderr, r.stderr
+
+
+def test_an_infeasible_bridge_move_is_refused(tmp_path):
+    r = run("feedforward", "--crane", "bridge", "--trajectory", "line", "--p0", "10,4,5", "--pf", "13,6,4",
+            "--tf", "1.5")
+    assert r.returncode == 3 and "infeasible" in r.stderr
