@@ -128,7 +128,7 @@ class BridgePlant:
         c = self.config
         if any(self._blocked):   # an axis blocked at its stop stands: its drive does not accelerate it
             u = [v[i] if self._blocked[i] else u[i] for i in range(3)]
-        return v, np.array(accelerations(y, v, u, c.params, c.accel_limits, self._force(t)))
+        return v, np.array(accelerations(y, v, u, c.params, c.accel_limits, self._force(t)), dtype=float)
 
     def _apply_stops(self, y, v, u) -> None:
         """Inelastic end stops: the axis stops at the stop and stays blocked while its drive pushes into it."""
@@ -163,7 +163,7 @@ class BridgePlant:
     def _measure(self) -> BridgeMeasurement:
         c, y, v, rng = self.config, self._y, self._v, self._rng
         u = [v[i] if self._blocked[i] else self._u[i] for i in range(3)]
-        self.true_rope_force = rope_force(y, v, u, c.params, c.accel_limits, self._force(self.t))
+        self.true_rope_force = float(rope_force(y, v, u, c.params, c.accel_limits, self._force(self.t)))
         ps, vs = c.position_sensor, c.speed_sensor
         return BridgeMeasurement(
             s=(ps.measure(y[0], rng), ps.measure(y[1], rng)), l=c.l_sensor.measure(y[2], rng),

@@ -2,8 +2,9 @@
 
 One period k at t_k: the servo-constraint solver steps to t_{k+1} (u_{k+1}, held over [t_k, t_{k+1}); the desired
 state y_d(t_k), v_d(t_k) is that of the step before), the controller forms the command from the crane's state at
-t_k (the true state: the spatial estimator is not written yet), the simulated bridge crane (crane_sim.bridge_plant)
-holds it over the period.
+t_k - the true state (``estimator='truth'``) or the spatial UKF's estimate (``'ukf'``,
+crane_estimator.bridge_ukf: predicted with the command held over the last period, updated with the measurement
+at t_k) - and the simulated bridge crane (crane_sim.bridge_plant) holds it over the period.
 
 Controllers (CONTROLLERS):
 
@@ -24,16 +25,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from crane_estimator.bridge_ukf import BridgeNoise, BridgeSwingEstimator
 from crane_sim.bridge_plant import BridgePlant, BridgePlantConfig
+from crane_sim.plant import SensorChannel
 
 from ..core.bridge.control import BridgeLQR
 from ..core.bridge.flatness import bridge_flat_state
 from ..core.bridge.model import BridgeParams, rope_frame
 from ..core.bridge.solvers import make_bridge_solver
 from ..core.control.lqr import Deviations, linearize_rest, lqr_gain
+from ..core.params import SensorNoise
 from ..core.solvers import make_solver
 
-__all__ = ["CONTROLLERS", "BridgeLoopResult", "run_bridge_loop", "projected_angles"]
+__all__ = ["CONTROLLERS", "BridgeLoopResult", "run_bridge_loop", "projected_angles", "noisy_plant"]
 
 CONTROLLERS = ("sc", "sc+lqr", "axes", "axes+lqr")
 
@@ -107,19 +111,50 @@ class _Axes:
         return tuple(u)
 
 
+def noisy_plant(params: BridgeParams, dt: float, **kw) -> BridgePlantConfig:
+    """The simulated bridge crane with the laboratory crane's sensors (crane_sc.core.params.SensorNoise: encoders
+    0.5 mm, 0.1 mm steps; drive speeds 2 mm/s; load cell 1 N, 0.1 N steps) on each axis."""
+    s = SensorNoise()
+    return BridgePlantConfig(params=params, dt=dt, position_sensor=SensorChannel(s.s, s.s_resolution),
+                             l_sensor=SensorChannel(s.l, s.l_resolution), speed_sensor=SensorChannel(s.ds),
+                             force_sensor=SensorChannel(s.rope_force, s.rope_force_resolution),
+                             swing_sensor=SensorChannel(s.swing), **kw)
+
+
+def _estimator(p: BridgeParams, cfg: BridgePlantConfig, dt: float, swing_sensor: bool):
+    """The spatial UKF with the noise of the plant's sensors (the larger of noise and quantisation)."""
+    def sd(ch):
+        return max(ch.std, ch.resolution / math.sqrt(12.0), 1e-6)
+    noise = BridgeNoise(position=sd(cfg.position_sensor), rope=sd(cfg.l_sensor), speed=sd(cfg.speed_sensor),
+                        rope_force=sd(cfg.force_sensor),
+                        swing=sd(cfg.swing_sensor) if cfg.swing_sensor is not None else 2e-3)
+    return BridgeSwingEstimator(p, dt, noise, swing_sensor=swing_sensor, accel_limits=cfg.accel_limits)
+
+
 def run_bridge_loop(traj, controller: str = "sc+lqr", formulation: str = "rc3", params: BridgeParams | None = None,
                     plant: BridgePlantConfig | None = None, dt: float = 0.01, t_settle: float = 5.0,
-                    deviations: Deviations = Deviations()) -> BridgeLoopResult:
+                    deviations: Deviations = Deviations(), estimator: str = "truth",
+                    swing_sensor: bool = False) -> BridgeLoopResult:
     """Track ``traj`` (a (5, 3) sampler with ``tf``) on the simulated bridge crane (module docstring). ``params``:
     the controller's model (default: the plant's); ``plant``: the simulated crane (default BridgePlantConfig with
-    ideal sensors, its time step ``dt``)."""
+    ideal sensors, its time step ``dt``); ``estimator`` ``truth`` or ``ukf`` (``swing_sensor``: it fuses the
+    plant's rope-angle sensors)."""
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; choose one of {CONTROLLERS}")
+    if estimator not in ("truth", "ukf"):
+        raise ValueError(f"estimator must be 'truth' or 'ukf', got {estimator!r}")
     cfg = plant or BridgePlantConfig(dt=dt)
+    if swing_sensor and cfg.swing_sensor is None:
+        raise ValueError("swing_sensor needs a plant with swing sensors (BridgePlantConfig.swing_sensor)")
     p = params or cfg.params
     sim = BridgePlant(cfg)
     fs = bridge_flat_state(traj.sample(0.0), cfg.params)
     sim.reset(fs.y, fs.v)
+    est = None
+    if estimator == "ukf":
+        est = _estimator(p, cfg, dt, swing_sensor)
+        est.reset(fs.y, fs.v)
+    swing_err = []
     n = int(round((traj.tf + t_settle) / dt))
     if controller.startswith("sc"):
         solver = make_bridge_solver(formulation, p, dt)
@@ -131,16 +166,22 @@ def run_bridge_loop(traj, controller: str = "sc+lqr", formulation: str = "rc3", 
     rows = []
     for k in range(n):
         t = k * dt
-        _, y, v = sim.true_state
+        _, y_true, v_true = sim.true_state
+        y, v = (y_true, v_true) if est is None else (est.y, est.v)
+        if est is not None:
+            swing_err.append(max(abs(y[3] - y_true[3]), abs(y[4] - y_true[4])))
         if controller.startswith("sc"):
             nxt = solver.step(traj.sample(t + dt))
             u = nxt.u if lqr is None else lqr.command(y, v, prev.y, prev.v, nxt.u)
             prev = nxt
         else:
             u = axes.command(t + dt, y, v)
-        n_z = math.cos(y[3]) * math.cos(y[4])
+        n_z = math.cos(y_true[3]) * math.cos(y_true[4])
         rows.append((t, sim.load_position(), traj.sample(t)[0], u, math.degrees(math.acos(min(1.0, n_z)))))
-        sim.step(u)
+        m = sim.step(u)
+        if est is not None:
+            est.predict(u)
+            est.update(m)
     t = np.array([r[0] for r in rows])
     load, desired = np.array([r[1] for r in rows]), np.array([r[2] for r in rows])
     swing = np.array([r[4] for r in rows])
@@ -151,5 +192,10 @@ def run_bridge_loop(traj, controller: str = "sc+lqr", formulation: str = "rc3", 
                    path_error_max_m=float(err[moving].max()),
                    path_error_rms_m=float(np.sqrt(np.mean(err[moving] ** 2))),
                    final_load_error_m=float(np.linalg.norm(load[-1] - traj.sample(traj.tf)[0])),
-                   residual_swing_deg=float(swing[after].max()), max_swing_deg=float(swing.max()))
+                   residual_swing_deg=float(swing[after].max()), max_swing_deg=float(swing.max()),
+                   estimator=estimator)
+    if swing_err:
+        e = np.degrees(np.array(swing_err))
+        metrics.update(phi_estimate_max_deg=float(e.max()), phi_estimate_rms_deg=float(np.sqrt(np.mean(e ** 2))),
+                       phi_estimate_after_deg=float(e[after].max()))
     return BridgeLoopResult(t, load, desired, np.array([r[3] for r in rows]), swing, metrics)

@@ -1,8 +1,8 @@
 """``--crane bridge`` of ``crane-sc feedforward``, ``simulate`` and ``compare``: the spatial bridge crane offline
 (crane_sc.core.bridge; issue 15). Points are X,Y,Z in m (x along the runway, y along the girder, z down).
 
-Not there yet for the bridge crane (refused with the reason): the spatial estimator (feedback runs on the true
-state), SMC, wind, the paper's trajectories (planar), the nodes.
+Not there yet for the bridge crane (refused with the reason): SMC, wind, the swing-damping experiment, the paper's
+trajectories (planar), the nodes.
 """
 from __future__ import annotations
 
@@ -14,11 +14,11 @@ import sys
 
 import numpy as np
 
-from ..analysis.bridge_loop import CONTROLLERS, run_bridge_loop
+from ..analysis.bridge_loop import CONTROLLERS, noisy_plant, run_bridge_loop
 from ..core.bridge import (BridgeLimits, BridgeParams, bridge_flat_state, bridge_min_transition_time,
                            check_bridge_trajectory, line3, make_bridge_solver)
 from ..core.feasibility import InfeasibleTrajectoryError
-from .common import CLIError, ensure_dir, output_file
+from .common import CLIError, ensure_dir, write_table
 
 __all__ = ["BRIDGE", "is_bridge", "run_feedforward", "run_simulate", "run_compare", "COMPARE_SCENARIOS"]
 
@@ -89,50 +89,52 @@ def run_feedforward(args) -> int:
     else:
         sol = make_bridge_solver(args.formulation, params, args.dt, args.newton_max, args.tol).solve(traj)
         table = np.column_stack([sol.t, sol.u, sol.y, sol.v, sol.rope_force])
-    out = sys.stdout if args.out == "-" else output_file(args.out)
-    try:
-        w = csv.writer(out)
-        w.writerow(FF_COLUMNS)
-        for row in table:
-            w.writerow([f"{x:.12g}" for x in row])
-    finally:
-        if out is not sys.stdout:
-            out.close()
+    write_table(args.out, FF_COLUMNS, table)
     if args.out != "-":
         print(f"wrote {len(table)} rows (bridge crane, {args.formulation}, dt = {args.dt:g} s, tf = {traj.tf:g} s) "
               f"to {args.out}", file=sys.stderr)
     return 0
 
 
-def _plant(params: BridgeParams, dt: float, tau_factor: float, mass_factor: float):
+def _plant(params: BridgeParams, dt: float, tau_factor: float, mass_factor: float, noise: bool = True,
+           seed: int = 0):
+    """The simulated bridge crane: drives ``tau_factor`` slower, the load ``mass_factor`` heavier than the model,
+    the laboratory crane's sensors on each axis (or ideal ones), the limits of BridgeLimits."""
     from crane_sim.bridge_plant import BridgePlantConfig
     limits = BridgeLimits()
     truth = params.with_(tau_x=params.tau_x * tau_factor, tau_y=params.tau_y * tau_factor,
                          tau_l=params.tau_l * tau_factor, load_mass=params.load_mass * mass_factor)
-    return BridgePlantConfig(params=truth, dt=dt, velocity_limits=limits.speed, accel_limits=limits.accel,
-                             runway=limits.runway, girder=limits.girder, rope=limits.rope)
+    kw = dict(velocity_limits=limits.speed, accel_limits=limits.accel, runway=limits.runway, girder=limits.girder,
+              rope=limits.rope, seed=seed)
+    return noisy_plant(truth, dt, **kw) if noise else BridgePlantConfig(params=truth, dt=dt, **kw)
 
 
 def run_simulate(args) -> int:
     params, limits = _model(args)
-    estimator = args.estimator or "truth"
-    if estimator != "truth":
-        raise CLIError("the bridge crane's swing estimator is not written yet: its feedback runs on the true state "
-                       "(--estimator truth)")
+    estimator = args.estimator or "ukf"
+    sensor = args.swing_sensor == "on"
     if args.controller not in CONTROLLERS:
         raise CLIError(f"--crane bridge has the controllers {', '.join(CONTROLLERS)}")
     if args.formulation not in ("gc3", "rc3"):
         raise CLIError(f"--crane bridge has the formulations gc3 and rc3, not {args.formulation}")
-    if args.wind_mean or args.wind_turbulence or args.gust or args.experiment != "tracking":
-        raise CLIError("wind, gusts and the swing-damping experiment are the planar crane's so far")
+    if args.wind_mean or args.wind_turbulence or args.gust or args.experiment != "tracking" \
+            or args.disturbance_lean or args.integral_gain:
+        raise CLIError("wind, gusts, the disturbance estimate and the swing-damping experiment are the planar "
+                       "crane's so far")
+    if sensor and estimator == "truth":
+        raise CLIError("--swing-sensor on is for the estimator (--estimator ukf)")
     traj = _checked(args, params, limits, args.dt)
     if traj is None:
         raise CLIError("refusing an infeasible trajectory")
-    res = run_bridge_loop(traj, args.controller, args.formulation, params,
-                          _plant(params, args.dt, args.tau_factor, args.mass_factor), args.dt, args.settle)
+    plant = _plant(params, args.dt, args.tau_factor, args.mass_factor, not args.no_noise, args.seed)
+    if estimator == "ukf" and args.no_noise:
+        raise CLIError("the estimator needs the sensors' noise to weigh them: --no-noise goes with --estimator truth")
+    res = run_bridge_loop(traj, args.controller, args.formulation, params, plant, args.dt, args.settle,
+                          estimator=estimator, swing_sensor=sensor)
     out = ensure_dir(args.out_dir)
     stem = f"bridge_{args.controller.replace('+', '-')}"
-    m = dict(res.metrics, crane=BRIDGE, tau_factor=args.tau_factor, mass_factor=args.mass_factor, tf=traj.tf)
+    m = dict(res.metrics, crane=BRIDGE, tau_factor=args.tau_factor, mass_factor=args.mass_factor, tf=traj.tf,
+             seed=args.seed, swing_sensor=sensor, noise=not args.no_noise)
     with open(os.path.join(out, stem + ".metrics.json"), "w") as f:
         json.dump({"metrics": m}, f, indent=1)
     with open(os.path.join(out, stem + ".csv"), "w", newline="") as f:
@@ -146,15 +148,17 @@ def run_simulate(args) -> int:
 
 
 def compare_rows(scenarios=COMPARE_SCENARIOS, conditions=COMPARE_CONDITIONS, controllers=CONTROLLERS,
-                 formulation: str = "rc3", dt: float = 0.01, settle: float = 5.0, keep=()):
-    """One row per scenario x condition x controller (run_bridge_loop's metrics); the runs named in ``keep``
-    ((scenario, condition, controller)) are returned too, for the figure."""
+                 formulation: str = "rc3", dt: float = 0.01, settle: float = 5.0, keep=(), estimator: str = "truth"):
+    """One row per scenario x condition x controller (run_bridge_loop's metrics; ``truth``: ideal sensors, ``ukf``:
+    the laboratory crane's, the estimate without swing sensors); the runs named in ``keep`` ((scenario,
+    condition, controller)) are returned too, for the figure."""
     params, rows, runs = BridgeParams(), [], {}
     for sname, (p0, pf, tf) in scenarios.items():
         traj = line3(p0, pf, tf)
         for cname, tau in conditions.items():
             for ctrl in controllers:
-                res = run_bridge_loop(traj, ctrl, formulation, params, _plant(params, dt, tau, 1.0), dt, settle)
+                res = run_bridge_loop(traj, ctrl, formulation, params, _plant(params, dt, tau, 1.0, estimator == "ukf"),
+                                      dt, settle, estimator=estimator)
                 rows.append(dict(scenario=sname, condition=cname, **res.metrics))
                 if (sname, cname, ctrl) in keep:
                     runs[(sname, cname, ctrl)] = res
@@ -196,13 +200,13 @@ def plot_compare(runs: dict, path: str, title: str) -> None:
 
 
 def run_compare(args) -> int:
-    if args.robustness or args.estimator not in (None, "truth"):
-        raise CLIError("--crane bridge compares on the true state (its estimator is not written yet); "
-                       "--robustness is the planar cranes'")
+    if args.robustness:
+        raise CLIError("--robustness is the planar cranes'")
+    estimator = args.estimator or "truth"
     out = ensure_dir(args.out_dir)
     scenarios = {"fast": COMPARE_SCENARIOS["fast"]} if args.quick else COMPARE_SCENARIOS
     keep = {("fast", "drives x1.5", c) for c in ("sc+lqr", "axes+lqr")} if not args.no_plots else set()
-    rows, runs = compare_rows(scenarios, dt=args.dt, settle=args.settle, keep=keep)
+    rows, runs = compare_rows(scenarios, dt=args.dt, settle=args.settle, keep=keep, estimator=estimator)
     with open(os.path.join(out, "compare_bridge.json"), "w") as f:
         json.dump({"rows": rows}, f, indent=1)
     table = markdown(rows)
@@ -210,7 +214,7 @@ def run_compare(args) -> int:
         f.write(table + "\n")
     if runs:
         plot_compare(runs, os.path.join(out, "compare_bridge.png"), "bridge crane, fast diagonal move with hoisting, "
-                                                                     "drives 50 % slower than the model")
+                                                                     f"drives 50 % slower than the model ({estimator})")
     print(table)
     print(f"wrote {os.path.join(out, 'compare_bridge')}.md/.json" + ("/.png" if runs else ""), file=sys.stderr)
     return 0 if all(math.isfinite(r["path_error_max_m"]) for r in rows) else 1

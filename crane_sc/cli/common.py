@@ -9,7 +9,7 @@ from ..core.params import CraneParams, Limits
 from ..core.trajectory import PAPER_TRAJECTORIES, line, paper_trajectory, semicircle
 
 __all__ = ["CLIError", "point", "positive", "time_step", "add_trajectory_args", "crane_from_args", "trajectory_from_args", "ensure_dir",
-           "output_file", "json_clean"]
+           "output_file", "write_table", "json_clean"]
 
 TRAJECTORY_CHOICES = ("line", "semicircle", *sorted(PAPER_TRAJECTORIES))
 
@@ -137,6 +137,21 @@ def output_file(path: str):
         return open(path, "w", newline="")
     except OSError as exc:
         raise CLIError(f"cannot write {path}: {exc.strerror or exc}") from None
+
+
+def write_table(path: str, columns, table) -> None:
+    """The rows of ``table`` under the header ``columns`` as CSV to ``path`` ('-': standard output), 12 digits."""
+    import csv
+    import sys
+    out = sys.stdout if path == "-" else output_file(path)
+    try:
+        w = csv.writer(out)
+        w.writerow(columns)
+        for row in table:
+            w.writerow([f"{x:.12g}" for x in row])
+    finally:
+        if out is not sys.stdout:
+            out.close()
 
 
 def json_clean(d: dict) -> dict:

@@ -1,7 +1,6 @@
 """``crane-sc feedforward``: the servo-constraint (or flatness) feedforward of one trajectory, as CSV."""
 from __future__ import annotations
 
-import csv
 import sys
 
 import numpy as np
@@ -11,7 +10,8 @@ from ..core.flatness import flat_state
 from ..core.params import CraneParams
 from ..core.solvers import FORMULATIONS, make_solver
 from . import bridge
-from .common import CLIError, add_trajectory_args, crane_from_args, output_file, positive, time_step, trajectory_from_args
+from .common import (CLIError, add_trajectory_args, crane_from_args, positive, time_step, trajectory_from_args,
+                     write_table)
 
 COLUMNS = ("t", "u_s", "u_l", "s", "l", "phi", "ds", "dl", "dphi", "rope_force")
 
@@ -60,15 +60,7 @@ def run(args) -> int:
                   file=sys.stderr)
             return 3
     table = feedforward_table(traj, args.formulation, params, args.dt, args.newton_max, args.tol)
-    out = sys.stdout if args.out == "-" else output_file(args.out)
-    try:
-        w = csv.writer(out)
-        w.writerow(COLUMNS)
-        for row in table:
-            w.writerow([f"{x:.12g}" for x in row])
-    finally:
-        if out is not sys.stdout:
-            out.close()
+    write_table(args.out, COLUMNS, table)
     if args.out != "-":
         print(f"wrote {len(table)} rows ({args.formulation}, dt = {args.dt:g} s, tf = {traj.tf:g} s) to {args.out}",
               file=sys.stderr)

@@ -198,6 +198,17 @@ class Shifted:
         return self.traj.sample(t - self.t0)
 
 
+def segment_durations(segments, durations, speed: float) -> list:
+    """Each segment's time in s: ``durations`` (one positive number per segment) or its length at the mean
+    ``speed`` in m/s (a polyline's legs, planar or in space)."""
+    if durations is None:
+        speed = _positive(speed, "speed")
+        durations = [seg.length / speed for seg in segments]
+    if len(durations) != len(segments):
+        raise TrajectoryError(f"need {len(segments)} segment durations, got {len(durations)}")
+    return [_positive(d, "segment duration") for d in durations]
+
+
 class RestToRestPolyline:
     """Straight segments through waypoints, each with the timing law of Eq. 52: the load stops at each
     waypoint, so the whole trajectory is C4-smooth. ``durations`` gives each segment's time in s (default:
@@ -208,16 +219,11 @@ class RestToRestPolyline:
         if len(pts) < 2:
             raise TrajectoryError("a polyline needs at least two waypoints")
         segs = [LinePath(a, b) for a, b in zip(pts[:-1], pts[1:])]
-        if durations is None:
-            speed = _positive(speed, "speed")
-            durations = [seg.length / speed for seg in segs]
-        if len(durations) != len(segs):
-            raise TrajectoryError(f"need {len(segs)} segment durations, got {len(durations)}")
         self.segments = []
         t0 = 0.0
-        for seg, dur in zip(segs, durations):
+        for seg, dur in zip(segs, segment_durations(segs, durations, speed)):
             self.segments.append(Shifted(PathTrajectory(seg, dur), t0))
-            t0 += _positive(dur, "segment duration")
+            t0 += dur
         self.tf, self.name = t0, name
         self.start, self.goal = pts[0], pts[-1]
         self._starts = [s.t0 for s in self.segments]

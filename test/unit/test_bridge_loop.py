@@ -141,12 +141,17 @@ def test_the_command_line_takes_the_bridge_crane(tmp_path):
     last = np.array(rows[-1], dtype=float)
     assert last[4:7] == pytest.approx([13.0, 6.0, 4.0], abs=1e-6) and abs(last[14] - B.load_mass * B.g) < 1e-3
     r = run("simulate", "--crane", "bridge", "--trajectory", "line", "--p0", "10,4,5", "--pf", "13,6,4",
-            "--min-time", "--controller", "axes+lqr", "--tau-factor", "1.5", "--settle", "2",
-            "--out-dir", str(tmp_path))
+            "--min-time", "--controller", "axes+lqr", "--tau-factor", "1.5", "--settle", "2", "--estimator", "truth",
+            "--no-noise", "--out-dir", str(tmp_path))
     assert r.returncode == 0, r.stderr
     m = json.loads((tmp_path / "bridge_axes-lqr.metrics.json").read_text())["metrics"]
     assert m["crane"] == "bridge" and m["final_load_error_m"] < 0.01 and m["tau_factor"] == 1.5
-    assert {"residual_swing_deg", "path_error_max_m"} <= set(m)
+    assert {"residual_swing_deg", "path_error_max_m"} <= set(m) and m["estimator"] == "truth"
+    r = run("simulate", "--crane", "bridge", "--trajectory", "line", "--p0", "10,4,5", "--pf", "13,6,4",
+            "--tf", "6", "--swing-sensor", "on", "--seed", "2", "--settle", "2", "--out-dir", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    m = json.loads((tmp_path / "bridge_sc-lqr.metrics.json").read_text())["metrics"]
+    assert m["estimator"] == "ukf" and m["swing_sensor"] and m["phi_estimate_after_deg"] < 0.05, m
     r = run("compare", "--crane", "bridge", "--quick", "--out-dir", str(tmp_path))
     assert r.returncode == 0, r.stderr
     assert len(json.loads((tmp_path / "compare_bridge.json").read_text())["rows"]) == 8
@@ -159,7 +164,9 @@ def test_the_command_line_takes_the_bridge_crane(tmp_path):
     (("feedforward", "--crane", "bridge", "--trajectory", "line", "--p0", "10,5", "--pf", "13,4", "--tf", "6"),
      "X,Y,Z"),
     (("simulate", "--crane", "bridge", "--trajectory", "line", "--p0", "10,4,5", "--pf", "13,6,4", "--tf", "6",
-      "--estimator", "ukf"), "estimator"),
+      "--controller", "smc"), "controllers"),
+    (("simulate", "--crane", "bridge", "--trajectory", "line", "--p0", "10,4,5", "--pf", "13,6,4", "--tf", "6",
+      "--wind-mean", "5"), "wind"),
     (("simulate", "--trajectory", "paper1", "--controller", "axes"), "bridge crane's"),
     (("identify", "--crane", "bridge"), None),
 ])
@@ -174,3 +181,35 @@ def test_an_infeasible_bridge_move_is_refused(tmp_path):
     r = run("feedforward", "--crane", "bridge", "--trajectory", "line", "--p0", "10,4,5", "--pf", "13,6,4",
             "--tf", "1.5")
     assert r.returncode == 3 and "infeasible" in r.stderr
+
+
+@pytest.mark.parametrize("swing_sensor,path_mm,resid_deg,est_deg", [(True, 3.0, 0.06, 0.03), (False, 15.0, 0.2, 0.12)])
+def test_the_spatial_ukf_closes_the_loop_on_the_fast_diagonal_move(swing_sensor, path_mm, resid_deg, est_deg):
+    """SC+LQR on the spatial UKF with the laboratory crane's sensors on each axis. Measured (seed 0): with the two
+    rope-angle sensors 1.35 mm of path error and 0.013 deg of swing-estimate error at rest (on the true state
+    1.66 mm); from the rope force alone 8.8 mm, 0.11 deg of residual swing, 0.074 deg of estimate error."""
+    from crane_sc.analysis.bridge_loop import noisy_plant
+    m = run_bridge_loop(FAST, "sc+lqr", plant=noisy_plant(B, 0.01), estimator="ukf", swing_sensor=swing_sensor).metrics
+    assert m["path_error_max_m"] < path_mm * 1e-3 and m["residual_swing_deg"] < resid_deg, m
+    assert m["phi_estimate_after_deg"] < est_deg and m["final_load_error_m"] < 5e-3, m
+
+
+def test_the_spatial_ukf_refuses_bad_input_and_keeps_its_estimate():
+    from crane_estimator.bridge_ukf import BridgeSwingEstimator
+    from crane_estimator.ukf import EstimatorError
+    from crane_sc.core.bridge.records import BridgeMeasurement
+    est = BridgeSwingEstimator(B, 0.01, swing_sensor=True)
+    with pytest.raises(EstimatorError):
+        est.predict((0.0, 0.0, 0.0))   # before reset
+    est.reset((10.0, 5.0, 4.0, 0.0, 0.0))
+    est.predict((0.1, 0.0, 0.0))
+    good = BridgeMeasurement((10.0, 5.0), 4.0, (0.0, 0.0), 0.0, B.load_mass * B.g, (0.0, 0.0))
+    est.update(good)
+    before = est.y
+    for bad in (BridgeMeasurement((float("nan"), 5.0), 4.0, (0.0, 0.0), 0.0, 126.5, (0.0, 0.0)),
+                BridgeMeasurement((10.0, 5.0), 4.0, (0.0, 0.0), 0.0, 126.5, None)):
+        with pytest.raises(EstimatorError):
+            est.update(bad)
+        assert est.y == before
+    with pytest.raises(EstimatorError):
+        est.predict((0.0, float("inf"), 0.0))

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..feasibility import FeasibilityReport, InfeasibleTrajectoryError, Violation, _evaluate
 from ..params import ParameterError
-from .flatness import bridge_flat_state
+from .flatness import bridge_flat_states
 from .model import BridgeParams
 
 __all__ = ["BridgeLimits", "check_bridge_trajectory", "bridge_min_transition_time"]
@@ -75,24 +75,19 @@ def check_bridge_trajectory(trajectory, params: BridgeParams, limits: BridgeLimi
     if not (math.isfinite(dt) and dt > 0.0):
         raise ValueError(f"sampling step dt must be positive, got {dt!r}")
     t = np.linspace(0.0, trajectory.tf, max(int(math.ceil(trajectory.tf / dt)), 1) + 1)
-    series = {name: np.full(t.size, np.nan) for name, _, _ in _TABLE}
-    for k, tk in enumerate(t):
-        ref = trajectory.sample(tk)
-        if not ref[0, 2] > 0.0:
-            raise InfeasibleTrajectoryError(
-                FeasibilityReport([Violation("z2", "m", (0.0, math.inf), float(ref[0, 2]), float(tk),
-                                             -float(ref[0, 2]))]),
-                f"the load must hang below the trolley (z2 > 0, z down); z2 = {ref[0, 2]:.3g} m at t = {tk:.2f} s")
-        try:
-            fs = bridge_flat_state(ref, params)
-        except ValueError:   # slack rope: the state is undefined, the rope force says why
-            series["rope_force"][k] = -params.load_mass * float(np.linalg.norm(ref[2] - (0.0, 0.0, params.g)))
-            continue
-        for i, name in enumerate(_STATE):
-            series[name][k], series["d" + name][k] = fs.y[i], fs.v[i]
-        series["dds_x"][k], series["dds_y"][k], series["ddl"][k] = fs.dv[0:3]
-        series["u_x"][k], series["u_y"][k], series["u_l"][k] = fs.u
-        series["rope_force"][k] = fs.rope_force
+    refs = np.stack([trajectory.sample(tk) for tk in t])
+    below = refs[:, 0, 2] <= 0.0
+    if np.any(below):
+        k = int(np.argmax(below))
+        z2, tk = float(refs[k, 0, 2]), float(t[k])
+        raise InfeasibleTrajectoryError(FeasibilityReport([Violation("z2", "m", (0.0, math.inf), z2, tk, -z2)]),
+                                        f"the load must hang below the trolley (z2 > 0, z down); z2 = {z2:.3g} m "
+                                        f"at t = {tk:.2f} s")
+    fs = bridge_flat_states(refs, params)
+    series = {name: fs["y"][:, i] for i, name in enumerate(_STATE)}
+    series.update({"d" + name: fs["v"][:, i] for i, name in enumerate(_STATE)})
+    series.update(dds_x=fs["dv"][:, 0], dds_y=fs["dv"][:, 1], ddl=fs["dv"][:, 2], u_x=fs["u"][:, 0],
+                  u_y=fs["u"][:, 1], u_l=fs["u"][:, 2], rope_force=fs["rope_force"])
     return _evaluate(t, series, limits, nan_is_slack=True, table=_TABLE)
 
 
@@ -103,6 +98,16 @@ def bridge_min_transition_time(make_trajectory, params: BridgeParams, limits: Br
     def ok(tf):
         rep = check_bridge_trajectory(make_trajectory(tf), params, limits, dt)
         return rep.ok, rep
+    # at rest the trolley is above the load and the rope as long as its depth: an end outside the crane's reach is
+    # infeasible at every tf (without this the doubling would sample up to tf_max)
+    traj = make_trajectory(1.0)
+    for tk, r in ((0.0, traj.sample(0.0)[0]), (traj.tf, traj.sample(traj.tf)[0])):
+        for name, value, (lo, hi) in (("s_x", r[0], limits.runway), ("s_y", r[1], limits.girder),
+                                      ("l", r[2], limits.rope)):
+            if not lo <= value <= hi:
+                rep = FeasibilityReport([Violation(name, "m", (lo, hi), float(value), tk,
+                                                   float(max(value - hi, lo - value)))])
+                raise InfeasibleTrajectoryError(rep, f"an end of the path is outside the crane's reach: {rep}")
     hi = 1.0
     good, rep_hi = ok(hi)
     while not good:

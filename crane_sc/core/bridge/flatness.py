@@ -14,14 +14,13 @@ In the x-z plane (y2 constant) this is crane_sc.core.flatness.flat_state.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .model import BridgeParams
 
-__all__ = ["BridgeFlatState", "bridge_flat_state"]
+__all__ = ["BridgeFlatState", "bridge_flat_state", "bridge_flat_states"]
 
 
 @dataclass(frozen=True)
@@ -35,7 +34,7 @@ class BridgeFlatState:
     rope_force: float  #: F_S in N
 
 
-# second-order jets (f, f', f'') ------------------------------------------------------------------------------
+# second-order jets (f, f', f''), of numbers or of arrays (one entry per sample) ------------------------------
 def _mul(a, b):
     return a[0] * b[0], a[1] * b[0] + a[0] * b[1], a[2] * b[0] + 2.0 * a[1] * b[1] + a[0] * b[2]
 
@@ -55,7 +54,7 @@ def _sub(a, b):
 
 
 def _sqrt(a):
-    r0 = math.sqrt(a[0])
+    r0 = np.sqrt(a[0])
     r1 = a[1] / (2.0 * r0)
     return r0, r1, (a[2] - 2.0 * r1 * r1) / (2.0 * r0)
 
@@ -64,11 +63,26 @@ def _atan2(a, b):
     d = a[0] * a[0] + b[0] * b[0]
     n = b[0] * a[1] - a[0] * b[1]
     dn, dd = b[0] * a[2] - a[0] * b[2], 2.0 * (a[0] * a[1] + b[0] * b[1])
-    return math.atan2(a[0], b[0]), n / d, (dn * d - n * dd) / (d * d)
+    return np.arctan2(a[0], b[0]), n / d, (dn * d - n * dd) / (d * d)
+
+
+def _jets(r, w, p: BridgeParams):
+    """(the jets of (s_x, s_y, l, phi_x, phi_y), u, F_S) from the jets of the load position ``r`` and of
+    w = g e_z - r'' (three each; of numbers or of arrays)."""
+    hxz = _sqrt(_add(_mul(w[0], w[0]), _mul(w[2], w[2])))
+    norm = _sqrt(_add(_mul(hxz, hxz), _mul(w[1], w[1])))
+    length = _div(_mul(r[2], norm), w[2])
+    s_x = _sub(r[0], _div(_mul(length, w[0]), norm))
+    s_y = _sub(r[1], _div(_mul(length, w[1]), norm))
+    phi_x, phi_y = _atan2(w[0], w[2]), _atan2(w[1], hxz)
+    jets = (s_x, s_y, length, phi_x, phi_y)
+    u = tuple(tau * j[2] + j[1] for tau, j in zip((p.tau_x, p.tau_y, p.tau_l), jets[:3]))
+    return jets, u, p.load_mass * norm[0]
 
 
 def bridge_flat_state(ref, p: BridgeParams) -> BridgeFlatState:
-    """Inputs, states, their derivatives and the rope force from a (5, 3) reference sample (r .. r'''')."""
+    """Inputs, states, their derivatives and the rope force from a (5, 3) reference sample (r and four
+    derivatives)."""
     ref = np.asarray(ref, dtype=float)
     if ref.shape != (5, 3) or not np.all(np.isfinite(ref)):
         raise ValueError(f"reference must be a finite (5, 3) array, got shape {ref.shape}")
@@ -77,14 +91,23 @@ def bridge_flat_state(ref, p: BridgeParams) -> BridgeFlatState:
     w[2] = (p.g + w[2][0], w[2][1], w[2][2])
     if not w[2][0] > 0.0:
         raise ValueError(f"infeasible reference: vertical load acceleration {ref[2, 2]:.4g} m/s^2 >= g (slack rope)")
-    hxz = _sqrt(_add(_mul(w[0], w[0]), _mul(w[2], w[2])))
-    norm = _sqrt(_add(_mul(hxz, hxz), _mul(w[1], w[1])))
-    length = _div(_mul(r[2], norm), w[2])
-    s_x = _sub(r[0], _div(_mul(length, w[0]), norm))
-    s_y = _sub(r[1], _div(_mul(length, w[1]), norm))
-    phi_x, phi_y = _atan2(w[0], w[2]), _atan2(w[1], hxz)
-    jets = (s_x, s_y, length, phi_x, phi_y)
-    taus = (p.tau_x, p.tau_y, p.tau_l)
-    u = tuple(tau * j[2] + j[1] for tau, j in zip(taus, jets[:3]))
-    return BridgeFlatState(u, tuple(j[0] for j in jets), tuple(j[1] for j in jets), tuple(j[2] for j in jets),
-                           p.load_mass * norm[0])
+    jets, u, force = _jets(r, w, p)
+    return BridgeFlatState(tuple(float(c) for c in u), tuple(float(j[0]) for j in jets),
+                           tuple(float(j[1]) for j in jets), tuple(float(j[2]) for j in jets), float(force))
+
+
+def bridge_flat_states(refs, p: BridgeParams) -> dict:
+    """bridge_flat_state for (N, 5, 3) samples at once: arrays y, v, dv (N, 5), u (N, 3), rope_force (N,). Where
+    the load would fall faster than gravity (a slack rope) everything is NaN but the rope force, which is then
+    -m |r'' - g e_z| (what the feasibility check reports)."""
+    refs = np.asarray(refs, dtype=float)
+    slack = ~(p.g - refs[:, 2, 2] > 0.0)
+    r = [tuple(refs[:, k, i] for k in range(3)) for i in range(3)]
+    w = [tuple(-refs[:, k, i] for k in (2, 3, 4)) for i in range(3)]
+    w[2] = (np.where(slack, np.nan, p.g + w[2][0]), w[2][1], w[2][2])
+    with np.errstate(invalid="ignore"):
+        jets, u, force = _jets(r, w, p)
+    taut = p.load_mass * np.linalg.norm(refs[:, 2] - np.array([0.0, 0.0, p.g]), axis=1)
+    return dict(y=np.column_stack([j[0] for j in jets]), v=np.column_stack([j[1] for j in jets]),
+                dv=np.column_stack([j[2] for j in jets]), u=np.column_stack(u),
+                rope_force=np.where(slack, -taut, force))

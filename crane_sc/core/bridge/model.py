@@ -89,6 +89,12 @@ def load_position(y):
     return y[0] + y[2] * n[0], y[1] + y[2] * n[1], y[2] * n[2]
 
 
+def _clip(a, lim: float):
+    """a within [-lim, lim]: numpy on the estimator's rows of sigma points, plain Python on numbers (the plant's
+    RK4 calls it 120 times a period)."""
+    return np.clip(a, -lim, lim) if isinstance(a, np.ndarray) else min(max(a, -lim), lim)
+
+
 def accelerations(y, v, u, p: BridgeParams, accel_limits=None, force=None):
     """v' = M^-1 (q - k + B u) in closed form: (s_x'', s_y'', l'', phi_x'', phi_y'').
 
@@ -99,7 +105,7 @@ def accelerations(y, v, u, p: BridgeParams, accel_limits=None, force=None):
     sx, cx, sy, cy = rope_frame(y[3], y[4])[3]
     ax, ay, al = (u[0] - dsx) / p.tau_x, (u[1] - dsy) / p.tau_y, (u[2] - dl) / p.tau_l
     if accel_limits is not None:
-        ax, ay, al = (min(max(a, -lim), lim) for a, lim in zip((ax, ay, al), accel_limits))
+        ax, ay, al = (_clip(a, lim) for a, lim in zip((ax, ay, al), accel_limits))
     fx = fy = 0.0
     if force is not None:
         fx, fy = force
@@ -123,14 +129,15 @@ def load_acceleration(y, v, a):
             al * n[2] + 2.0 * dl * dn[2] + l * ddn[2])
 
 
-def rope_force(y, v, u, p: BridgeParams, accel_limits=None, force=None) -> float:
-    """F_S = m (g e_z + f - r'') . n in N (> 0: a taut rope); ``accel_limits``, ``force`` as in accelerations."""
+def rope_force(y, v, u, p: BridgeParams, accel_limits=None, force=None):
+    """F_S = m (g e_z + f - r'') . n in N (> 0: a taut rope); ``accel_limits``, ``force`` as in accelerations
+    (also on rows of states: the estimator's sigma points)."""
     a = accelerations(y, v, u, p, accel_limits, force)
     l, dpx, dpy = y[2], v[3], v[4]
     sx, cx, sy, cy = rope_frame(y[3], y[4])[3]
     fx, fy = (0.0, 0.0) if force is None else force
-    return float(p.load_mass * (p.g * cx * cy + sx * cy * (fx - a[0]) + sy * (fy - a[1]) - a[2]
-                                + l * (cy * cy * dpx * dpx + dpy * dpy)))
+    return p.load_mass * (p.g * cx * cy + sx * cy * (fx - a[0]) + sy * (fy - a[1]) - a[2]
+                          + l * (cy * cy * dpx * dpx + dpy * dpy))
 
 
 def generalized_from_load(r, dr, s, ds):

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..solvers.base import SolverDivergedError, SolverError
+from ..solvers.base import SolverDivergedError, SolverError, check_solver_settings
 from .flatness import bridge_flat_state
 from .model import BridgeParams, accelerations, generalized_from_load, load_acceleration, load_position, rope_force
 
@@ -82,13 +82,8 @@ class _BridgeSolver:
     def __init__(self, params: BridgeParams, dt: float, newton_max: int = 1, tol: float = 1e-9):
         if not isinstance(params, BridgeParams):
             raise TypeError("params must be a BridgeParams")
-        if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not math.isfinite(dt) or not 0.0 < dt <= 1.0:
-            raise ValueError(f"step size dt must be in (0, 1] s, got {dt!r}")
-        if isinstance(newton_max, bool) or not isinstance(newton_max, int) or not 1 <= newton_max <= 100:
-            raise ValueError(f"newton_max must be an integer in [1, 100], got {newton_max!r}")
-        if not (math.isfinite(tol) and tol > 0.0):
-            raise ValueError(f"Newton tolerance must be positive, got {tol!r}")
-        self.p, self.dt, self.newton_max, self.tol = params, float(dt), newton_max, float(tol)
+        self.p = params
+        self.dt, self.newton_max, self.tol = check_solver_settings(dt, newton_max, tol)
         self._x = self._xk = np.zeros(self.n)
         self._ref, self.t = None, None
         self._probe = 1j * _H * np.eye(self.n)
@@ -185,7 +180,7 @@ class BridgeGC3Solver(_BridgeSolver):
     def _result(self, iterations, residual):
         x = self._x.tolist()
         v, y, u = tuple(x[0:5]), tuple(x[5:10]), tuple(x[10:13])
-        return BridgeStep(self.t, u, y, v, rope_force(y, v, u, self.p), iterations, residual)
+        return BridgeStep(self.t, u, y, v, float(rope_force(y, v, u, self.p)), iterations, residual)
 
 
 class BridgeRC3Solver(_BridgeSolver):

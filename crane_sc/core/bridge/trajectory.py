@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 from ..timing import timing_law
-from ..trajectory import TrajectoryError, _positive
+from ..trajectory import TrajectoryError, _positive, segment_durations
 
 __all__ = ["LinePath3", "ArcPath3", "PathTrajectory3", "Polyline3", "line3"]
 
@@ -106,16 +106,11 @@ class Polyline3:
         if len(pts) < 2:
             raise TrajectoryError("a polyline needs at least two waypoints")
         segs = [LinePath3(a, b) for a, b in zip(pts[:-1], pts[1:])]
-        if durations is None:
-            speed = _positive(speed, "speed")
-            durations = [seg.length / speed for seg in segs]
-        if len(durations) != len(segs):
-            raise TrajectoryError(f"need {len(segs)} segment durations, got {len(durations)}")
         self.segments, self._starts, t0 = [], [], 0.0
-        for seg, dur in zip(segs, durations):
+        for seg, dur in zip(segs, segment_durations(segs, durations, speed)):
             self.segments.append(PathTrajectory3(seg, dur))
             self._starts.append(t0)
-            t0 += _positive(dur, "segment duration")
+            t0 += dur
         self.tf, self.name, self.start, self.goal = t0, name, pts[0], pts[-1]
 
     def sample(self, t: float) -> np.ndarray:

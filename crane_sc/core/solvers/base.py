@@ -20,7 +20,8 @@ from ..flatness import flat_state
 from ..model import rope_force
 from ..params import CraneParams
 
-__all__ = ["SolverError", "SolverDivergedError", "StepResult", "FeedforwardSolution", "ServoConstraintSolver"]
+__all__ = ["SolverError", "SolverDivergedError", "StepResult", "FeedforwardSolution", "ServoConstraintSolver",
+           "check_solver_settings"]
 
 
 class SolverError(RuntimeError):
@@ -65,6 +66,18 @@ class FeedforwardSolution:
         return tuple(self.u[k])
 
 
+def check_solver_settings(dt, newton_max, tol) -> tuple:
+    """(dt, newton_max, tol) of an implicit-Euler solver, or ValueError: dt in (0, 1] s, newton_max an integer in
+    [1, 100], tol > 0 (planar and spatial solvers alike)."""
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not math.isfinite(dt) or not 0.0 < dt <= 1.0:
+        raise ValueError(f"step size dt must be in (0, 1] s, got {dt!r}")
+    if isinstance(newton_max, bool) or not isinstance(newton_max, int) or not 1 <= newton_max <= 100:
+        raise ValueError(f"newton_max must be an integer in [1, 100], got {newton_max!r}")
+    if not (math.isfinite(tol) and tol > 0.0):
+        raise ValueError(f"Newton tolerance must be positive, got {tol!r}")
+    return float(dt), newton_max, float(tol)
+
+
 class ServoConstraintSolver:
     """Base class: one implicit-Euler step at a time, or a whole trajectory.
 
@@ -88,13 +101,8 @@ class ServoConstraintSolver:
     def __init__(self, params: CraneParams, dt: float, newton_max: int = 1, tol: float = 1e-9):
         if not isinstance(params, CraneParams):
             raise TypeError("params must be a CraneParams")
-        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and 0.0 < dt <= 1.0):
-            raise ValueError(f"step size dt must be in (0, 1] s, got {dt!r}")
-        if isinstance(newton_max, bool) or not isinstance(newton_max, int) or not 1 <= newton_max <= 100:
-            raise ValueError(f"newton_max must be an integer in [1, 100], got {newton_max!r}")
-        if not (math.isfinite(tol) and tol > 0.0):
-            raise ValueError(f"Newton tolerance must be positive, got {tol!r}")
-        self.p, self.dt, self.newton_max, self.tol = params, float(dt), newton_max, float(tol)
+        self.p = params
+        self.dt, self.newton_max, self.tol = check_solver_settings(dt, newton_max, tol)
         self._x = [0.0] * self.n
         self._xk = [0.0] * self.n
         self._J = np.zeros((self.n, self.n))
