@@ -8,7 +8,8 @@ at t_k) - and the simulated bridge crane (crane_sim.bridge_plant) holds it over 
 
 Controllers (CONTROLLERS):
 
-- ``sc``, ``sc+lqr``: the spatial servo-constraints (GC3 or RC3) alone / with the spatial LQR (crane_sc.core.bridge);
+- ``sc``, ``sc+lqr``, ``smc``: the spatial servo-constraints (GC3 or RC3) alone, with the spatial LQR, or with the
+  planar SMC per axis around the spatial solution (crane_sc.core.bridge.control);
 - ``axes``, ``axes+lqr``: what bridge cranes run today, one planar controller per horizontal axis: the load path
   projected into the x-z and the y-z plane, each solved by the planar solver of that axis (the same formulation,
   its drive's time constant)
@@ -29,17 +30,20 @@ from crane_estimator.bridge_ukf import BridgeNoise, BridgeSwingEstimator
 from crane_sim.bridge_plant import BridgePlant, BridgePlantConfig
 from crane_sim.plant import SensorChannel
 
-from ..core.bridge.control import BridgeLQR
+from ..core.bridge.control import BridgeAxisSMC, BridgeLQR
+from ..core.bridge.feasibility import BridgeLimits
 from ..core.bridge.flatness import bridge_flat_state
-from ..core.bridge.model import BridgeParams, rope_frame
+from ..core.bridge.model import BridgeParams, projected_angles
 from ..core.bridge.solvers import make_bridge_solver
 from ..core.control.lqr import Deviations, linearize_rest, lqr_gain
 from ..core.params import SensorNoise
 from ..core.solvers import make_solver
 
-__all__ = ["CONTROLLERS", "BridgeLoopResult", "run_bridge_loop", "projected_angles", "noisy_plant"]
+__all__ = ["CONTROLLERS", "BridgeLoopResult", "run_bridge_loop", "noisy_plant"]
 
-CONTROLLERS = ("sc", "sc+lqr", "axes", "axes+lqr")
+CONTROLLERS = ("sc", "sc+lqr", "smc", "axes", "axes+lqr")
+#: the controllers around the spatial servo-constraint solution
+SPATIAL = ("sc", "sc+lqr", "smc")
 
 
 @dataclass
@@ -50,20 +54,6 @@ class BridgeLoopResult:
     command: np.ndarray    #: (N, 3) m/s
     swing_deg: np.ndarray  #: (N,) the rope's angle from the vertical
     metrics: dict
-
-
-def projected_angles(y, v) -> tuple:
-    """((theta_x, theta_y), (theta_x', theta_y')): the rope's angles in the x-z and the y-z plane, what one
-    rope-angle encoder per axis reads (theta_x = phi_x; theta_y = atan2(n_y, n_z) differs from phi_y off the
-    axes)."""
-    (n, nx, ny, _) = rope_frame(y[3], y[4])
-    dn = [nx[i] * v[3] + ny[i] * v[4] for i in range(3)]
-    out, rates = [], []
-    for a in (0, 1):
-        d = n[a] ** 2 + n[2] ** 2
-        out.append(math.atan2(n[a], n[2]))
-        rates.append((n[2] * dn[a] - n[a] * dn[2]) / d)
-    return tuple(out), tuple(rates)
 
 
 class _Axes:
@@ -156,11 +146,13 @@ def run_bridge_loop(traj, controller: str = "sc+lqr", formulation: str = "rc3", 
         est.reset(fs.y, fs.v)
     swing_err = []
     n = int(round((traj.tf + t_settle) / dt))
-    if controller.startswith("sc"):
+    if controller in SPATIAL:
         solver = make_bridge_solver(formulation, p, dt)
         prev = solver.reset(0.0, traj.sample(0.0))
         lqr = BridgeLQR(p, dt, deviations=deviations, velocity_limits=cfg.velocity_limits or (1e9,) * 3,
                         accel_limits=cfg.accel_limits or (1e9,) * 3) if controller == "sc+lqr" else None
+        smc = BridgeAxisSMC(p, dt, BridgeLimits(speed=cfg.velocity_limits or (1e3,) * 3,
+                                                accel=cfg.accel_limits or (1e3,) * 3)) if controller == "smc" else None
     else:
         axes = _Axes(traj, p, dt, controller == "axes+lqr", deviations, formulation)
     rows = []
@@ -170,9 +162,12 @@ def run_bridge_loop(traj, controller: str = "sc+lqr", formulation: str = "rc3", 
         y, v = (y_true, v_true) if est is None else (est.y, est.v)
         if est is not None:
             swing_err.append(max(abs(y[3] - y_true[3]), abs(y[4] - y_true[4])))
-        if controller.startswith("sc"):
+        if controller in SPATIAL:
             nxt = solver.step(traj.sample(t + dt))
-            u = nxt.u if lqr is None else lqr.command(y, v, prev.y, prev.v, nxt.u)
+            if smc is not None:
+                u = smc.command(y, v, prev.y, prev.v, nxt.y, nxt.v)
+            else:
+                u = nxt.u if lqr is None else lqr.command(y, v, prev.y, prev.v, nxt.u)
             prev = nxt
         else:
             u = axes.command(t + dt, y, v)
@@ -188,7 +183,7 @@ def run_bridge_loop(traj, controller: str = "sc+lqr", formulation: str = "rc3", 
     err = np.linalg.norm(load - desired, axis=1)
     moving, after = t <= traj.tf, t > traj.tf
     metrics = dict(controller=controller,
-                   formulation=formulation + ("" if controller.startswith("sc") else " per axis"),
+                   formulation=formulation + ("" if controller in SPATIAL else " per axis"),
                    path_error_max_m=float(err[moving].max()),
                    path_error_rms_m=float(np.sqrt(np.mean(err[moving] ** 2))),
                    final_load_error_m=float(np.linalg.norm(load[-1] - traj.sample(traj.tf)[0])),

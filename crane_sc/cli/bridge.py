@@ -1,7 +1,7 @@
 """``--crane bridge`` of ``crane-sc feedforward``, ``simulate`` and ``compare``: the spatial bridge crane offline
 (crane_sc.core.bridge; issue 15). Points are X,Y,Z in m (x along the runway, y along the girder, z down).
 
-Not there yet for the bridge crane (refused with the reason): SMC, wind, the swing-damping experiment, the paper's
+Not there yet for the bridge crane (refused with the reason): wind, the swing-damping experiment, the paper's
 trajectories (planar), the nodes.
 """
 from __future__ import annotations

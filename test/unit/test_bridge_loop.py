@@ -11,11 +11,12 @@ import sys
 import numpy as np
 import pytest
 
-from crane_sc.analysis.bridge_loop import projected_angles, run_bridge_loop
+from crane_sc.analysis.bridge_loop import run_bridge_loop
 from crane_sc.cli.bridge import COMPARE_SCENARIOS, compare_rows
 from crane_sc.core.bridge import (BridgeLimits, BridgeParams, bridge_min_transition_time, check_bridge_trajectory,
                                   line3)
 from crane_sc.core.bridge.control import BridgeLQR, bridge_weights, linearize_bridge_rest
+from crane_sc.core.bridge.model import projected_angles
 from crane_sc.core.control.lqr import Deviations, linearize_rest, lqr_gain
 from crane_sc.core.feasibility import InfeasibleTrajectoryError
 from crane_sim.bridge_plant import BridgePlant, BridgePlantConfig
@@ -118,6 +119,8 @@ def test_spatial_servo_constraints_beat_one_planar_controller_per_axis_on_a_fast
         assert sc["path_error_max_m"] < 5e-3 and axes["path_error_max_m"] > 10 * sc["path_error_max_m"]
         assert sc["residual_swing_deg"] < 0.06 and sc["residual_swing_deg"] < 0.7 * axes["residual_swing_deg"]
         assert sc["final_load_error_m"] < 1e-3
+    # SMC per axis around the spatial solution holds the nominal crane (measured 8.9 mm, 0.078 deg)
+    assert by[("nominal", "smc")]["path_error_max_m"] < 15e-3 and by[("nominal", "smc")]["residual_swing_deg"] < 0.15
     # the feedforward alone is exact on the model and the feedback pays for a drive mismatch
     assert by[("nominal", "sc")]["path_error_max_m"] < 0.5e-3
     assert by[("drives x1.5", "sc")]["path_error_max_m"] > 10 * by[("drives x1.5", "sc+lqr")]["path_error_max_m"]
@@ -154,7 +157,7 @@ def test_the_command_line_takes_the_bridge_crane(tmp_path):
     assert m["estimator"] == "ukf" and m["swing_sensor"] and m["phi_estimate_after_deg"] < 0.05, m
     r = run("compare", "--crane", "bridge", "--quick", "--out-dir", str(tmp_path))
     assert r.returncode == 0, r.stderr
-    assert len(json.loads((tmp_path / "compare_bridge.json").read_text())["rows"]) == 8
+    assert len(json.loads((tmp_path / "compare_bridge.json").read_text())["rows"]) == 10
     assert (tmp_path / "compare_bridge.png").stat().st_size > 20000
 
 
@@ -164,7 +167,7 @@ def test_the_command_line_takes_the_bridge_crane(tmp_path):
     (("feedforward", "--crane", "bridge", "--trajectory", "line", "--p0", "10,5", "--pf", "13,4", "--tf", "6"),
      "X,Y,Z"),
     (("simulate", "--crane", "bridge", "--trajectory", "line", "--p0", "10,4,5", "--pf", "13,6,4", "--tf", "6",
-      "--controller", "smc"), "controllers"),
+      "--controller", "flat"), "invalid choice"),
     (("simulate", "--crane", "bridge", "--trajectory", "line", "--p0", "10,4,5", "--pf", "13,6,4", "--tf", "6",
       "--wind-mean", "5"), "wind"),
     (("simulate", "--trajectory", "paper1", "--controller", "axes"), "bridge crane's"),

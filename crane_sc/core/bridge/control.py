@@ -21,9 +21,11 @@ import numpy as np
 
 from ..control.lqr import Deviations, lqr_gain
 from ..control.saturation import ControllerConfigError, ControllerInputError
-from .model import BridgeParams, accelerations
+from ..params import Limits
+from .feasibility import BridgeLimits
+from .model import BridgeParams, accelerations, projected_angles
 
-__all__ = ["linearize_bridge_rest", "bridge_weights", "BridgeLQR"]
+__all__ = ["linearize_bridge_rest", "bridge_weights", "BridgeLQR", "BridgeAxisSMC", "planar_limits"]
 
 _H = 1e-30
 
@@ -97,3 +99,46 @@ class BridgeLQR:
             out.append(c)
         self._prev = tuple(out)
         return self._prev
+
+
+def planar_limits(limits: BridgeLimits, axis: int) -> Limits:
+    """The planar crane's limits of one horizontal axis (0: the bridge on the runway, 1: the trolley on the girder)
+    and the hoist, from the bridge crane's."""
+    sw, rate = limits.swing, limits.swing_rate
+    return Limits(phi=(-sw, sw), dphi=(-rate, rate), l=tuple(limits.rope), dl=(-limits.speed[2], limits.speed[2]),
+                  s=tuple(limits.runway if axis == 0 else limits.girder),
+                  ds=(-limits.speed[axis], limits.speed[axis]), min_rope_force=limits.min_rope_force,
+                  accel=(limits.accel[axis], limits.accel[2]))
+
+
+class BridgeAxisSMC:
+    """Sliding mode control per axis (Eq. 40-49 in each vertical plane; crane_sc.core.control.smc): the planar SMC
+    of the bridge on (s_x, l, the rope's angle in the x-z plane) and of the trolley on (s_y, l, the angle in the
+    y-z plane), both around the spatial servo-constraint solution's desired state; the hoist follows the bridge
+    axis' law. ``smc`` keyword arguments go to both planar controllers (Table 3's tuning by default)."""
+
+    def __init__(self, params: BridgeParams, dt: float, limits: BridgeLimits = BridgeLimits(), **smc):
+        from ..control.smc import SlidingModeController
+        self.dt = float(dt)
+        self._smc = [SlidingModeController(params.planar(ax), planar_limits(limits, i), dt, **smc)
+                     for i, ax in enumerate(("x", "y"))]
+
+    def reset(self, u_prev=(0.0, 0.0, 0.0)) -> None:
+        for i, c in enumerate(self._smc):
+            c.reset((u_prev[i], u_prev[2]))
+
+    def command(self, y, v, y_d, v_d, y_next, v_next) -> tuple:
+        """(u_x, u_y, u_l) from the state (y, v), the desired state of this period (y_d, v_d) and of the next
+        (y_next, v_next; the desired accelerations of Eq. 49 as their difference over dt)."""
+        th, dth = projected_angles(y, v)
+        th_d, dth_d = projected_angles(y_d, v_d)
+        dth_n = projected_angles(y_next, v_next)[1]
+        u = [0.0, 0.0, 0.0]
+        for i, c in enumerate(self._smc):
+            dv_d = ((v_next[i] - v_d[i]) / self.dt, (v_next[2] - v_d[2]) / self.dt, (dth_n[i] - dth_d[i]) / self.dt)
+            cmd = c.command((y[i], y[2], th[i]), (v[i], v[2], dth[i]), (y_d[i], y_d[2], th_d[i]),
+                            (v_d[i], v_d[2], dth_d[i]), dv_d=dv_d)
+            u[i] = cmd[0]
+            if i == 0:
+                u[2] = cmd[1]
+        return tuple(u)

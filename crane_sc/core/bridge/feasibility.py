@@ -28,7 +28,7 @@ class BridgeLimits:
 
     runway: tuple = (0.0, 40.0)      #: bridge position s_x in m (the runway's end stops)
     girder: tuple = (0.0, 20.0)      #: trolley position s_y in m (the girder's end stops)
-    rope: tuple = (1.0, 20.0)        #: rope length l in m
+    rope: tuple = (2.0, 20.0)        #: rope length l in m (the SMC per axis is singular near 1.5 m: Table 3)
     speed: tuple = (2.0, 2.0, 2.0)   #: |u|, |s'| in m/s per drive
     accel: tuple = (3.0, 3.0, 5.0)   #: |s''| in m/s^2 per drive
     swing: float = 0.3               #: |phi_x|, |phi_y| in rad

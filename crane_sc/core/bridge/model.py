@@ -35,7 +35,8 @@ import numpy as np
 from ..params import G_STANDARD, CraneParams, ParameterError
 
 __all__ = ["BRIDGE_STATE_NAMES", "BRIDGE_INPUT_NAMES", "BRIDGE_JOINT_NAMES", "BridgeParams", "rope_frame",
-           "load_position", "accelerations", "load_acceleration", "rope_force", "generalized_from_load"]
+           "load_position", "accelerations", "load_acceleration", "rope_force", "generalized_from_load",
+           "projected_angles"]
 
 #: Order of the generalized coordinates y (and of v = y').
 BRIDGE_STATE_NAMES = ("s_x", "s_y", "l", "phi_x", "phi_y")
@@ -153,3 +154,17 @@ def generalized_from_load(r, dr, s, ds):
     dpx = (w[2] * dw[0] - w[0] * dw[2]) / hxz
     dpy = (dw[1] * l - w[1] * dl) / (l * math.sqrt(hxz))   # d/dt asin(w_y / l), cos phi_y = sqrt(hxz) / l
     return (s[0], s[1], l, phi_x, phi_y), (ds[0], ds[1], dl, dpx, dpy)
+
+
+def projected_angles(y, v) -> tuple:
+    """((theta_x, theta_y), (theta_x', theta_y')): the rope's angles in the x-z and the y-z plane, what one
+    rope-angle encoder per axis reads (theta_x = phi_x; theta_y = atan2(n_y, n_z) differs from phi_y off the
+    axes)."""
+    (n, nx, ny, _) = rope_frame(y[3], y[4])
+    dn = [nx[i] * v[3] + ny[i] * v[4] for i in range(3)]
+    out, rates = [], []
+    for a in (0, 1):
+        d = n[a] ** 2 + n[2] ** 2
+        out.append(math.atan2(n[a], n[2]))
+        rates.append((n[2] * dn[a] - n[a] * dn[2]) / d)
+    return tuple(out), tuple(rates)
