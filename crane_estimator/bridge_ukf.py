@@ -13,12 +13,19 @@ What the rope force tells about the swing: F_S - m g ~ m (l |n'|^2 - g |phi|^2 /
 accelerating bridge or trolley shows the swing's sign in its own direction and a swinging load its amplitude; at
 rest without swing sensors the sign of a swing is not observable (the planar estimator's mirror filter and probing
 are not carried over yet: this filter starts from rest and tracks from there).
+
+Optionally (``tau_rate`` > 0) the three drives' time constants are tracked, as their ratios to the model's in
+random-walk states (as the planar filter's ``ProcessNoise.tau_rate``): a drive off its data sheet otherwise leaves
+the filter a position lag that it explains by a swing. A drive that does not move is not identified (its ratio
+only wanders within ``tau_std``).
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
+from types import SimpleNamespace
+
 from filterpy.common import Q_discrete_white_noise
 
 from crane_sc.core.bridge.model import BridgeParams, accelerations, rope_force
@@ -33,9 +40,13 @@ class BridgeNoise:
     """Standard deviations of the measurements and the white accelerations of the process (SI units)."""
 
     def __init__(self, position: float = 1e-3, rope: float = 1e-3, speed: float = 1e-2, rope_force: float = 1.0,
-                 swing: float = 2e-3, drive_accel=(0.005, 0.005, 0.005), load_accel: float = 0.01):
+                 swing: float = 2e-3, drive_accel=(0.005, 0.005, 0.005), load_accel: float = 0.01,
+                 tau_rate: float = 0.0, tau_std: float = 0.3):
+        if not (isinstance(tau_rate, (int, float)) and math.isfinite(tau_rate) and tau_rate >= 0.0):
+            raise EstimatorError(f"BridgeNoise.tau_rate must be >= 0 /sqrt(s), got {tau_rate!r}")
+        self.tau_rate = float(tau_rate)   #: 1/sqrt(s): random walk of the drives' time-constant ratios; 0: not tracked
         vals = dict(position=position, rope=rope, speed=speed, rope_force=rope_force, swing=swing,
-                    load_accel=load_accel)
+                    load_accel=load_accel, tau_std=tau_std)
         for k, x in vals.items():
             if not (isinstance(x, (int, float)) and math.isfinite(x) and x > 0.0):
                 raise EstimatorError(f"BridgeNoise.{k} must be a positive number, got {x!r}")
@@ -59,12 +70,16 @@ class BridgeSwingEstimator:
         self.accel_limits = None if accel_limits is None else tuple(float(a) for a in accel_limits)
         self.use_velocity, self.swing_sensor = bool(use_velocity), bool(swing_sensor)
         self._substeps = max(1, math.ceil(self.dt / min(params.tau_x, params.tau_y, params.tau_l) - 1e-9))
+        self.tracks_drives = noise.tau_rate > 0.0
+        self._n = 13 if self.tracks_drives else 10
+        self._tau_floor = 0.5 * self.dt / self._substeps   # a sigma point's drive no faster than half an RK4 step
         r = [noise.position, noise.position, noise.rope]
         if self.use_velocity:
             r += [noise.speed] * 3
         r += [noise.rope_force] + ([noise.swing] * 2 if self.swing_sensor else [])
-        self._ukf = _BatchUKF(dim_x=10, dim_z=len(r), dt=self.dt, hx=self._hx, fx=self._fx,
-                              points=_SigmaPoints(10, alpha=alpha, beta=beta, kappa=kappa, sqrt_method=self._sqrt))
+        self._ukf = _BatchUKF(dim_x=self._n, dim_z=len(r), dt=self.dt, hx=self._hx, fx=self._fx,
+                              points=_SigmaPoints(self._n, alpha=alpha, beta=beta, kappa=kappa,
+                                                  sqrt_method=self._sqrt))
         self._ukf.R = np.diag(np.square(r))
         self._unit = Q_discrete_white_noise(2, self.dt, 1.0)
         self._u, self._ready = (0.0, 0.0, 0.0), False
@@ -74,24 +89,35 @@ class BridgeSwingEstimator:
         """RK4 of the spatial model over dt with u held, for all sigma points (the rows of ``sigmas``)."""
         x = sigmas.T.copy()
         h = dt / self._substeps
-        p, lim = self.p, self.accel_limits
+        p, lim = self._model(x), self.accel_limits
 
-        def f(x):
-            return np.vstack([x[5:10], np.array(accelerations(x[0:5], x[5:10], u, p, lim))])
+        def f(z):
+            return np.vstack([z[5:10], np.array(accelerations(z[0:5], z[5:10], u, p, lim))])
+        y = x[0:10]
         for _ in range(self._substeps):
-            k1 = f(x)
-            k2 = f(x + 0.5 * h * k1)
-            k3 = f(x + 0.5 * h * k2)
-            k4 = f(x + h * k3)
-            x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            k1 = f(y)
+            k2 = f(y + 0.5 * h * k1)
+            k3 = f(y + 0.5 * h * k2)
+            k4 = f(y + h * k3)
+            y = y + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        x[0:10] = y
         return x.T
+
+    def _model(self, x):
+        """The model for the state columns ``x``: the parameters, with each sigma point's drive time constants
+        where they are tracked (the model functions take rows of them as they take rows of states)."""
+        if not self.tracks_drives:
+            return self.p
+        p, floor = self.p, self._tau_floor
+        return SimpleNamespace(tau_x=np.maximum(p.tau_x * x[10], floor), tau_y=np.maximum(p.tau_y * x[11], floor),
+                               tau_l=np.maximum(p.tau_l * x[12], floor), g=p.g, load_mass=p.load_mass)
 
     def _hx(self, sigmas, u=None):
         x = sigmas.T
         rows = [x[0], x[1], x[2]]
         if self.use_velocity:
             rows += [x[5], x[6], x[7]]
-        rows.append(rope_force(x[0:5], x[5:10], self._u if u is None else u, self.p, self.accel_limits))
+        rows.append(rope_force(x[0:5], x[5:10], self._u if u is None else u, self._model(x), self.accel_limits))
         if self.swing_sensor:
             rows += [x[3], x[4]]
         return np.vstack(rows).T
@@ -106,9 +132,11 @@ class BridgeSwingEstimator:
     def _q(self) -> np.ndarray:
         """White accelerations of the three drives and of the load sideways (load_accel / l per swing angle)."""
         n, l = self.noise, max(float(self._ukf.x[2]), 0.1)
-        Q = np.zeros((10, 10))
+        Q = np.zeros((self._n, self._n))
         for i, sd in enumerate((*n.drive_accel, n.load_accel / l, n.load_accel / l)):
             Q[np.ix_([i, i + 5], [i, i + 5])] = self._unit * sd * sd
+        if self.tracks_drives:
+            Q[10:13, 10:13] = np.eye(3) * n.tau_rate ** 2 * self.dt
         return Q
 
     # ------------------------------------------------------------------------------------- filter
@@ -118,6 +146,9 @@ class BridgeSwingEstimator:
         s = np.asarray(std, dtype=float)
         if x.shape != (10,) or s.shape != (10,) or not (np.all(np.isfinite(x)) and np.all(s > 0.0)):
             raise EstimatorError("reset needs a finite state (5 + 5) and ten positive standard deviations")
+        if self.tracks_drives:   # the drives as the data sheet has them, within tau_std
+            x = np.concatenate([x, np.ones(3)])
+            s = np.concatenate([s, np.full(3, self.noise.tau_std)])
         self._ukf.x, self._ukf.P = x, np.diag(s * s)
         self._ready = True
 
@@ -151,7 +182,8 @@ class BridgeSwingEstimator:
         except (np.linalg.LinAlgError, EstimatorDivergedError, FloatingPointError) as exc:
             self._ukf.x, self._ukf.P = x0, p0
             raise EstimatorDivergedError(f"bridge filter step failed: {exc}") from None
-        if not (np.all(np.isfinite(self._ukf.x)) and np.all(np.isfinite(self._ukf.P))) or not self._ukf.x[2] > 0.0:
+        if not (np.all(np.isfinite(self._ukf.x)) and np.all(np.isfinite(self._ukf.P))) or not self._ukf.x[2] > 0.0 \
+                or not np.all(self._ukf.x[10:] > 0.0):
             self._ukf.x, self._ukf.P = x0, p0
             raise EstimatorDivergedError("bridge filter diverged (non-finite or a rope of no length): the last "
                                          "estimate kept")
@@ -164,6 +196,12 @@ class BridgeSwingEstimator:
     @property
     def v(self) -> tuple:
         return tuple(float(c) for c in self._ukf.x[5:10])
+
+    @property
+    def time_constants(self) -> tuple:
+        """(tau_x, tau_y, tau_l) in s: tracked on line, else the model's."""
+        r = self._ukf.x[10:13] if self.tracks_drives else (1.0, 1.0, 1.0)
+        return tuple(float(t * c) for t, c in zip((self.p.tau_x, self.p.tau_y, self.p.tau_l), r))
 
     @property
     def std(self) -> np.ndarray:

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from crane_estimator.bridge_ukf import BridgeNoise, BridgeSwingEstimator
+from crane_estimator.ukf import NODE_TAU_RATE
 from crane_sim.bridge_plant import BridgePlant, BridgePlantConfig
 from crane_sim.plant import SensorChannel
 
@@ -111,24 +112,25 @@ def noisy_plant(params: BridgeParams, dt: float, **kw) -> BridgePlantConfig:
                              swing_sensor=SensorChannel(s.swing), **kw)
 
 
-def _estimator(p: BridgeParams, cfg: BridgePlantConfig, dt: float, swing_sensor: bool):
+def _estimator(p: BridgeParams, cfg: BridgePlantConfig, dt: float, swing_sensor: bool, tau_rate: float):
     """The spatial UKF with the noise of the plant's sensors (the larger of noise and quantisation)."""
     def sd(ch):
         return max(ch.std, ch.resolution / math.sqrt(12.0), 1e-6)
     noise = BridgeNoise(position=sd(cfg.position_sensor), rope=sd(cfg.l_sensor), speed=sd(cfg.speed_sensor),
                         rope_force=sd(cfg.force_sensor),
-                        swing=sd(cfg.swing_sensor) if cfg.swing_sensor is not None else 2e-3)
+                        swing=sd(cfg.swing_sensor) if cfg.swing_sensor is not None else 2e-3, tau_rate=tau_rate)
     return BridgeSwingEstimator(p, dt, noise, swing_sensor=swing_sensor, accel_limits=cfg.accel_limits)
 
 
 def run_bridge_loop(traj, controller: str = "sc+lqr", formulation: str = "rc3", params: BridgeParams | None = None,
                     plant: BridgePlantConfig | None = None, dt: float = 0.01, t_settle: float = 5.0,
                     deviations: Deviations = Deviations(), estimator: str = "truth",
-                    swing_sensor: bool = False) -> BridgeLoopResult:
+                    swing_sensor: bool = False, tau_rate: float = NODE_TAU_RATE) -> BridgeLoopResult:
     """Track ``traj`` (a (5, 3) sampler with ``tf``) on the simulated bridge crane (module docstring). ``params``:
     the controller's model (default: the plant's); ``plant``: the simulated crane (default BridgePlantConfig with
     ideal sensors, its time step ``dt``); ``estimator`` ``truth`` or ``ukf`` (``swing_sensor``: it fuses the
-    plant's rope-angle sensors)."""
+    plant's rope-angle sensors; ``tau_rate`` > 0: it tracks the drives' time constants, by default as the planar
+    estimator node does)."""
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; choose one of {CONTROLLERS}")
     if estimator not in ("truth", "ukf"):
@@ -142,7 +144,7 @@ def run_bridge_loop(traj, controller: str = "sc+lqr", formulation: str = "rc3", 
     sim.reset(fs.y, fs.v)
     est = None
     if estimator == "ukf":
-        est = _estimator(p, cfg, dt, swing_sensor)
+        est = _estimator(p, cfg, dt, swing_sensor, tau_rate)
         est.reset(fs.y, fs.v)
     swing_err = []
     n = int(round((traj.tf + t_settle) / dt))
@@ -189,6 +191,8 @@ def run_bridge_loop(traj, controller: str = "sc+lqr", formulation: str = "rc3", 
                    final_load_error_m=float(np.linalg.norm(load[-1] - traj.sample(traj.tf)[0])),
                    residual_swing_deg=float(swing[after].max()), max_swing_deg=float(swing.max()),
                    estimator=estimator)
+    if est is not None and est.tracks_drives:
+        metrics["tau_estimate_s"] = list(est.time_constants)
     if swing_err:
         e = np.degrees(np.array(swing_err))
         metrics.update(phi_estimate_max_deg=float(e.max()), phi_estimate_rms_deg=float(np.sqrt(np.mean(e ** 2))),

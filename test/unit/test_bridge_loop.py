@@ -189,12 +189,25 @@ def test_an_infeasible_bridge_move_is_refused(tmp_path):
 @pytest.mark.parametrize("swing_sensor,path_mm,resid_deg,est_deg", [(True, 3.0, 0.06, 0.03), (False, 15.0, 0.2, 0.12)])
 def test_the_spatial_ukf_closes_the_loop_on_the_fast_diagonal_move(swing_sensor, path_mm, resid_deg, est_deg):
     """SC+LQR on the spatial UKF with the laboratory crane's sensors on each axis. Measured (seed 0): with the two
-    rope-angle sensors 1.35 mm of path error and 0.013 deg of swing-estimate error at rest (on the true state
-    1.66 mm); from the rope force alone 8.8 mm, 0.11 deg of residual swing, 0.074 deg of estimate error."""
+    rope-angle sensors 1.69 mm of path error and 0.013 deg of swing-estimate error at rest (on the true state
+    1.66 mm); from the rope force alone 8.9 mm, 0.11 deg of residual swing, 0.076 deg of estimate error."""
     from crane_sc.analysis.bridge_loop import noisy_plant
     m = run_bridge_loop(FAST, "sc+lqr", plant=noisy_plant(B, 0.01), estimator="ukf", swing_sensor=swing_sensor).metrics
     assert m["path_error_max_m"] < path_mm * 1e-3 and m["residual_swing_deg"] < resid_deg, m
     assert m["phi_estimate_after_deg"] < est_deg and m["final_load_error_m"] < 5e-3, m
+
+
+def test_the_spatial_ukf_tracks_drives_off_their_data_sheet():
+    """Drives 50 % slower than the model: with their time constants tracked (the default, as the planar estimator
+    node) the loop on the estimate is as good as on the true state (measured 3.44 mm against 3.19 mm; tau found
+    to 0.2 %), without tracking 23 mm."""
+    from crane_sc.analysis.bridge_loop import noisy_plant
+    slow = noisy_plant(B.with_(tau_x=0.045, tau_y=0.045, tau_l=0.03), 0.01)
+    m = run_bridge_loop(FAST, "sc+lqr", params=B, plant=slow, estimator="ukf", swing_sensor=True).metrics
+    assert m["path_error_max_m"] < 5e-3 and m["residual_swing_deg"] < 0.07, m
+    assert m["tau_estimate_s"] == pytest.approx([0.045, 0.045, 0.03], rel=0.02)
+    off = run_bridge_loop(FAST, "sc+lqr", params=B, plant=slow, estimator="ukf", swing_sensor=True, tau_rate=0.0)
+    assert off.metrics["path_error_max_m"] > 3 * m["path_error_max_m"] and "tau_estimate_s" not in off.metrics
 
 
 def test_the_spatial_ukf_refuses_bad_input_and_keeps_its_estimate():
