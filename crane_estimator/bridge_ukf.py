@@ -1,6 +1,6 @@
 """UKF of the bridge crane's two swing angles (issue 15): state [s_x, s_y, l, phi_x, phi_y] and its rates from the
-bridge, trolley and rope positions, the rope force and, where the crane has them, one rope-angle sensor per
-direction (joints ``swing_x``, ``swing_y``).
+bridge, trolley and rope positions, the rope force and, where the crane has one, a two-axis rope-angle sensor (a
+Cardan gimbal reading phi_x, phi_y; crane_sim.bridge_plant).
 
 filterpy's unscented Kalman filter with the planar estimator's batched hooks (crane_estimator.ukf: all sigma points
 through the model in one numpy evaluation, the gain from one LU solve). The process model is the spatial model of

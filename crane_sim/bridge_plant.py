@@ -33,7 +33,8 @@ class BridgePlantConfig:
     l_sensor: SensorChannel = SensorChannel()          #: rope length, m
     speed_sensor: SensorChannel = SensorChannel()      #: drive speeds (bridge, trolley, hoist), m/s
     force_sensor: SensorChannel = SensorChannel()      #: rope force, N
-    swing_sensor: Optional[SensorChannel] = None       #: rope angles (phi_x, phi_y), rad; None: none
+    #: a two-axis rope-angle sensor (a Cardan gimbal at the rope's suspension: phi_x, phi_y), rad; None: none
+    swing_sensor: Optional[SensorChannel] = None
     velocity_limits: Optional[tuple] = (2.0, 2.0, 2.0)   #: |u| max per drive in m/s; None: off
     accel_limits: Optional[tuple] = (3.0, 3.0, 5.0)      #: |s''| max per drive in m/s^2; None: off
     runway: Optional[tuple] = (0.0, 40.0)   #: bridge end stops (x) in m; None: none
@@ -148,6 +149,11 @@ class BridgePlant:
     @property
     def t(self) -> float:
         return self._t0 + self._n * self.config.dt
+
+    @property
+    def applied_command(self) -> tuple:
+        """The command (u_x, u_y, u_l) in m/s the drives held over the last period (after their speed limits)."""
+        return self._u
 
     @property
     def true_state(self):

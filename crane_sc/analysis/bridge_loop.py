@@ -136,6 +136,10 @@ def run_bridge_loop(traj, controller: str = "sc+lqr", formulation: str = "rc3", 
     if estimator not in ("truth", "ukf"):
         raise ValueError(f"estimator must be 'truth' or 'ukf', got {estimator!r}")
     cfg = plant or BridgePlantConfig(dt=dt)
+    if abs(cfg.dt - dt) > 1e-12:
+        raise ValueError(f"the controller's period {dt!r} s differs from the plant's {cfg.dt!r} s")
+    if not t_settle >= dt:
+        raise ValueError(f"t_settle must be at least one period ({dt:g} s), got {t_settle!r}")
     if swing_sensor and cfg.swing_sensor is None:
         raise ValueError("swing_sensor needs a plant with swing sensors (BridgePlantConfig.swing_sensor)")
     p = params or cfg.params
@@ -176,8 +180,8 @@ def run_bridge_loop(traj, controller: str = "sc+lqr", formulation: str = "rc3", 
         n_z = math.cos(y_true[3]) * math.cos(y_true[4])
         rows.append((t, sim.load_position(), traj.sample(t)[0], u, math.degrees(math.acos(min(1.0, n_z)))))
         m = sim.step(u)
-        if est is not None:
-            est.predict(u)
+        if est is not None:   # with what the drives got (after their speed limits), as the estimator node sees it
+            est.predict(sim.applied_command)
             est.update(m)
     t = np.array([r[0] for r in rows])
     load, desired = np.array([r[1] for r in rows]), np.array([r[2] for r in rows])
@@ -188,7 +192,7 @@ def run_bridge_loop(traj, controller: str = "sc+lqr", formulation: str = "rc3", 
                    formulation=formulation + ("" if controller in SPATIAL else " per axis"),
                    path_error_max_m=float(err[moving].max()),
                    path_error_rms_m=float(np.sqrt(np.mean(err[moving] ** 2))),
-                   final_load_error_m=float(np.linalg.norm(load[-1] - traj.sample(traj.tf)[0])),
+                   final_load_error_m=float(np.linalg.norm(np.subtract(sim.load_position(), traj.sample(traj.tf)[0]))),
                    residual_swing_deg=float(swing[after].max()), max_swing_deg=float(swing.max()),
                    estimator=estimator)
     if est is not None and est.tracks_drives:

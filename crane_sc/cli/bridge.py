@@ -18,6 +18,7 @@ from ..analysis.bridge_loop import CONTROLLERS, noisy_plant, run_bridge_loop
 from ..core.bridge import (BridgeLimits, BridgeParams, bridge_flat_state, bridge_min_transition_time,
                            check_bridge_trajectory, line3, make_bridge_solver)
 from ..core.feasibility import InfeasibleTrajectoryError
+from ..core.solvers import SolverError
 from .common import CLIError, ensure_dir, write_table
 
 __all__ = ["BRIDGE", "is_bridge", "run_feedforward", "run_simulate", "run_compare", "COMPARE_SCENARIOS"]
@@ -87,7 +88,11 @@ def run_feedforward(args) -> int:
             rows.append((t, *fs.u, *fs.y, *fs.v, fs.rope_force))
         table = np.array(rows)
     else:
-        sol = make_bridge_solver(args.formulation, params, args.dt, args.newton_max, args.tol).solve(traj)
+        try:
+            sol = make_bridge_solver(args.formulation, params, args.dt, args.newton_max, args.tol).solve(traj)
+        except SolverError as exc:
+            print(f"crane-sc: the solver failed: {exc}", file=sys.stderr)
+            return 4
         table = np.column_stack([sol.t, sol.u, sol.y, sol.v, sol.rope_force])
     write_table(args.out, FF_COLUMNS, table)
     if args.out != "-":
@@ -117,6 +122,8 @@ def run_simulate(args) -> int:
         raise CLIError(f"--crane bridge has the controllers {', '.join(CONTROLLERS)}")
     if args.formulation not in ("gc3", "rc3"):
         raise CLIError(f"--crane bridge has the formulations gc3 and rc3, not {args.formulation}")
+    if args.initial_trolley_error or args.drag_area is not None:
+        raise CLIError("--initial-trolley-error and --drag-area are the planar crane's")
     if args.wind_mean or args.wind_turbulence or args.gust or args.experiment != "tracking" \
             or args.disturbance_lean or args.integral_gain:
         raise CLIError("wind, gusts, the disturbance estimate and the swing-damping experiment are the planar "
@@ -200,8 +207,9 @@ def plot_compare(runs: dict, path: str, title: str) -> None:
 
 
 def run_compare(args) -> int:
-    if args.robustness:
-        raise CLIError("--robustness is the planar cranes'")
+    if args.robustness or args.scenarios or args.conditions or args.methods or args.feedback or args.jobs:
+        raise CLIError("--robustness, --scenarios, --conditions, --methods, --feedback and --jobs are the planar "
+                       "cranes' comparison; --crane bridge runs its own table (--quick: the fast move only)")
     estimator = args.estimator or "truth"
     out = ensure_dir(args.out_dir)
     scenarios = {"fast": COMPARE_SCENARIOS["fast"]} if args.quick else COMPARE_SCENARIOS

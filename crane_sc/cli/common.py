@@ -8,8 +8,8 @@ import os
 from ..core.params import CraneParams, Limits
 from ..core.trajectory import PAPER_TRAJECTORIES, line, paper_trajectory, semicircle
 
-__all__ = ["CLIError", "point", "positive", "time_step", "add_trajectory_args", "crane_from_args", "trajectory_from_args", "ensure_dir",
-           "output_file", "write_table", "json_clean"]
+__all__ = ["CLIError", "point", "path_point", "positive", "time_step", "add_trajectory_args", "crane_from_args",
+           "trajectory_from_args", "ensure_dir", "output_file", "write_table", "json_clean"]
 
 TRAJECTORY_CHOICES = ("line", "semicircle", *sorted(PAPER_TRAJECTORIES))
 
@@ -18,18 +18,26 @@ class CLIError(Exception):
     """A user error: printed as one line without a traceback, exit code 2."""
 
 
-def point(text: str):
-    """'X,Z' -> (x, z) in m; 'X,Y,Z' -> (x, y, z) (the bridge crane's points)."""
+def _numbers(text: str, sizes, what: str) -> tuple:
     try:
         p = tuple(float(c) for c in text.split(","))
     except ValueError:
         p = ()
-    if len(p) not in (2, 3):
-        raise argparse.ArgumentTypeError(f"expected X,Z (or X,Y,Z for --crane bridge) in metres (e.g. 15,4), "
-                                         f"got {text!r}") from None
+    if len(p) not in sizes:
+        raise argparse.ArgumentTypeError(f"expected {what} in metres, got {text!r}") from None
     if not all(math.isfinite(c) for c in p):
         raise argparse.ArgumentTypeError(f"point must be finite, got {text!r}")
     return p
+
+
+def point(text: str):
+    """'X,Z' -> (x, z) in m."""
+    return _numbers(text, (2,), "X,Z (e.g. 15,4)")
+
+
+def path_point(text: str):
+    """A trajectory's end: 'X,Z' (the planar crane) or 'X,Y,Z' (--crane bridge) in m."""
+    return _numbers(text, (2, 3), "X,Z (or X,Y,Z for --crane bridge; e.g. 15,4)")
 
 
 def positive(text: str) -> float:
@@ -55,8 +63,8 @@ def add_trajectory_args(ap: argparse.ArgumentParser, default: str = "paper1") ->
     g.add_argument("--trajectory", choices=TRAJECTORY_CHOICES, default=default,
                    help="paper1|paper2|paper3 are the paper's trajectories (Sect. 6); line and semicircle take "
                         "--p0/--pf/--radius/--tf (default: %(default)s)")
-    g.add_argument("--p0", type=point, help="start load position X,Z in m (z down)")
-    g.add_argument("--pf", type=point, help="goal load position X,Z in m (line)")
+    g.add_argument("--p0", type=path_point, help="start load position X,Z in m (z down; X,Y,Z: --crane bridge)")
+    g.add_argument("--pf", type=path_point, help="goal load position X,Z in m (line; X,Y,Z: --crane bridge)")
     g.add_argument("--radius", type=positive, help="semicircle radius in m (semicircle goes over the top)")
     g.add_argument("--tf", type=positive, help="transition time in s (default: the paper's, or as fast as the "
                                                   "limits allow with --min-time)")
@@ -77,8 +85,6 @@ def crane_from_args(args):
 
     if args.crane == "bridge":
         raise CLIError("--crane bridge (the spatial crane) is in feedforward, simulate and compare only, so far")
-    if args.rail is not None and len(args.rail) != 2:
-        raise CLIError(f"--rail takes S_MIN,S_MAX in m, got {args.rail!r}")
     try:
         crane = load_crane(args.crane)
         lim = crane.limits if args.rail is None else crane.limits.with_(s=tuple(args.rail))

@@ -44,7 +44,7 @@ def add_parser(sub) -> None:
     ap.add_argument("--conditions", help=f"comma-separated subset of {', '.join(compare.CONDITIONS)}")
     ap.add_argument("--methods", help=f"comma-separated subset of {', '.join(compare.METHODS)}")
     ap.add_argument("--feedback", help=f"comma-separated subset of {', '.join(compare.FEEDBACK)}")
-    ap.add_argument("--estimator", choices=("ukf", "truth"), default=None,
+    ap.add_argument("--estimator", choices=("ukf", "truth"), default=None,  # (--crane bridge: truth by default)
                     help="state the feedback sees: the UKF (default) or the true state (to separate estimator "
                          "and controller effects)")
     ap.add_argument("--crane", choices=("lab", "bridge"), default="lab",

@@ -47,11 +47,11 @@ def feedforward_table(traj, formulation: str, params: CraneParams, dt: float, ne
 
 
 def run(args) -> int:
+    if not 1 <= args.newton_max <= 100:
+        raise CLIError("--newton-max must be in [1, 100]")
     if bridge.is_bridge(args):
         return bridge.run_feedforward(args)
     _, params, limits = crane_from_args(args)
-    if not 1 <= args.newton_max <= 100:
-        raise CLIError("--newton-max must be in [1, 100]")
     traj = trajectory_from_args(args, params, limits, args.dt)
     if not args.no_check:
         report = check_trajectory(traj, params, limits, args.dt)

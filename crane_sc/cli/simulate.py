@@ -36,7 +36,7 @@ def add_parser(sub) -> None:
     ap.add_argument("--controller", choices=("sc", "sc+lqr", "smc", "axes", "axes+lqr"), default="sc+lqr",
                     help="axes, axes+lqr: one planar controller per horizontal axis (--crane bridge only)")
     ap.add_argument("--estimator", choices=("ukf", "truth"), default=None,
-                    help="state the feedback sees (default: ukf; the bridge crane: truth)")
+                    help="state the feedback sees (default: ukf)")
     ap.add_argument("--formulation", choices=sorted(FORMULATIONS), default="gc3")
     ap.add_argument("--dt", type=time_step, default=0.01, help="control period in s, in (0, 1] (default %(default)s)")
     ap.add_argument("--initial-trolley-error", type=float, default=None,

@@ -57,14 +57,17 @@ class RuntimeEvents:
     """For a node whose policy lives in a ROS-free runtime (``self.runtime``: ``events``, a list of ``(level,
     text)``, and ``drain_events()``) and that publishes ``self.diag`` (crane_sc.nodes.diagnostics)."""
 
-    def _events(self) -> None:
-        """Log what the runtime reported since the last call, once each; an error publishes /diagnostics at once.
-        Called after every input, so nothing is allocated when there is nothing to say."""
+    def _events(self) -> bool:
+        """Log what the runtime reported since the last call, once each; an error publishes /diagnostics at once
+        (True then). Called after every input, so nothing is allocated when there is nothing to say."""
         if self.runtime.events and log_events(self.get_logger(), self.runtime.drain_events()):
             self.diag.publish()
+            return True
+        return False
 
     def _on_peer(self, watch, level: str, text: str) -> None:
-        """DDS lost or found the peer of a watched topic (crane_sc.nodes.peers): logged, on /diagnostics at once."""
+        """DDS lost or found the peer of a watched topic (crane_sc.nodes.peers): logged, on /diagnostics at once
+        (once: a window's statistics are reset by each publication)."""
         self.runtime.events.append((level, text))
-        self._events()
-        self.diag.publish()
+        if not self._events():
+            self.diag.publish()

@@ -161,6 +161,53 @@ def test_the_command_line_takes_the_bridge_crane(tmp_path):
     assert (tmp_path / "compare_bridge.png").stat().st_size > 20000
 
 
+def test_a_constant_push_leans_the_load_and_the_plant_refuses_garbage():
+    """A steady horizontal force F on the load (crane_sim.bridge_plant's disturbance): the rope leans by
+    atan(F / (m g)) towards it, on average over the swing it starts, and carries sqrt((m g)^2 + F^2)."""
+    mg = B.load_mass * B.g
+    push = (0.05 * mg, -0.03 * mg)
+    plant = BridgePlant(BridgePlantConfig(disturbance=lambda t: push))
+    plant.reset((10.0, 5.0, 4.0, 0.0, 0.0))
+    angles, forces = [], []
+    for _ in range(2000):   # 20 s, five swing periods
+        plant.step((0.0, 0.0, 0.0))
+        angles.append(plant.true_state[1][3:5])
+        forces.append(plant.true_rope_force)
+    r = plant.load_position()
+    lean = np.mean(np.array(angles), axis=0)
+    n = (math.tan(lean[0]), math.tan(lean[1]) / math.cos(lean[0]))
+    assert n[0] == pytest.approx(0.05, rel=0.03) and n[1] == pytest.approx(-0.03, rel=0.03)
+    assert np.mean(forces) == pytest.approx(math.hypot(mg, math.hypot(*push)), rel=2e-3)
+    assert r[0] > 10.0 and r[1] < 5.0
+    with pytest.raises(PlantError):
+        BridgePlant(BridgePlantConfig(disturbance="strong wind"))
+
+
+def test_the_offline_loop_and_the_parts_refuse_what_does_not_fit():
+    from crane_sc.analysis.bridge_loop import noisy_plant
+    from crane_sc.cli.common import CLIError, crane_from_args
+    from crane_sc.core.params import ParameterError
+    import argparse
+    with pytest.raises(ValueError, match="period"):
+        run_bridge_loop(FAST, "sc", plant=noisy_plant(B, 0.02))
+    with pytest.raises(ValueError, match="t_settle"):
+        run_bridge_loop(FAST, "sc", t_settle=0.001)
+    with pytest.raises(ValueError, match="finite"):
+        check_bridge_trajectory(type("Bad", (), {"tf": 1.0, "sample": lambda self, t: np.full((5, 3), np.nan)})(),
+                                B, BridgeLimits())
+    with pytest.raises(ParameterError):
+        BridgeParams(tau_x=0.0)
+    with pytest.raises(ParameterError):
+        BridgeLimits(min_rope_force=float("nan"))
+    lqr = BridgeLQR(B, 0.01)
+    with pytest.raises(ValueError):
+        lqr.command((1.0,), (0.0,) * 5, (0.0, 0.0, 5.0, 0.0, 0.0), (0.0,) * 5, (0.0, 0.0, 0.0))
+    with pytest.raises(ValueError):
+        BridgeLQR(B, 0.01, velocity_limits=(1.0, 0.0, 1.0))
+    with pytest.raises(CLIError, match="bridge"):   # the commands without the bridge crane say so
+        crane_from_args(argparse.Namespace(crane="bridge", rail=None))
+
+
 @pytest.mark.parametrize("args,text", [
     (("feedforward", "--trajectory", "line", "--p0", "10,4,5", "--pf", "13,6,4", "--tf", "6"), "bridge crane's"),
     (("feedforward", "--crane", "bridge", "--trajectory", "paper1"), "planar"),
@@ -171,13 +218,22 @@ def test_the_command_line_takes_the_bridge_crane(tmp_path):
     (("simulate", "--crane", "bridge", "--trajectory", "line", "--p0", "10,4,5", "--pf", "13,6,4", "--tf", "6",
       "--wind-mean", "5"), "wind"),
     (("simulate", "--trajectory", "paper1", "--controller", "axes"), "bridge crane's"),
-    (("identify", "--crane", "bridge"), None),
+    (("feedforward", "--crane", "bridge", "--trajectory", "line", "--p0", "10,4,5", "--pf", "13,6,4", "--tf", "6",
+      "--newton-max", "0"), "--newton-max"),
+    (("compare", "--crane", "bridge", "--jobs", "2"), "planar cranes' comparison"),
 ])
 def test_what_the_bridge_crane_does_not_have_yet_is_refused_clearly(args, text):
     r = run(*args)
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     if text:
         assert text in r.stderr, r.stderr
+
+
+def test_the_planar_goal_stays_planar():
+    """X,Y,Z points are for --crane bridge only: crane_bringup's --goal is refused before anything starts."""
+    exe = shutil.which("crane_bringup", path=os.path.dirname(sys.executable))
+    r = subprocess.run([exe, "--goal", "10,4,5"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "X,Z" in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
 def test_an_infeasible_bridge_move_is_refused(tmp_path):

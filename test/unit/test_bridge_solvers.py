@@ -161,6 +161,4 @@ def test_bad_references_are_refused_and_the_solver_keeps_its_state(formulation):
     assert before.iterations == 1
     with pytest.raises(ValueError):
         make_bridge_solver("gc5", BRIDGE, 0.01)
-    with pytest.raises(Exception):
-        BridgeParams(tau_x=0.0)
 

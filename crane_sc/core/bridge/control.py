@@ -73,7 +73,11 @@ class BridgeLQR:
         self._grid = (lo, (hi - lo) / n)
         self._table = [lqr_gain(*linearize_bridge_rest(lo + (hi - lo) * i / n, params),
                                 *bridge_weights(deviations, lo + (hi - lo) * i / n)) for i in range(n + 1)]
-        self._vlim, self._step = tuple(velocity_limits), tuple(a * self.dt for a in accel_limits)
+        vlim, alim = tuple(velocity_limits), tuple(accel_limits)
+        if len(vlim) != 3 or len(alim) != 3 or not all(math.isfinite(c) and c > 0.0 for c in vlim + alim):
+            raise ControllerConfigError(f"velocity and acceleration limits must be three positive numbers each, "
+                                        f"got {velocity_limits!r}, {accel_limits!r}")
+        self._vlim, self._step = vlim, tuple(a * self.dt for a in alim)
         self._prev = None
 
     def gain(self, l: float) -> np.ndarray:
@@ -87,9 +91,11 @@ class BridgeLQR:
 
     def command(self, y, v, y_d, v_d, u_d) -> tuple:
         """(u_x, u_y, u_l) in m/s from the state (y, v), the desired state (y_d, v_d) and the feedforward u_d."""
+        if not (len(y) == len(y_d) == len(v) == len(v_d) == 5 and len(u_d) == 3):
+            raise ControllerInputError("state and desired state must be 5-vectors, the feedforward a 3-vector")
         e = np.concatenate([np.subtract(y, y_d), np.subtract(v, v_d)])
-        if e.shape != (10,) or len(u_d) != 3 or not (np.all(np.isfinite(e)) and all(map(math.isfinite, u_d))):
-            raise ControllerInputError("state, desired state and feedforward must be finite 5-, 5- and 3-vectors")
+        if not (np.all(np.isfinite(e)) and all(map(math.isfinite, u_d))):
+            raise ControllerInputError("state, desired state and feedforward must be finite")
         u = np.asarray(u_d, dtype=float) - self.gain(float(y_d[2])) @ e
         out = []
         for i in range(3):

@@ -48,6 +48,8 @@ class BridgeLimits:
                 raise ParameterError(f"BridgeLimits.{name} must be three positive numbers, got {v!r}")
         if not (0.0 < self.swing < 0.5 * math.pi and 0.0 < self.swing_rate < math.inf):
             raise ParameterError("BridgeLimits.swing must be in (0, pi/2) rad and swing_rate positive")
+        if not (math.isfinite(self.min_rope_force) and self.min_rope_force >= 0.0):
+            raise ParameterError(f"BridgeLimits.min_rope_force must be >= 0 N, got {self.min_rope_force!r}")
 
 
 def _sym(c):
@@ -75,7 +77,9 @@ def check_bridge_trajectory(trajectory, params: BridgeParams, limits: BridgeLimi
     if not (math.isfinite(dt) and dt > 0.0):
         raise ValueError(f"sampling step dt must be positive, got {dt!r}")
     t = np.linspace(0.0, trajectory.tf, max(int(math.ceil(trajectory.tf / dt)), 1) + 1)
-    refs = np.stack([trajectory.sample(tk) for tk in t])
+    refs = np.stack([np.asarray(trajectory.sample(tk), dtype=float) for tk in t])
+    if refs.shape != (t.size, 5, 3) or not np.all(np.isfinite(refs)):
+        raise ValueError("the trajectory's samples must be finite (5, 3) arrays (r and four derivatives)")
     below = refs[:, 0, 2] <= 0.0
     if np.any(below):
         k = int(np.argmax(below))

@@ -101,6 +101,8 @@ def bridge_flat_states(refs, p: BridgeParams) -> dict:
     the load would fall faster than gravity (a slack rope) everything is NaN but the rope force, which is then
     -m |r'' - g e_z| (what the feasibility check reports)."""
     refs = np.asarray(refs, dtype=float)
+    if refs.ndim != 3 or refs.shape[1:] != (5, 3) or not np.all(np.isfinite(refs)):
+        raise ValueError(f"references must be finite (N, 5, 3) samples, got shape {refs.shape}")
     slack = ~(p.g - refs[:, 2, 2] > 0.0)
     r = [tuple(refs[:, k, i] for k in range(3)) for i in range(3)]
     w = [tuple(-refs[:, k, i] for k in (2, 3, 4)) for i in range(3)]
