@@ -31,6 +31,7 @@ COMPARE_SCENARIOS = {"diagonal": ((10.0, 4.0, 5.0), (13.0, 6.0, 4.0), 6.0),
                      "fast": ((10.0, 4.0, 6.0), (14.0, 8.0, 3.0), 5.0)}
 #: name -> drive time-constant factor of the simulated crane against the model
 COMPARE_CONDITIONS = {"nominal": 1.0, "drives x1.5": 1.5}
+_TITLES = {"nominal": "nominal drives", "drives x1.5": "drives 50 % slower than the model"}
 
 
 def is_bridge(args) -> bool:
@@ -209,12 +210,14 @@ def plot_compare(runs: dict, path: str, title: str) -> None:
 def run_compare(args) -> int:
     if args.robustness or args.scenarios or args.conditions or args.methods or args.feedback or args.jobs:
         raise CLIError("--robustness, --scenarios, --conditions, --methods, --feedback and --jobs are the planar "
-                       "cranes' comparison; --crane bridge runs its own table (--quick: the fast move only)")
+                       "cranes' comparison; --crane bridge runs its own table (--quick: the fast move, nominal drives)")
     estimator = args.estimator or "truth"
     out = ensure_dir(args.out_dir)
     scenarios = {"fast": COMPARE_SCENARIOS["fast"]} if args.quick else COMPARE_SCENARIOS
-    keep = {("fast", "drives x1.5", c) for c in ("sc+lqr", "axes+lqr")} if not args.no_plots else set()
-    rows, runs = compare_rows(scenarios, dt=args.dt, settle=args.settle, keep=keep, estimator=estimator)
+    conditions = {"nominal": 1.0} if args.quick else COMPARE_CONDITIONS
+    shown = list(conditions)[-1]   # the figure: the fast move under the last condition (drives 50 % slow)
+    keep = {("fast", shown, c) for c in ("sc+lqr", "axes+lqr")} if not args.no_plots else set()
+    rows, runs = compare_rows(scenarios, conditions, dt=args.dt, settle=args.settle, keep=keep, estimator=estimator)
     with open(os.path.join(out, "compare_bridge.json"), "w") as f:
         json.dump({"rows": rows}, f, indent=1)
     table = markdown(rows)
@@ -222,7 +225,7 @@ def run_compare(args) -> int:
         f.write(table + "\n")
     if runs:
         plot_compare(runs, os.path.join(out, "compare_bridge.png"), "bridge crane, fast diagonal move with hoisting, "
-                                                                     f"drives 50 % slower than the model ({estimator})")
+                                                                     f"{_TITLES[shown]} ({estimator})")
     print(table)
     print(f"wrote {os.path.join(out, 'compare_bridge')}.md/.json" + ("/.png" if runs else ""), file=sys.stderr)
     return 0 if all(math.isfinite(r["path_error_max_m"]) for r in rows) else 1

@@ -49,7 +49,7 @@ def add_parser(sub) -> None:
                          "and controller effects)")
     ap.add_argument("--crane", choices=("lab", "bridge"), default="lab",
                     help="lab: the methods on the paper's crane (default); bridge: the spatial bridge crane's "
-                         "servo-constraints against one planar controller per axis (--quick: the fast move only)")
+                         "servo-constraints against one planar controller per axis (--quick: the fast move, nominal)")
     ap.add_argument("--jobs", type=int, default=0, help="worker processes (default: up to 2)")
     ap.add_argument("--dt", type=time_step, default=0.01, help="control period in s, in (0, 1] (default %(default)s)")
     ap.add_argument("--settle", type=positive, default=5.0,

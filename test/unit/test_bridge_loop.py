@@ -157,7 +157,7 @@ def test_the_command_line_takes_the_bridge_crane(tmp_path):
     assert m["estimator"] == "ukf" and m["swing_sensor"] and m["phi_estimate_after_deg"] < 0.05, m
     r = run("compare", "--crane", "bridge", "--quick", "--out-dir", str(tmp_path))
     assert r.returncode == 0, r.stderr
-    assert len(json.loads((tmp_path / "compare_bridge.json").read_text())["rows"]) == 10
+    assert len(json.loads((tmp_path / "compare_bridge.json").read_text())["rows"]) == 5
     assert (tmp_path / "compare_bridge.png").stat().st_size > 20000
 
 
