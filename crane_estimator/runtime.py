@@ -79,6 +79,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from crane_sc.core.model import drive_speed_lags
 from crane_sc.core.params import CraneParams, Limits
 from crane_sc.core.records import Estimate, ForceSample, JointSample  # noqa: F401 - Estimate re-exported
 from crane_sc.interfaces import Rejected
@@ -229,8 +230,8 @@ class EstimatorRuntime:
         self._swing = None                # the swing sensor's reading of the sample being handled (rad)
         # how far a drive that gets the commands may be from the prediction (_drives_disagree): a tau + 6 sigma
         alim, noise, p = estimator.accel_limits, estimator.measurement_noise, estimator.p
-        self._lag_tol = None if alim is None else (alim[0] * p.tau_s + 6.0 * noise.ds,
-                                                   alim[1] * p.tau_l + 6.0 * noise.dl)
+        lags = None if alim is None else drive_speed_lags(p, alim)
+        self._lag_tol = None if lags is None else (lags[0] + 6.0 * noise.ds, lags[1] + 6.0 * noise.dl)
         self.weigher = None if settings.weighing is None else LoadWeigher(
             settings.weighing, estimator.p.g, estimator.p.load_mass, estimator.measurement_std("rope_force"))
 
@@ -300,7 +301,7 @@ class EstimatorRuntime:
             cmd = next((c for c in reversed(self._cmds) if c[0] < t_end), None)
         else:
             cmd, t_end = (self._cmds[-1] if self._cmds else None), now
-        stale = cmd is None or t_end - self.cfg.dt_ns - cmd[0] > self.cfg.command_timeout_ns
+        stale = not self._watchdog_holds(cmd, t_end - self.cfg.dt_ns)
         if stale and cmd is not None and not self._cmd_stale:
             self.counts["command_timeouts"] += 1
             self._event("warn", "no velocity command within command_timeout: predicting with u = 0")
@@ -508,6 +509,12 @@ class EstimatorRuntime:
         self._spare.assign(self.ukf)
         self._snap_t = self.t_ns
 
+    def _watchdog_holds(self, cmd, period_start: int) -> bool:
+        """The driver's watchdog as this filter models it (crane_sim.runtime is the driver's own): the command
+        ``cmd`` (arrival ns, u) holds the drives over a period that starts at most command_timeout after it
+        arrived; no command holds nothing."""
+        return cmd is not None and period_start - cmd[0] <= self.cfg.command_timeout_ns
+
     def _as_braked(self, t: int):
         """The silence from the snapshot to ``t`` predicted as the driver held the drives when no command reached
         it: the command in force at the silence's start until it was older than command_timeout, then zero (its
@@ -519,7 +526,7 @@ class EstimatorRuntime:
         try:
             for k in range(int(round((t - t0) / cfg.dt_ns))):
                 start = t0 + k * cfg.dt_ns
-                fresh = cmd is not None and start - cmd[0] <= cfg.command_timeout_ns and not self._unarmed
+                fresh = self._watchdog_holds(cmd, start) and not self._unarmed
                 self._spare.predict(cmd[1] if fresh else (0.0, 0.0))
         except EstimatorDivergedError:
             return None

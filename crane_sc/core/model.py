@@ -26,7 +26,7 @@ import numpy as np
 from .params import CraneParams
 
 __all__ = [
-    "mass_matrix", "forces", "accelerations", "drive_accelerations", "output", "load_state",
+    "drive_speed_lags", "mass_matrix", "forces", "accelerations", "drive_accelerations", "output", "load_state",
     "rope_force_from_lambda", "generalized_from_load", "rope_force", "rope_force_from_accelerations", "swing_rhs",
 ]
 
@@ -66,6 +66,14 @@ def drive_accelerations(v, u, p: CraneParams, accel_limits=None):
             return np.minimum(np.maximum(dds, -a_s), a_s), np.minimum(np.maximum(ddl, -a_l), a_l)
         return min(max(dds, -a_s), a_s), min(max(ddl, -a_l), a_l)
     return dds, ddl
+
+
+def drive_speed_lags(p: CraneParams, accel_limits) -> tuple:
+    """(trolley, hoist) in m/s: how far a first-order drive's speed lags its command while it accelerates at its
+    limit (tau a, Eq. 3, 4). A drive that gets its commands is within this of them (plus the speed noise); one
+    whose driver's watchdog stopped it is not. The estimator and the controller's supervisor judge "do the drives
+    follow?" from it, each with its own margin."""
+    return p.tau_s * accel_limits[0], p.tau_l * accel_limits[1]
 
 
 def swing_rhs(y, v, dds, p: CraneParams) -> float:

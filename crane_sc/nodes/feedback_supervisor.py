@@ -71,7 +71,7 @@ from dataclasses import dataclass, field
 
 from ..core.control import ControllerError
 from ..core.records import Command, Estimate, FeedforwardSample
-from ..core.model import output
+from ..core.model import drive_speed_lags, output
 from ..core.solvers import SolverError
 from .feedback_stop import DampRequest, plan_stop_from, probe_planner, swing_peak_speed
 from .feedforward_matching import MATCH, WAIT, FeedforwardBuffer, InputRejected, advance
@@ -264,9 +264,11 @@ class FeedbackSupervisor:
         follow the last command, a stop plan in progress is abandoned, the ramp continues from their measured
         speed where that is nearer zero, and no damped hold follows until ``enable`` or ``damp`` (module
         docstring)."""
-        prev, p, lim = self.law.limiter.previous, self.law.params, self.law.limits
-        # a drive follows its command within its lag at full acceleration (plus noise): beyond that it did not get it
-        lag = (2.0 * p.tau_s * lim.accel[0] + 0.02 * lim.ds[1], 2.0 * p.tau_l * lim.accel[1] + 0.02 * lim.dl[1])
+        prev, lim = self.law.limiter.previous, self.law.limits
+        # a drive follows its command within its lag at full acceleration (twice it, and 2 % of its top speed for
+        # the speed noise the controller does not know): beyond that it did not get it
+        lags = drive_speed_lags(self.law.params, lim.accel)
+        lag = (2.0 * lags[0] + 0.02 * lim.ds[1], 2.0 * lags[1] + 0.02 * lim.dl[1])
         if all(abs(float(w) - c) <= tol for w, c, tol in zip(v, prev, lag)):
             return   # the commands reached the drives: the stop goes on as planned
         # the estimator predicted with commands the drives never got: its swing is unverified, so no damped hold
