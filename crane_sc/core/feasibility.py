@@ -18,7 +18,7 @@ from .flatness import flat_states
 from .params import CraneParams, Limits
 
 __all__ = ["Violation", "FeasibilityReport", "InfeasibleTrajectoryError", "check_trajectory", "check_solution",
-           "min_transition_time"]
+           "min_transition_time", "check_below_trolley"]
 
 
 class InfeasibleTrajectoryError(ValueError):
@@ -113,14 +113,20 @@ def check_trajectory(trajectory, params: CraneParams, limits: Limits, dt: float 
     t = np.linspace(0.0, trajectory.tf, n + 1)
     many = getattr(trajectory, "samples", None)
     refs = many(t) if many is not None else np.stack([trajectory.sample(ti) for ti in t])
-    below = refs[:, 0, 1] <= 0.0
+    check_below_trolley(t, refs[:, 0, 1])
+    return _evaluate(t, flat_states(refs, params), limits, nan_is_slack=True)
+
+
+def check_below_trolley(t, z2) -> None:
+    """InfeasibleTrajectoryError at the first sample whose load depth ``z2`` (m, z down) is not below the trolley:
+    no rope length and no swing reach it (planar and spatial plans alike)."""
+    below = np.asarray(z2) <= 0.0
     if np.any(below):
         i = int(np.argmax(below))
-        z2, ti = float(refs[i, 0, 1]), float(t[i])
-        raise InfeasibleTrajectoryError(FeasibilityReport([Violation("z2", "m", (0.0, math.inf), z2, ti, -z2)]),
-                                        f"the load must hang below the trolley (z2 > 0, z down); z2 = {z2:.3g} m "
+        z, ti = float(z2[i]), float(t[i])
+        raise InfeasibleTrajectoryError(FeasibilityReport([Violation("z2", "m", (0.0, math.inf), z, ti, -z)]),
+                                        f"the load must hang below the trolley (z2 > 0, z down); z2 = {z:.3g} m "
                                         f"at t = {ti:.2f} s")
-    return _evaluate(t, flat_states(refs, params), limits, nan_is_slack=True)
 
 
 def check_solution(solution, limits: Limits) -> FeasibilityReport:

@@ -32,13 +32,20 @@ class TrajectoryError(ValueError):
     """A trajectory definition that cannot be built (bad numbers, zero length, wrong shapes)."""
 
 
-def _point(p, what: str):
+def point_array(p, what: str, axes: str = "x, z") -> np.ndarray:
+    """``p`` as a finite point with one coordinate per name in ``axes`` (m), or TrajectoryError."""
+    n = len(axes.split(","))
     try:
         a = np.asarray(p, dtype=float).reshape(-1)
     except (TypeError, ValueError) as exc:
-        raise TrajectoryError(f"{what} must be a point (x, z) in m, got {p!r}") from exc
-    if a.shape != (2,) or not np.all(np.isfinite(a)):
-        raise TrajectoryError(f"{what} must be a finite point (x, z) in m, got {p!r}")
+        raise TrajectoryError(f"{what} must be a point ({axes}) in m, got {p!r}") from exc
+    if a.shape != (n,) or not np.all(np.isfinite(a)):
+        raise TrajectoryError(f"{what} must be a finite point ({axes}) in m, got {p!r}")
+    return a
+
+
+def _point(p, what: str):
+    a = point_array(p, what)
     return float(a[0]), float(a[1])
 
 

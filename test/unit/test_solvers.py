@@ -97,8 +97,9 @@ def test_zero_order_hold_alignment_tracks_trajectory_1_to_millimetres(formulatio
             err = max(err, float(np.hypot(*(np.array(model.output(x[:3])) - TRAJ1.sample(sol.t[k + 1])[0]))))
         return err
 
-    # u_{k+1} held over [t_k, t_k+1): about 1.5 mm; one step late: about 12 mm.
-    assert track(1) < 3e-3
+    # u_{k+1} held over [t_k, t_k+1): GC3 about 1.5 mm, RC3 0.065 mm (README: measured, not explained yet); one
+    # step late: about 12 mm.
+    assert track(1) < (3e-3 if formulation == "gc3" else 0.2e-3)
     assert track(0) > 8e-3
 
 

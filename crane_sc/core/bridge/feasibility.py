@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..feasibility import FeasibilityReport, InfeasibleTrajectoryError, Violation, _evaluate
+from ..feasibility import FeasibilityReport, InfeasibleTrajectoryError, Violation, _evaluate, check_below_trolley
 from ..params import ParameterError
 from .flatness import bridge_flat_states
 from .model import BridgeParams
@@ -80,13 +80,7 @@ def check_bridge_trajectory(trajectory, params: BridgeParams, limits: BridgeLimi
     refs = np.stack([np.asarray(trajectory.sample(tk), dtype=float) for tk in t])
     if refs.shape != (t.size, 5, 3) or not np.all(np.isfinite(refs)):
         raise ValueError("the trajectory's samples must be finite (5, 3) arrays (r and four derivatives)")
-    below = refs[:, 0, 2] <= 0.0
-    if np.any(below):
-        k = int(np.argmax(below))
-        z2, tk = float(refs[k, 0, 2]), float(t[k])
-        raise InfeasibleTrajectoryError(FeasibilityReport([Violation("z2", "m", (0.0, math.inf), z2, tk, -z2)]),
-                                        f"the load must hang below the trolley (z2 > 0, z down); z2 = {z2:.3g} m "
-                                        f"at t = {tk:.2f} s")
+    check_below_trolley(t, refs[:, 0, 2])
     fs = bridge_flat_states(refs, params)
     series = {name: fs["y"][:, i] for i, name in enumerate(_STATE)}
     series.update({"d" + name: fs["v"][:, i] for i, name in enumerate(_STATE)})

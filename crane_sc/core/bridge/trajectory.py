@@ -9,19 +9,13 @@ import math
 import numpy as np
 
 from ..timing import timing_law
-from ..trajectory import TrajectoryError, _positive, segment_durations
+from ..trajectory import TrajectoryError, _positive, point_array, segment_durations
 
 __all__ = ["LinePath3", "ArcPath3", "PathTrajectory3", "Polyline3", "line3"]
 
 
 def _point3(p, what: str) -> np.ndarray:
-    try:
-        a = np.asarray(p, dtype=float).reshape(-1)
-    except (TypeError, ValueError) as exc:
-        raise TrajectoryError(f"{what} must be a point (x, y, z) in m, got {p!r}") from exc
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
-        raise TrajectoryError(f"{what} must be a finite point (x, y, z) in m, got {p!r}")
-    return a
+    return point_array(p, what, "x, y, z")
 
 
 class LinePath3:
