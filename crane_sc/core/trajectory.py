@@ -242,15 +242,18 @@ class RestToRestPolyline:
 
 class ReplanTrajectory:
     """Degree-9 polynomial per axis from an arbitrary reference state (z, z', .., z'''' at t = 0) to rest at
-    ``goal`` at t = tf: C4-continuous with the reference it replaces, so the feedforward stays smooth."""
+    ``goal`` at t = tf: C4-continuous with the reference it replaces, so the feedforward stays smooth. The planar
+    crane's (5, 2) references, or the bridge crane's (5, 3) with a goal (x, y, z)."""
 
     def __init__(self, initial, goal, tf: float, name: str = "replan"):
         init = np.asarray(initial, dtype=float)
-        if init.shape != (5, 2) or not np.all(np.isfinite(init)):
-            raise TrajectoryError(f"initial reference must be a finite (5, 2) array, got shape {init.shape}")
-        self.goal = _point(goal, "goal")
+        if init.ndim != 2 or init.shape not in ((5, 2), (5, 3)) or not np.all(np.isfinite(init)):
+            raise TrajectoryError(f"initial reference must be a finite (5, 2) or (5, 3) array, got shape "
+                                  f"{init.shape}")
+        dims = init.shape[1]
+        self.goal = _point(goal, "goal") if dims == 2 else tuple(map(float, point_array(goal, "goal", "x, y, z")))
         self.tf = _positive(tf, "transition time tf")
-        self.start = (float(init[0, 0]), float(init[0, 1]))
+        self.start = tuple(float(c) for c in init[0])
         self.name = name
         # p(r) = sum c_j r^j, r = t/tf; conditions p^(k)(0) = tf^k z^(k)(0), p(1) = goal, p^(k)(1) = 0, k = 1..4
         n = 10
@@ -259,8 +262,8 @@ class ReplanTrajectory:
             a[k, k] = math.factorial(k)
             for j in range(k, n):
                 a[5 + k, j] = math.factorial(j) / math.factorial(j - k)
-        self._coef = np.empty((n, 2))
-        for i in range(2):
+        self._coef = np.empty((n, dims))
+        for i in range(dims):
             rhs = np.zeros(n)
             rhs[:5] = [init[k, i] * self.tf ** k for k in range(5)]
             rhs[5] = self.goal[i]
@@ -272,7 +275,7 @@ class ReplanTrajectory:
 
     def sample(self, t: float) -> np.ndarray:
         r = min(max(t / self.tf, 0.0), 1.0)
-        out = np.empty((5, 2))
+        out = np.empty((5, len(self.goal)))
         for k in range(5):
             out[k] = np.polynomial.polynomial.polyval(r, self._deriv[k]) / self.tf ** k
         if t >= self.tf:
@@ -284,7 +287,7 @@ class ReplanTrajectory:
         """``sample`` for an array of times: (N, 5, 2)."""
         t = np.asarray(t, dtype=float)
         r = np.clip(t / self.tf, 0.0, 1.0)
-        out = np.empty((t.size, 5, 2))
+        out = np.empty((t.size, 5, len(self.goal)))
         for k in range(5):
             out[:, k] = np.polynomial.polynomial.polyval(r, self._deriv[k]).T / self.tf ** k
         end = t >= self.tf

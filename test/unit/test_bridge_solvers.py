@@ -162,3 +162,39 @@ def test_bad_references_are_refused_and_the_solver_keeps_its_state(formulation):
     with pytest.raises(ValueError):
         make_bridge_solver("gc5", BRIDGE, 0.01)
 
+
+
+def test_a_goal_from_rest_and_a_new_goal_in_motion():
+    """Goals in space (crane_sc.core.bridge.planning): from rest the straight line in its shortest feasible time
+    (times the margin); from motion a replan C4-continuous with the reference it replaces, which the solver steps
+    through without a jump in its input; the load's own position is a hold; a goal out of reach is refused."""
+    from crane_sc.core.bridge import BridgeLimits, BridgeHold, check_bridge_trajectory, plan_bridge_goal
+    from crane_sc.core.feasibility import InfeasibleTrajectoryError
+    lim = BridgeLimits()
+    rest = DIAGONAL.sample(0.0)
+    plan = plan_bridge_goal(rest, (13.0, 6.0, 4.0), BRIDGE, lim, time_margin=1.2)
+    assert check_bridge_trajectory(plan, BRIDGE, lim).ok and plan.tf > 1.0
+    faster = plan_bridge_goal(rest, (13.0, 6.0, 4.0), BRIDGE, lim)
+    assert plan.tf == pytest.approx(1.2 * faster.tf, abs=0.011) and not check_bridge_trajectory(
+        line3((10.0, 4.0, 5.0), (13.0, 6.0, 4.0), faster.tf - 0.1), BRIDGE, lim).ok
+    # a new goal 2 s into the diagonal move
+    solver = make_bridge_solver("rc3", BRIDGE, 0.01)
+    solver.reset(0.0, DIAGONAL.sample(0.0))
+    steps = [solver.step(DIAGONAL.sample(0.01 * k)) for k in range(1, 201)]
+    moving = DIAGONAL.sample(2.0)
+    replan = plan_bridge_goal(moving, (11.0, 7.0, 6.0), BRIDGE, lim, time_margin=1.1)
+    np.testing.assert_allclose(replan.sample(0.0), moving, atol=1e-9)   # C4: position to jerk's derivative
+    assert check_bridge_trajectory(replan, BRIDGE, lim).ok
+    steps += [solver.step(replan.sample(0.01 * k)) for k in range(1, int(round(replan.tf / 0.01)) + 1)]
+    u = np.array([s.u for s in steps])
+    jumps = np.abs(np.diff(u, axis=0)).max(axis=0)
+    assert np.all(jumps < 0.03), jumps   # (m/s per 10 ms: within the drives' acceleration limits x dt)
+    np.testing.assert_allclose(load_position(steps[-1].y), (11.0, 7.0, 6.0), atol=1e-6)
+    hold = plan_bridge_goal(rest, rest[0], BRIDGE, lim)
+    assert isinstance(hold, BridgeHold) and hold.tf == 0.0
+    with pytest.raises(InfeasibleTrajectoryError):
+        plan_bridge_goal(rest, (45.0, 6.0, 4.0), BRIDGE, lim)
+    with pytest.raises(TrajectoryError):
+        plan_bridge_goal(np.full((5, 3), np.nan), (12.0, 6.0, 4.0), BRIDGE, lim)
+    with pytest.raises(TrajectoryError):
+        plan_bridge_goal(rest, (12.0, 6.0), BRIDGE, lim)

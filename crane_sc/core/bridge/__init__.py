@@ -19,10 +19,11 @@ A motion in the x-z plane (s_y, phi_y at rest at 0) is the planar crane of crane
 from .feasibility import BridgeLimits, bridge_min_transition_time, check_bridge_trajectory
 from .flatness import BridgeFlatState, bridge_flat_state
 from .model import BRIDGE_INPUT_NAMES, BRIDGE_JOINT_NAMES, BRIDGE_STATE_NAMES, BridgeParams
+from .planning import BridgeHold, plan_bridge_goal
 from .solvers import BridgeGC3Solver, BridgeRC3Solver, BridgeStep, make_bridge_solver
 from .trajectory import ArcPath3, LinePath3, PathTrajectory3, Polyline3, line3
 
 __all__ = ["BRIDGE_STATE_NAMES", "BRIDGE_INPUT_NAMES", "BRIDGE_JOINT_NAMES", "BridgeParams", "BridgeFlatState",
            "bridge_flat_state", "BridgeGC3Solver", "BridgeRC3Solver", "BridgeStep", "make_bridge_solver",
            "LinePath3", "ArcPath3", "PathTrajectory3", "Polyline3", "line3", "BridgeLimits",
-           "check_bridge_trajectory", "bridge_min_transition_time"]
+           "check_bridge_trajectory", "bridge_min_transition_time", "BridgeHold", "plan_bridge_goal"]
