@@ -1,7 +1,8 @@
 """The bridge crane's closed loop offline, and the comparison with the industrial practice (issue 15).
 
-One period k at t_k: the servo-constraint solver steps to t_{k+1} (u_{k+1}, held over [t_k, t_{k+1}); the desired
-state y_d(t_k), v_d(t_k) is that of the step before), the controller forms the command from the crane's state at
+One period k at t_k: the servo-constraint solver steps to t_{k+1} through the nodes' one-step-ahead wrapper
+(crane_sc.core.feedforward.FeedforwardStream: u_{k+1}, held over [t_k, t_{k+1}), with the desired state y_d(t_k),
+v_d(t_k) of the step before and v_d' over the period), the controller forms the command from the crane's state at
 t_k - the true state (``estimator='truth'``) or the spatial UKF's estimate (``'ukf'``,
 crane_estimator.bridge_ukf: predicted with the command held over the last period, updated with the measurement
 at t_k) - and the simulated bridge crane (crane_sim.bridge_plant) holds it over the period.
@@ -37,6 +38,7 @@ from ..core.bridge.flatness import bridge_flat_state
 from ..core.bridge.model import BridgeParams, projected_angles
 from ..core.bridge.solvers import make_bridge_solver
 from ..core.control.lqr import Deviations, linearize_rest, lqr_gain
+from ..core.feedforward import FeedforwardStream
 from ..core.params import SensorNoise
 from ..core.solvers import make_solver
 
@@ -63,8 +65,9 @@ class _Axes:
     def __init__(self, traj, p: BridgeParams, dt: float, lqr: bool, deviations: Deviations, formulation: str,
                  rope_range=(1.0, 20.0), grid_step: float = 0.5):
         self.traj, self.lqr = traj, lqr
-        self.solvers = [make_solver(formulation, p.planar(ax), dt) for ax in ("x", "y")]
-        self.prev = [s.reset(0.0, self._plane(0.0, a)) for a, s in enumerate(self.solvers)]
+        self.streams = [FeedforwardStream(make_solver(formulation, p.planar(ax), dt)) for ax in ("x", "y")]
+        for a, s in enumerate(self.streams):
+            s.start(0.0, self._plane(0.0, a))
         # the planar gain schedule of each axis, on the grid of the spatial one (BridgeLQR)
         lo, hi = rope_range
         m = max(int(math.ceil((hi - lo) / grid_step)), 1)
@@ -78,27 +81,22 @@ class _Axes:
         return r[:, [axis, 2]]
 
     def command(self, t_next, y, v):
-        u, steps = [0.0, 0.0, 0.0], []
+        u = [0.0, 0.0, 0.0]
         theta, dtheta = projected_angles(y, v)
-        for a, s in enumerate(self.solvers):
-            nxt = s.step(self._plane(t_next, a))
-            want = self.prev[a]
-            c = nxt.u[0]
+        for a, s in enumerate(self.streams):
+            ff = s.advance(self._plane(t_next, a))   # u_d for [t, t + dt), y_d(t), v_d(t) of this axis' plane
+            c, hoist = ff.u
             if self.lqr:
                 lo, step = self._grid
                 table = self._gains[a]
-                K = table[min(max(int(round((want.y[1] - lo) / step)), 0), len(table) - 1)]
-                e = np.array([y[a] - want.y[0], y[2] - want.y[1], theta[a] - want.y[2],
-                              v[a] - want.v[0], v[2] - want.v[1], dtheta[a] - want.v[2]])
+                K = table[min(max(int(round((ff.y[1] - lo) / step)), 0), len(table) - 1)]
+                e = np.array([y[a] - ff.y[0], y[2] - ff.y[1], theta[a] - ff.y[2],
+                              v[a] - ff.v[0], v[2] - ff.v[1], dtheta[a] - ff.v[2]])
                 du = -K @ e
-                c += du[0]
-                if a == 0:
-                    u[2] = nxt.u[1] + du[1]
-            elif a == 0:
-                u[2] = nxt.u[1]
+                c, hoist = c + du[0], hoist + du[1]
             u[a] = c
-            steps.append(nxt)
-        self.prev = steps
+            if a == 0:
+                u[2] = hoist
         return tuple(u)
 
 
@@ -153,8 +151,8 @@ def run_bridge_loop(traj, controller: str = "sc+lqr", formulation: str = "rc3", 
     swing_err = []
     n = int(round((traj.tf + t_settle) / dt))
     if controller in SPATIAL:
-        solver = make_bridge_solver(formulation, p, dt)
-        prev = solver.reset(0.0, traj.sample(0.0))
+        stream = FeedforwardStream(make_bridge_solver(formulation, p, dt))   # the nodes' one-step-ahead wrapper
+        stream.start(0.0, traj.sample(0.0))
         lqr = BridgeLQR(p, dt, deviations=deviations, velocity_limits=cfg.velocity_limits or (1e9,) * 3,
                         accel_limits=cfg.accel_limits or (1e9,) * 3) if controller == "sc+lqr" else None
         smc = BridgeAxisSMC(p, dt, BridgeLimits(speed=cfg.velocity_limits or (1e3,) * 3,
@@ -169,12 +167,11 @@ def run_bridge_loop(traj, controller: str = "sc+lqr", formulation: str = "rc3", 
         if est is not None:
             swing_err.append(max(abs(y[3] - y_true[3]), abs(y[4] - y_true[4])))
         if controller in SPATIAL:
-            nxt = solver.step(traj.sample(t + dt))
+            ff = stream.advance(traj.sample(t + dt))   # u_d for [t, t + dt), y_d(t), v_d(t), v_d'
             if smc is not None:
-                u = smc.command(y, v, prev.y, prev.v, nxt.y, nxt.v)
+                u = smc.command(y, v, ff.y, ff.v, ff.dv)
             else:
-                u = nxt.u if lqr is None else lqr.command(y, v, prev.y, prev.v, nxt.u)
-            prev = nxt
+                u = ff.u if lqr is None else lqr.command(y, v, ff.y, ff.v, ff.u)
         else:
             u = axes.command(t + dt, y, v)
         n_z = math.cos(y_true[3]) * math.cos(y_true[4])

@@ -133,17 +133,19 @@ class BridgeAxisSMC:
         for i, c in enumerate(self._smc):
             c.reset((u_prev[i], u_prev[2]))
 
-    def command(self, y, v, y_d, v_d, y_next, v_next) -> tuple:
-        """(u_x, u_y, u_l) from the state (y, v), the desired state of this period (y_d, v_d) and of the next
-        (y_next, v_next; the desired accelerations of Eq. 49 as their difference over dt)."""
+    def command(self, y, v, y_d, v_d, dv_d) -> tuple:
+        """(u_x, u_y, u_l) from the state (y, v), the desired state (y_d, v_d) and the desired accelerations
+        ``dv_d`` over the period (Eq. 49: crane_sc.core.feedforward.FeedforwardSample.dv). The rope angle's in the
+        y-z plane is the difference of its rates at (y_d, v_d) and one backward-Euler step on."""
         th, dth = projected_angles(y, v)
         th_d, dth_d = projected_angles(y_d, v_d)
-        dth_n = projected_angles(y_next, v_next)[1]
+        v_next = [a + self.dt * b for a, b in zip(v_d, dv_d)]
+        dth_n = projected_angles([a + self.dt * b for a, b in zip(y_d, v_next)], v_next)[1]
         u = [0.0, 0.0, 0.0]
         for i, c in enumerate(self._smc):
-            dv_d = ((v_next[i] - v_d[i]) / self.dt, (v_next[2] - v_d[2]) / self.dt, (dth_n[i] - dth_d[i]) / self.dt)
+            acc = (dv_d[i], dv_d[2], (dth_n[i] - dth_d[i]) / self.dt)
             cmd = c.command((y[i], y[2], th[i]), (v[i], v[2], dth[i]), (y_d[i], y_d[2], th_d[i]),
-                            (v_d[i], v_d[2], dth_d[i]), dv_d=dv_d)
+                            (v_d[i], v_d[2], dth_d[i]), dv_d=acc)
             u[i] = cmd[0]
             if i == 0:
                 u[2] = cmd[1]
