@@ -76,7 +76,8 @@ class StreamBase:
 
 
 class FeedforwardStream(StreamBase):
-    """Wraps a servo-constraint solver for use one step ahead in a loop running at the solver's dt."""
+    """Wraps a servo-constraint solver for use one step ahead in a loop running at the solver's dt (a planar one,
+    or a bridge crane's: crane_sc.core.bridge.solvers, with (5, 3) references and 3-input records)."""
 
     def __init__(self, solver: ServoConstraintSolver):
         super().__init__(solver.dt)
