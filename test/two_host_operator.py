@@ -14,7 +14,6 @@ force at each true sample; the columns it cannot know are NaN) for docs/partitio
 """
 from __future__ import annotations
 
-import csv
 import json
 import math
 import re
@@ -30,7 +29,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from std_msgs.msg import Float64MultiArray
 
-from crane_sc.bringup.recorder import CSV_COLUMNS
+from crane_sc.bringup.report import write_csv
 from crane_sc.nodes.qos import publisher_qos, subscription_qos
 from two_host_observer import DiagLog
 
@@ -151,11 +150,7 @@ def main() -> int:
                  None)
     if len(sys.argv) > 1 and start is not None:
         print(f"PLAN_START {start:.3f}", flush=True)
-        with open(sys.argv[1], "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(CSV_COLUMNS)
-            for r in rows:
-                w.writerow([f"{r[0] - start:.10g}"] + [f"{x:.10g}" for x in r[1:]])
+        write_csv(sys.argv[1], [(r[0] - start, *r[1:]) for r in rows])
     print("RESULT " + json.dumps(result), flush=True)
     ex.shutdown()
     node.destroy_node()

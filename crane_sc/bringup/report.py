@@ -13,7 +13,7 @@ from ..interfaces import DIAGNOSTIC_HARDWARE_ID
 from .processes import log_tail
 from .recorder import CSV_COLUMNS, control_period, evaluate, evaluate_timing
 
-__all__ = ["finish", "format_timing", "controller_fault", "read_csv"]
+__all__ = ["finish", "format_timing", "controller_fault", "read_csv", "write_csv"]
 
 
 def controller_fault(rec) -> str | None:
@@ -79,11 +79,15 @@ def format_timing(t: dict, counters: dict | None = None) -> str:
 
 
 def _write_csv(path: Path, run) -> None:
-    cols = np.column_stack([run.t, run.z_d, run.z, run.y, run.v, run.y_hat, run.u, run.u_d])
+    write_csv(path, np.column_stack([run.t, run.z_d, run.z, run.y, run.v, run.y_hat, run.u, run.u_d]))
+
+
+def write_csv(path, rows) -> None:
+    """Rows with the columns of CSV_COLUMNS (a run's CSV, which ``read_csv`` and ``crane-sc plot`` read)."""
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(CSV_COLUMNS)
-        for row in cols:
+        for row in rows:
             w.writerow([f"{x:.10g}" for x in row])
 
 
