@@ -5,6 +5,7 @@ import pytest
 
 from crane_sc.analysis.accuracy import error_history
 from crane_sc.core import model
+from crane_sc.core.flatness import flat_state
 from crane_sc.core.params import CraneParams
 from crane_sc.core.solvers import FORMULATIONS, SolverDivergedError, SolverError, make_solver
 from crane_sc.core.trajectory import paper_trajectory
@@ -97,10 +98,40 @@ def test_zero_order_hold_alignment_tracks_trajectory_1_to_millimetres(formulatio
             err = max(err, float(np.hypot(*(np.array(model.output(x[:3])) - TRAJ1.sample(sol.t[k + 1])[0]))))
         return err
 
-    # u_{k+1} held over [t_k, t_k+1): GC3 about 1.5 mm, RC3 0.065 mm (README: measured, not explained yet); one
-    # step late: about 12 mm.
+    # u_{k+1} held over [t_k, t_k+1): GC3 about 1.5 mm, RC3 0.065 mm (below); one step late: about 12 mm.
     assert track(1) < (3e-3 if formulation == "gc3" else 0.2e-3)
     assert track(0) > 8e-3
+
+
+def _held_error(formulation, params, traj=TRAJ1, dt=0.01, sub=10):
+    """Largest load error of the exact model (RK4) under the solver's held inputs, in m."""
+    sol = make_solver(formulation, params, dt).solve(traj, t_end=traj.tf + 1.0)
+    x = np.array([*flat_state(traj.sample(0.0), params).y, *flat_state(traj.sample(0.0), params).v])
+    err, h = 0.0, dt / sub
+    for k in range(len(sol.t) - 1):
+        u = sol.u[k + 1]
+
+        def f(x):
+            return np.array([x[3], x[4], x[5], *model.accelerations(x[:3], x[3:], u, params)])
+        for _ in range(sub):
+            k1 = f(x)
+            k2 = f(x + 0.5 * h * k1)
+            k3 = f(x + 0.5 * h * k2)
+            x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + f(x + h * k3))
+        err = max(err, float(np.hypot(*(np.array(model.output(x[:3])) - traj.sample(sol.t[k + 1])[0]))))
+    return err
+
+
+def test_where_the_held_inputs_errors_come_from():
+    """GC3 integrates the swing with implicit Euler (the backward differences of phi' in its D^T r row): its input
+    moves the discretised pendulum along the path, the real one to O(dt) whatever the drives (1.49 mm at tau_s 30
+    ms, 1.54 mm at 3 ms). RC3 substitutes the load's path and integrates only the drives: its error shrinks with
+    their time constants (0.065 -> 0.014 mm). docs/numerics.md."""
+    slow, fast = CraneParams(), CraneParams(tau_s=0.003, tau_l=0.002)
+    g_slow, g_fast = _held_error("gc3", slow), _held_error("gc3", fast)
+    r_slow, r_fast = _held_error("rc3", slow), _held_error("rc3", fast)
+    assert abs(g_fast / g_slow - 1.0) < 0.1 and 1.2e-3 < g_slow < 1.8e-3, (g_slow, g_fast)
+    assert r_fast < 0.3 * r_slow and r_slow < 0.1e-3, (r_slow, r_fast)
 
 
 def test_rope_force_of_rc3_and_gc3_agree_with_flatness():
