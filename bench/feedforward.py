@@ -9,6 +9,7 @@ import tracemalloc
 
 import numpy as np
 
+from crane_sc.core.bridge import BridgeParams, bridge_flat_state, line3, make_bridge_solver
 from crane_sc.core.flatness import flat_state
 from crane_sc.core.params import CraneParams
 from crane_sc.core.solvers import make_solver
@@ -79,7 +80,37 @@ def run(rounds: int = 7):
         rows.append(dict(name=name, median_us=med[name], p99_us=p99[name], ratio=med[name] / med["u_flat"],
                          iterations=iters.get(name, 0.0),
                          retained=_retained_bytes(f, refs, p) if f else 0))
-    return rows
+    return rows + _bridge_rows(rounds)
+
+
+def _bridge_rows(rounds: int):
+    """The bridge crane's steps (crane_sc.core.bridge: complex-step Jacobians) on its diagonal move with hoisting,
+    against its own flatness inverse, in the same run."""
+    p = BridgeParams()
+    traj = line3((10.0, 4.0, 5.0), (13.0, 6.0, 4.0), 6.0)
+    refs = [traj.sample(k * DT) for k in range(int(traj.tf / DT) + 1)]
+    clock = time.perf_counter_ns
+    samples = {"bridge u_flat": [], "bridge GC3": [], "bridge RC3": []}
+    for _ in range(rounds):
+        out = np.empty(len(refs) - 1)
+        for k in range(1, len(refs)):
+            t0 = clock()
+            bridge_flat_state(refs[k], p)
+            out[k - 1] = clock() - t0
+        samples["bridge u_flat"].append(out)
+        for f in ("gc3", "rc3"):
+            s = make_bridge_solver(f, p, DT)
+            s.reset(0.0, refs[0])
+            out = np.empty(len(refs) - 1)
+            for k in range(1, len(refs)):
+                t0 = clock()
+                s.step(refs[k])
+                out[k - 1] = clock() - t0
+            samples["bridge " + f.upper()].append(out)
+    med = {k: float(np.median(np.concatenate(v))) / 1e3 for k, v in samples.items()}
+    return [dict(name=k, median_us=med[k], p99_us=float(np.percentile(np.concatenate(v), 99)) / 1e3,
+                 ratio=med[k] / med["bridge u_flat"], iterations=0.0 if k.endswith("flat") else 1.0, retained=0)
+            for k, v in samples.items()]
 
 
 def print_table(rows):
@@ -93,3 +124,4 @@ def print_table(rows):
         slow = base[f + " i<=10"]["median_us"] / base[f + " i=1"]["median_us"] - 1.0
         print(f"{f}: Newton to convergence is {100 * slow:.0f} % slower than one step (paper: at most 22 %)")
     print("paper (LabVIEW real-time target): GC3 1.74x, RC3 2.13x of u_flat; target here: <= 1.5x and < 50 us")
+    print("bridge rows: the spatial crane's diagonal move with hoisting, x its own flatness inverse")
