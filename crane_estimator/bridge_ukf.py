@@ -1,6 +1,7 @@
 """UKF of the bridge crane's two swing angles (issue 15): state [s_x, s_y, l, phi_x, phi_y] and its rates from the
-bridge, trolley and rope positions, the rope force and, where the crane has one, a two-axis rope-angle sensor (a
-Cardan gimbal reading phi_x, phi_y; crane_sim.bridge_plant).
+bridge, trolley and rope positions, the rope force and, where the crane has one, a rope-angle sensor: a two-axis
+gimbal reading phi_x, phi_y, or one encoder per direction reading the rope's angle in each vertical plane
+(``swing_kind``; crane_sim.bridge_plant).
 
 filterpy's unscented Kalman filter with the planar estimator's batched hooks (crane_estimator.ukf: all sigma points
 through the model in one numpy evaluation, the gain from one LU solve). The process model is the spatial model of
@@ -28,7 +29,7 @@ from types import SimpleNamespace
 
 from filterpy.common import Q_discrete_white_noise
 
-from crane_sc.core.bridge.model import BridgeParams, accelerations, rope_force
+from crane_sc.core.bridge.model import SWING_SENSOR_KINDS, BridgeParams, accelerations, rope_force, swing_reading
 from crane_sc.core.bridge.records import BridgeMeasurement
 
 from .ukf import EstimatorDivergedError, EstimatorError, _BatchUKF, _SigmaPoints
@@ -61,7 +62,7 @@ class BridgeSwingEstimator:
 
     def __init__(self, params: BridgeParams, dt: float, noise: BridgeNoise = BridgeNoise(), use_velocity: bool = False,
                  swing_sensor: bool = False, accel_limits=(3.0, 3.0, 5.0), alpha: float = 0.5, beta: float = 2.0,
-                 kappa: float = 0.0):
+                 kappa: float = 0.0, swing_kind: str = "cardan"):
         if not isinstance(params, BridgeParams):
             raise EstimatorError("params must be a BridgeParams")
         if not (math.isfinite(dt) and 0.0 < dt <= 1.0):
@@ -69,6 +70,9 @@ class BridgeSwingEstimator:
         self.p, self.dt, self.noise = params, float(dt), noise
         self.accel_limits = None if accel_limits is None else tuple(float(a) for a in accel_limits)
         self.use_velocity, self.swing_sensor = bool(use_velocity), bool(swing_sensor)
+        if swing_kind not in SWING_SENSOR_KINDS:
+            raise EstimatorError(f"swing_kind must be one of {SWING_SENSOR_KINDS}, got {swing_kind!r}")
+        self.swing_kind = swing_kind   #: what the rope-angle sensor reads (crane_sc.core.bridge.model)
         self._substeps = max(1, math.ceil(self.dt / min(params.tau_x, params.tau_y, params.tau_l) - 1e-9))
         self.tracks_drives = noise.tau_rate > 0.0
         self._n = 13 if self.tracks_drives else 10
@@ -119,7 +123,7 @@ class BridgeSwingEstimator:
             rows += [x[5], x[6], x[7]]
         rows.append(rope_force(x[0:5], x[5:10], self._u if u is None else u, self._model(x), self.accel_limits))
         if self.swing_sensor:
-            rows += [x[3], x[4]]
+            rows += list(swing_reading(x[3], x[4], self.swing_kind))
         return np.vstack(rows).T
 
     @staticmethod

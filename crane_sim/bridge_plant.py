@@ -14,7 +14,8 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from crane_sc.core.bridge.model import BridgeParams, accelerations, load_position, rope_force
+from crane_sc.core.bridge.model import (SWING_SENSOR_KINDS, BridgeParams, accelerations, load_position, rope_force,
+                                        swing_reading)
 from crane_sc.core.bridge.records import BridgeMeasurement
 
 from .plant import PlantError, SensorChannel, _num, _range, _vec
@@ -33,8 +34,11 @@ class BridgePlantConfig:
     l_sensor: SensorChannel = SensorChannel()          #: rope length, m
     speed_sensor: SensorChannel = SensorChannel()      #: drive speeds (bridge, trolley, hoist), m/s
     force_sensor: SensorChannel = SensorChannel()      #: rope force, N
-    #: a two-axis rope-angle sensor (a Cardan gimbal at the rope's suspension: phi_x, phi_y), rad; None: none
+    #: the rope-angle sensor's noise, rad; None: the crane has none
     swing_sensor: Optional[SensorChannel] = None
+    #: what it reads (crane_sc.core.bridge.model.SWING_SENSOR_KINDS): a two-axis gimbal (phi_x, phi_y) or one encoder
+    #: per direction (the rope's angle in each vertical plane)
+    swing_kind: str = "cardan"
     velocity_limits: Optional[tuple] = (2.0, 2.0, 2.0)   #: |u| max per drive in m/s; None: off
     accel_limits: Optional[tuple] = (3.0, 3.0, 5.0)      #: |s''| max per drive in m/s^2; None: off
     runway: Optional[tuple] = (0.0, 40.0)   #: bridge end stops (x) in m; None: none
@@ -59,6 +63,9 @@ class BridgePlantConfig:
                 _range(getattr(self, name), f"BridgePlantConfig.{name}")
         if self.rope is not None and self.rope[0] <= 0.0:
             raise PlantError("BridgePlantConfig.rope end stops must be positive lengths")
+        if self.swing_kind not in SWING_SENSOR_KINDS:
+            raise PlantError(f"BridgePlantConfig.swing_kind must be one of {SWING_SENSOR_KINDS}, got "
+                             f"{self.swing_kind!r}")
         if self.disturbance is not None and not callable(self.disturbance):
             raise PlantError("BridgePlantConfig.disturbance must be None or a callable f(t) -> (F_x, F_y)")
 
@@ -175,6 +182,6 @@ class BridgePlant:
             s=(ps.measure(y[0], rng), ps.measure(y[1], rng)), l=c.l_sensor.measure(y[2], rng),
             ds=(vs.measure(v[0], rng), vs.measure(v[1], rng)), dl=vs.measure(v[2], rng),
             rope_force=c.force_sensor.measure(self.true_rope_force, rng),
-            swing=None if c.swing_sensor is None else (c.swing_sensor.measure(y[3], rng),
-                                                       c.swing_sensor.measure(y[4], rng)),
+            swing=None if c.swing_sensor is None else tuple(
+                c.swing_sensor.measure(float(a), rng) for a in swing_reading(y[3], y[4], c.swing_kind)),
             t_ns=round(self.t * 1e9))

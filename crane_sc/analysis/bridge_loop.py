@@ -117,7 +117,8 @@ def _estimator(p: BridgeParams, cfg: BridgePlantConfig, dt: float, swing_sensor:
     noise = BridgeNoise(position=sd(cfg.position_sensor), rope=sd(cfg.l_sensor), speed=sd(cfg.speed_sensor),
                         rope_force=sd(cfg.force_sensor),
                         swing=sd(cfg.swing_sensor) if cfg.swing_sensor is not None else 2e-3, tau_rate=tau_rate)
-    return BridgeSwingEstimator(p, dt, noise, swing_sensor=swing_sensor, accel_limits=cfg.accel_limits)
+    return BridgeSwingEstimator(p, dt, noise, swing_sensor=swing_sensor, accel_limits=cfg.accel_limits,
+                                swing_kind=cfg.swing_kind)
 
 
 def run_bridge_loop(traj, controller: str = "sc+lqr", formulation: str = "rc3", params: BridgeParams | None = None,

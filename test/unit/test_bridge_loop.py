@@ -285,3 +285,33 @@ def test_the_spatial_ukf_refuses_bad_input_and_keeps_its_estimate():
         assert est.y == before
     with pytest.raises(EstimatorError):
         est.predict((0.0, float("inf"), 0.0))
+
+
+def test_one_rope_angle_encoder_per_direction_serves_the_filter_as_the_gimbal_does(monkeypatch):
+    """The sensor kind ``projected`` (an encoder per direction: the rope's angle in each vertical plane, what the
+    per-axis controllers read) differs from the Cardan angles off the axes; the filter's measurement model follows
+    the kind, and on the fast move the loop is as good as with the gimbal (measured 1.69 mm, the swing estimate
+    within 0.029 deg during the motion). A filter that took the encoders for a gimbal: 0.14 deg and 6.4 mm."""
+    from crane_sc.analysis import bridge_loop
+    from crane_sc.analysis.bridge_loop import noisy_plant
+    from crane_sc.core.bridge.model import swing_reading
+    y = (0.0, 0.0, 5.0, 0.2, 0.1)
+    assert swing_reading(0.2, 0.1, "projected") == pytest.approx(projected_angles(y, (0.0,) * 5)[0])
+    assert abs(swing_reading(0.2, 0.1, "projected")[1] - 0.1) > 1e-3   # off the axes the two kinds differ
+    m = run_bridge_loop(FAST, "sc+lqr", plant=noisy_plant(B, 0.01, swing_kind="projected"), estimator="ukf",
+                        swing_sensor=True).metrics
+    assert m["path_error_max_m"] < 3e-3 and m["phi_estimate_max_deg"] < 0.05, m
+    made = bridge_loop._estimator
+
+    def as_gimbal(*args):
+        est = made(*args)
+        est.swing_kind = "cardan"
+        return est
+    monkeypatch.setattr(bridge_loop, "_estimator", as_gimbal)
+    wrong = run_bridge_loop(FAST, "sc+lqr", plant=noisy_plant(B, 0.01, swing_kind="projected"), estimator="ukf",
+                            swing_sensor=True).metrics
+    assert wrong["phi_estimate_max_deg"] > 2 * m["phi_estimate_max_deg"], (wrong, m)
+    with pytest.raises(PlantError):
+        BridgePlantConfig(swing_kind="laser")
+    with pytest.raises(ValueError):
+        swing_reading(0.1, 0.1, "laser")

@@ -36,7 +36,11 @@ from ..params import G_STANDARD, CraneParams, ParameterError
 
 __all__ = ["BRIDGE_STATE_NAMES", "BRIDGE_INPUT_NAMES", "BRIDGE_JOINT_NAMES", "BridgeParams", "rope_frame",
            "load_position", "accelerations", "load_acceleration", "rope_force", "generalized_from_load",
-           "projected_angles"]
+           "projected_angles", "SWING_SENSOR_KINDS", "swing_reading"]
+
+#: what a rope-angle sensor of the bridge crane reads: ``cardan`` a two-axis gimbal (phi_x, phi_y), ``projected`` one
+#: encoder per direction (the rope's angle in the x-z and in the y-z plane: atan2(n_x, n_z), atan2(n_y, n_z))
+SWING_SENSOR_KINDS = ("cardan", "projected")
 
 #: Order of the generalized coordinates y (and of v = y').
 BRIDGE_STATE_NAMES = ("s_x", "s_y", "l", "phi_x", "phi_y")
@@ -168,3 +172,13 @@ def projected_angles(y, v) -> tuple:
         out.append(math.atan2(n[a], n[2]))
         rates.append((n[2] * dn[a] - n[a] * dn[2]) / d)
     return tuple(out), tuple(rates)
+
+
+def swing_reading(phi_x, phi_y, kind: str = "cardan"):
+    """The rope-angle sensor's two readings for the swing (phi_x, phi_y) (numbers or rows): the Cardan angles
+    themselves, or the rope's angle in each vertical plane (SWING_SENSOR_KINDS)."""
+    if kind == "cardan":
+        return phi_x, phi_y
+    if kind != "projected":
+        raise ValueError(f"swing sensor kind must be one of {SWING_SENSOR_KINDS}, got {kind!r}")
+    return phi_x, np.arctan2(np.sin(phi_y), np.cos(phi_x) * np.cos(phi_y))
