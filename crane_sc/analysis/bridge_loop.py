@@ -17,8 +17,10 @@ Controllers (CONTROLLERS):
   and fed back with the planar LQR on that axis' trolley position and its rope-angle encoder (the angle of the rope
   projected into the axis' vertical plane); the hoist follows the x-axis solution.
 
-Metrics: the load's path error |r - r_d| during the motion (max, RMS), the final error after ``t_settle`` s, the
-residual swing (the rope's largest angle from the vertical after the motion) and the largest swing during it.
+Metrics: those of the planar runs (crane_sc.analysis.metrics.run_metrics, the same keys: the load's error |r - r_d|
+during the motion, at the end and its mean over the last seconds, the swing - here the rope's angle from the
+vertical - during and after the motion, the settling time, the commands' peaks and total variation per drive),
+named for the table as path_error_max_m / path_error_rms_m / max_swing_deg, and the swing estimate's error.
 """
 from __future__ import annotations
 
@@ -40,6 +42,7 @@ from ..core.bridge.solvers import make_bridge_solver
 from ..core.control.lqr import Deviations, linearize_rest, lqr_gain
 from ..core.feedforward import FeedforwardStream
 from ..core.params import SensorNoise
+from .metrics import run_metrics
 from ..core.solvers import make_solver
 
 __all__ = ["CONTROLLERS", "BridgeLoopResult", "run_bridge_loop", "noisy_plant"]
@@ -181,22 +184,25 @@ def run_bridge_loop(traj, controller: str = "sc+lqr", formulation: str = "rc3", 
         if est is not None:   # with what the drives got (after their speed limits), as the estimator node sees it
             est.predict(sim.applied_command)
             est.update(m)
+    _, y_true, _ = sim.true_state   # the state the last command led to: the run's last row
+    n_z = math.cos(y_true[3]) * math.cos(y_true[4])
+    rows.append((n * dt, sim.load_position(), traj.sample(n * dt)[0], rows[-1][3],
+                 math.degrees(math.acos(min(1.0, n_z)))))
+    if est is not None:
+        swing_err.append(max(abs(est.y[3] - y_true[3]), abs(est.y[4] - y_true[4])))
     t = np.array([r[0] for r in rows])
     load, desired = np.array([r[1] for r in rows]), np.array([r[2] for r in rows])
-    swing = np.array([r[4] for r in rows])
-    err = np.linalg.norm(load - desired, axis=1)
-    moving, after = t <= traj.tf, t > traj.tf
-    metrics = dict(controller=controller,
-                   formulation=formulation + ("" if controller in SPATIAL else " per axis"),
-                   path_error_max_m=float(err[moving].max()),
-                   path_error_rms_m=float(np.sqrt(np.mean(err[moving] ** 2))),
-                   final_load_error_m=float(np.linalg.norm(np.subtract(sim.load_position(), traj.sample(traj.tf)[0]))),
-                   residual_swing_deg=float(swing[after].max()), max_swing_deg=float(swing.max()),
-                   estimator=estimator)
+    swing, commands = np.array([r[4] for r in rows]), np.array([r[3] for r in rows])
+    after = t > traj.tf
+    # the planar runs' metrics (crane_sc.analysis.metrics: the same keys and meanings), and the table's names
+    metrics = run_metrics(t, desired, load, np.radians(swing), commands, tf=traj.tf)
+    metrics.update(controller=controller, formulation=formulation + ("" if controller in SPATIAL else " per axis"),
+                   path_error_max_m=metrics["max_load_error_m"], path_error_rms_m=metrics["rms_load_error_m"],
+                   max_swing_deg=metrics["peak_swing_deg"], estimator=estimator)
     if est is not None and est.tracks_drives:
         metrics["tau_estimate_s"] = list(est.time_constants)
     if swing_err:
         e = np.degrees(np.array(swing_err))
         metrics.update(phi_estimate_max_deg=float(e.max()), phi_estimate_rms_deg=float(np.sqrt(np.mean(e ** 2))),
                        phi_estimate_after_deg=float(e[after].max()))
-    return BridgeLoopResult(t, load, desired, np.array([r[3] for r in rows]), swing, metrics)
+    return BridgeLoopResult(t, load, desired, commands, swing, metrics)

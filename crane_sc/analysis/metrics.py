@@ -42,9 +42,10 @@ def run_metrics(t, z_d, z, phi, u, y=None, tf: float | None = None, limits: Limi
 
     Parameters
     ----------
-    t : (N,) s;  z_d, z : (N, 2) desired and actual load position (x, z) in m;  phi : (N,) true swing in rad;
-    u : (N, 2) applied command in m/s;  y : (N, 3) true (s, l, phi) for limit checks;  tf : end of the motion in s
-    (default: end of the run).
+    t : (N,) s;  z_d, z : (N, 2) desired and actual load position (x, z) in m (the bridge crane's: (N, 3));
+    phi : (N,) true swing in rad (the bridge crane's: the rope's angle from the vertical);  u : (N, 2) applied
+    command in m/s (the bridge crane's: (N, 3));  y : (N, 3) true (s, l, phi) for the planar limit checks;
+    tf : end of the motion in s (default: end of the run).
 
     ``final_load_error_m`` is the error at the last sample; ``final_mean_load_error_m`` the distance of the load's
     mean position from the desired one over the last FINAL_WINDOW_S after the motion: under turbulence the load
@@ -52,7 +53,7 @@ def run_metrics(t, z_d, z, phi, u, y=None, tf: float | None = None, limits: Limi
     """
     t, z_d, z, phi, u = (np.asarray(a, dtype=float) for a in (t, z_d, z, phi, u))
     tf = float(t[-1]) if tf is None else float(tf)
-    err = np.hypot(*(z - z_d).T)
+    err = np.linalg.norm(z - z_d, axis=1)   # (np.hypot would take a third column for its output array)
     moving = t <= tf + 1e-9
     after = t >= tf - 1e-9
     out = {
@@ -63,8 +64,8 @@ def run_metrics(t, z_d, z, phi, u, y=None, tf: float | None = None, limits: Limi
         "peak_swing_deg": float(np.degrees(np.abs(phi)).max()),
         "residual_swing_deg": float(np.degrees(np.abs(phi[after])).max()) if np.any(after) else math.nan,
         "settling_time_s": settling_time(t, err, phi, tf),
-        "peak_command_m_s": [float(np.abs(u[:, 0]).max()), float(np.abs(u[:, 1]).max())],
-        "command_total_variation_m_s": [float(np.abs(np.diff(u[:, 0])).sum()), float(np.abs(np.diff(u[:, 1])).sum())],
+        "peak_command_m_s": [float(np.abs(c).max()) for c in u.T],
+        "command_total_variation_m_s": [float(np.abs(np.diff(c)).sum()) for c in u.T],
     }
     if limits is not None:
         viol = {}
@@ -82,7 +83,7 @@ def run_metrics(t, z_d, z, phi, u, y=None, tf: float | None = None, limits: Limi
 
 def _final_mean_error(t, z_d, z, tf: float) -> float:
     last = t >= max(tf, t[-1] - FINAL_WINDOW_S) - 1e-9
-    return float(np.hypot(*(z[last] - z_d[last]).mean(axis=0)))
+    return float(np.linalg.norm((z[last] - z_d[last]).mean(axis=0)))
 
 
 def format_metrics(m: dict) -> str:
