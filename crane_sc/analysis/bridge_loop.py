@@ -179,8 +179,10 @@ def run_bridge_loop(traj, controller: str = "sc+lqr", formulation: str = "rc3", 
         else:
             u = axes.command(t + dt, y, v)
         n_z = math.cos(y_true[3]) * math.cos(y_true[4])
-        rows.append((t, sim.load_position(), traj.sample(t)[0], u, math.degrees(math.acos(min(1.0, n_z)))))
+        load = sim.load_position()
         m = sim.step(u)
+        # the command the drives held over the period (after their speed limits), as the planar runs record it
+        rows.append((t, load, traj.sample(t)[0], sim.applied_command, math.degrees(math.acos(min(1.0, n_z)))))
         if est is not None:   # with what the drives got (after their speed limits), as the estimator node sees it
             est.predict(sim.applied_command)
             est.update(m)
