@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
-from std_srvs.srv import SetBool
+from std_srvs.srv import SetBool, Trigger
 
 from crane_sc.bringup.graph import build_parser, graph_arguments
 from crane_sc.bringup.processes import NODE_MODULES, params_file
@@ -193,7 +193,11 @@ class _Crane:
             if not stopped():
                 return
             assert attempt == 1 and self.speed() < 0.05, "the controller stopped: " + graph.output
-            print("a graph process stalled before the motion (watchdog stop); enabling once more")
+            print("a graph process stalled before the motion (watchdog stop); resync and enable once more")
+            # the generator streamed the stopped plan on: its reference first back to where the load rests (as an
+            # operator does, docs/deployment.md), else ~/enable is refused for the desired state far away
+            resync = self.ros.helper.create_client(Trigger, "/trajectory_generator/resync")
+            assert self.ros.wait_for(lambda: self.ros.call(resync, Trigger.Request()).success, 10.0), graph.output
             enable = self.ros.helper.create_client(SetBool, "/feedback_controller/enable")
             assert self.ros.wait_for(lambda: self.ros.call(enable, SetBool.Request(data=True)).success, 10.0), \
                 graph.output
