@@ -18,7 +18,7 @@ from crane_sc.core.bridge.model import (SWING_SENSOR_KINDS, BridgeParams, accele
                                         swing_reading)
 from crane_sc.core.bridge.records import BridgeMeasurement
 
-from .plant import PlantError, SensorChannel, _num, _range, _vec
+from .plant import PlantError, SensorChannel, _num, _range, _vec, end_stop
 
 __all__ = ["BridgePlantConfig", "BridgePlant"]
 
@@ -139,19 +139,10 @@ class BridgePlant:
         return v, np.array(accelerations(y, v, u, c.params, c.accel_limits, self._force(t)), dtype=float)
 
     def _apply_stops(self, y, v, u) -> None:
-        """Inelastic end stops: the axis stops at the stop and stays blocked while its drive pushes into it."""
+        """Inelastic end stops (crane_sim.plant.end_stop) on runway, girder and rope."""
         for i in range(3):
-            r = self._stops[i]
-            if r is None:
-                continue
-            side = 1.0 if y[i] >= r[1] else (-1.0 if y[i] <= r[0] else 0.0)
-            if side == 0.0:
-                self._blocked[i] = False
-                continue
-            y[i] = r[1] if side > 0.0 else r[0]
-            if v[i] * side > 0.0:
-                v[i] = 0.0
-            self._blocked[i] = (u[i] - v[i]) * side > 0.0
+            if self._stops[i] is not None:
+                y[i], v[i], self._blocked[i], _ = end_stop(y[i], v[i], u[i], self._stops[i])
 
     @property
     def t(self) -> float:

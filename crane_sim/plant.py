@@ -182,6 +182,19 @@ class PlantConfig:
                    rail=limits.s, rope=limits.l, seed=seed, **ch, **kw)
 
 
+def end_stop(pos: float, speed: float, command: float, stop) -> tuple:
+    """One axis at an inelastic end stop ``stop`` = (min, max): (position, speed, blocked, hit). At or beyond a stop
+    the axis is held there, a speed into it is lost (hit), and the axis stays blocked while its drive's command
+    pushes into the stop; within the range nothing changes (planar and bridge plants alike)."""
+    side = 1.0 if pos >= stop[1] else (-1.0 if pos <= stop[0] else 0.0)
+    if side == 0.0:
+        return pos, speed, False, False
+    hit = speed * side > 0.0
+    if hit:
+        speed = 0.0
+    return (stop[1] if side > 0.0 else stop[0]), speed, (command - speed) * side > 0.0, hit
+
+
 class CranePlant:
     """The simulated crane. ``reset`` first, then ``step(u)`` once per period."""
 
@@ -284,21 +297,15 @@ class CranePlant:
         return (x[3], x[4], x[5], dds, ddl, ddphi)
 
     def _apply_stops(self, x, u) -> None:
-        """Inelastic end stops; an axis stays blocked while its drive pushes into the stop."""
+        """Inelastic end stops (end_stop); a trolley impact keeps the load's tangential velocity."""
         for i in range(2):
             r = self._stops[i]
             if r is None:
                 continue
-            side = 1.0 if x[i] >= r[1] else (-1.0 if x[i] <= r[0] else 0.0)
-            if side == 0.0:
-                self._blocked[i] = False
-                continue
-            x[i] = r[1] if side > 0.0 else r[0]
-            if x[i + 3] * side > 0.0:
-                if i == 0:  # trolley impact: the tangential load velocity is conserved
-                    x[5] += math.cos(x[2]) * x[3] / x[1]
-                x[i + 3] = 0.0
-            self._blocked[i] = (u[i] - x[i + 3]) * side > 0.0
+            speed = x[i + 3]
+            x[i], x[i + 3], self._blocked[i], hit = end_stop(x[i], speed, u[i], r)
+            if hit and i == 0:
+                x[5] += math.cos(x[2]) * speed / x[1]
 
     # -------------------------------------------------------------------------------- evaluation
     @property
